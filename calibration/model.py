@@ -50,10 +50,10 @@ class RigCalibration:
     gyr_misalignment: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     gyr_bias_from_rest: bool = True
     rest_s: float = 2.0
-    # relative gyro scale uncertainty the estimators should assume (0: let each estimator use its default);
-    # the seed's 0.015 is the leave-one-out choice for the smoother with this calibration
-    # (docs/tuning/smoother_seed_scale.md); fitted rigs state 0 and leave it to the estimators
-    gyr_scale_std: float = 0.015
+    # relative gyro scale uncertainty every estimator must assume (0: each uses its own leave-one-out default).
+    # The seed states 0 too: tuned with the seed calibration, each estimator's best value is its fitted-rig
+    # default or one grid step from it (docs/tuning/*_seed_scale.md), so one default per estimator serves both
+    gyr_scale_std: float = 0.0
     source: dict = field(default_factory=dict, compare=False)
 
     def to_toml(self) -> str:

@@ -12,7 +12,7 @@ REGISTRY = {
     "ukf": ("estimators.ukf", "Ukf"),
     "ukf_bias": ("estimators.ukf", "UkfBias"),
     "smoother": ("estimators.smoother", "Smoother"),
-    "smoother_fixed_lag": ("estimators.smoother", "FixedLagSmoother"),
+    "smoother_fixed_lag": ("estimators.fixed_lag", "FixedLagSmoother"),
     "vqf": ("estimators.peers", "Vqf"),
     "vqf_offline": ("estimators.peers", "VqfOffline"),
     "fusion": ("estimators.peers", "Fusion"),

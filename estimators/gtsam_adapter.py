@@ -31,7 +31,10 @@ def rot3(q_wxyz: np.ndarray) -> "gtsam.Rot3":
 
 
 def quat_of(R: "gtsam.Rot3") -> np.ndarray:
-    return quat.from_matrix(R.matrix())
+    """(w, x, y, z) of one Rot3, read through the named accessors (never coeffs(), which is x, y, z, w)."""
+    q = R.toQuaternion()
+    out = np.array([q.w(), q.x(), q.y(), q.z()])
+    return out if out[0] >= 0 else -out
 
 
 def quats_of(rots) -> np.ndarray:
@@ -103,9 +106,12 @@ class Graph:
     def ahrs(self, i: int, j: int, b: int, pim) -> None:
         self.graph.add(gtsam.AHRSFactor(rot_key(i), rot_key(j), bias_key(b), pim))
 
-    def between_rot(self, i: int, j: int, q_rel_wxyz: np.ndarray, sigma: float) -> None:
-        self.graph.add(gtsam.BetweenFactorRot3(rot_key(i), rot_key(j), rot3(q_rel_wxyz),
-                                               gtsam.noiseModel.Isotropic.Sigma(3, sigma)))
+    def between_rot(self, i: int, j: int, q_rel_wxyz: np.ndarray, sigma: float | None = None,
+                    cov: np.ndarray | None = None) -> None:
+        """Relative rotation R_i^T R_j with an isotropic sigma (rad) or a full 3x3 covariance (rad^2, frame i)."""
+        n = (gtsam.noiseModel.Isotropic.Sigma(3, sigma) if cov is None
+             else gtsam.noiseModel.Gaussian.Covariance(np.asarray(cov, float)))
+        self.graph.add(gtsam.BetweenFactorRot3(rot_key(i), rot_key(j), rot3(q_rel_wxyz), n))
 
     def attitude(self, i: int, acc_dir_b: np.ndarray, sigma_rad: float, robust: str = "huber",
                  k: float = 1.345) -> None:
@@ -159,6 +165,10 @@ class FixedLag:
 
     def bias(self, j: int) -> np.ndarray:
         return np.asarray(self.smoother.calculateEstimateVector(bias_key(j)), float).ravel()
+
+    def rot_cov(self, i: int) -> np.ndarray:
+        """Marginal covariance (3x3, rad^2) of keyframe i's rotation in its body tangent space."""
+        return np.asarray(self.smoother.marginalCovariance(rot_key(i)), float)
 
     @staticmethod
     def stamp_rot(i: int, t: float) -> tuple[int, float]:

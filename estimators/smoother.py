@@ -15,8 +15,7 @@ Output at every IMU stamp: forward integration from keyframe i and backward from
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
 
-``smoother_fixed_lag``: the causal counterpart (gtsam's iSAM2 fixed-lag smoother over the same factors);
-each sample's output uses only samples up to it.
+``smoother_fixed_lag`` (estimators/fixed_lag.py) is the causal, streaming counterpart over the same factors.
 """
 from __future__ import annotations
 
@@ -58,8 +57,6 @@ class SmootherParams:
     max_iter: int = 50
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
     output_cov: bool = False
-    lag_s: float = 3.0  # fixed-lag window (smoother_fixed_lag only), s
-    output: str = "filtered"  # smoother_fixed_lag: "filtered" (causal, no latency) or "lagged" (latency lag_s)
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -197,6 +194,48 @@ def keyframe_acc(t, acc, q_dr, key_idx, half):
     return mean, spread
 
 
+@jit
+def trailing_acc(t, gyr, acc, valid, bias):
+    """Specific force of samples 0..m-1 rotated into the frame of sample m-1 (relative rotations from the
+    bias-corrected gyro, zero-order hold, samples without rate held): (mean (3,), RMS spread about it)."""
+    m = t.shape[0]
+    rel = np.empty((m, 4))
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    rel[0] = q
+    for s in range(m - 1):
+        if valid[s]:
+            dt = t[s + 1] - t[s]
+            K.qexp((gyr[s, 0] - bias[0]) * dt, (gyr[s, 1] - bias[1]) * dt, (gyr[s, 2] - bias[2]) * dt, dq)
+            K.qmul(q, dq, tmp)
+            q[:] = tmp
+            K.qnormalize(q)
+        rel[s + 1] = q
+    inv = np.array([q[0], -q[1], -q[2], -q[3]])
+    buf = np.empty((m, 3))
+    r = np.empty(4)
+    for s in range(m):
+        K.qmul(inv, rel[s], r)
+        w, x, y, z = r[0], r[1], r[2], r[3]
+        ax, ay, az = acc[s, 0], acc[s, 1], acc[s, 2]
+        tx = 2.0 * (y * az - z * ay)
+        ty = 2.0 * (z * ax - x * az)
+        tz = 2.0 * (x * ay - y * ax)
+        buf[s, 0] = ax + w * tx + (y * tz - z * ty)
+        buf[s, 1] = ay + w * ty + (z * tx - x * tz)
+        buf[s, 2] = az + w * tz + (x * ty - y * tx)
+    mean = np.zeros(3)
+    for j in range(3):
+        mean[j] = buf[:, j].mean()
+    ss = 0.0
+    for s in range(m):
+        for j in range(3):
+            d = buf[s, j] - mean[j]
+            ss += d * d
+    return mean, math.sqrt(ss / m)
+
+
 # ------------------------------------------------------------------ graph construction
 
 @dataclasses.dataclass
@@ -223,6 +262,30 @@ def _acc_sigmas(p: SmootherParams, mean_acc, spread, g_rest):
     return p.acc_sigma_rad * np.sqrt(1.0 + d * d + s * s), na
 
 
+def interval_factors(ga, g, p: SmootherParams, gyr_density: float, kappa: float, b0: np.ndarray, gyr: np.ndarray,
+                     dts: np.ndarray, valid: np.ndarray, i: int, seg: int, q_i: np.ndarray):
+    """Add the factor between keyframes i and i+1 from the gyro samples held over dts (bias segment seg):
+    an AHRSFactor, or where any sample carries no rate a BetweenFactorRot3 that holds the orientation with an
+    uncertainty growing with the unknown time about the world-horizontal axes only (tilt is observable from the
+    accelerometer, yaw is not: it is held), q_i being keyframe i's current estimate. Returns the preintegration
+    (bias b0)."""
+    density = gyr_density
+    if not valid.all():  # samples without rate: hold the orientation (zero bias-corrected rate) in the mean
+        gyr = np.where(valid[:, None], gyr, b0)
+    if kappa > 0:  # scale uncertainty: the interval's rotation is less certain the faster it turns
+        w2 = float(np.mean(np.sum((gyr - b0) ** 2, axis=1)))
+        density = math.sqrt(gyr_density ** 2 + kappa ** 2 * w2)
+    pim = ga.preintegrate(ga.ahrs_params(density), b0, gyr, dts)
+    if valid.all():
+        g.ahrs(i, i + 1, seg, pim)
+    else:
+        dq, _, cov = ga.pim_delta(pim)
+        R = quat.to_matrix(q_i)
+        horiz = p.unknown_rate_rad_sqrt_s ** 2 * dts[~valid].sum() * np.diag([1.0, 1.0, 0.0])
+        g.between_rot(i, i + 1, dq, cov=cov + R.T @ horiz @ R)
+    return pim
+
+
 class _GraphBuilder:
     """Builds the factors of one keyframe interval at a time (shared by batch and fixed-lag)."""
 
@@ -240,7 +303,6 @@ class _GraphBuilder:
         # floor: a near-noiseless gyro makes the AHRS factors so stiff against the weak yaw prior that iSAM2
         # and gtsam.Marginals report an indeterminate system (seen at 2e-4 rad/s/sqrt(Hz))
         self.gyr_density = max(self.gyr_density, SMOOTHER_GYR_FLOOR)
-        self.params = ga.ahrs_params(self.gyr_density)
         self.kappa = resolve_scale_std(p.gyr_scale_std, imu.gyr_scale_std, default_scale_std)
         self.L = _layout(self.t, p.key_dt_s, p.bias_dt_s)
         self.q0, self.b0 = q0, b0
@@ -260,23 +322,10 @@ class _GraphBuilder:
 
     def interval(self, g, i: int):
         """Factors between keyframes i and i+1; returns their preintegration (for initial values)."""
-        k = self.L.key_idx
-        a, b = k[i], k[i + 1]
-        seg = int(self.L.seg_of_interval[i])
-        dts = np.diff(self.t[a:b + 1])
-        v = self.valid[a:b]
-        params = self.params
-        if self.kappa > 0:  # scale uncertainty: the interval's rotation is less certain the faster it turns
-            w2 = float(np.mean(np.sum((self.gyr[a:b] - self.b0) ** 2, axis=1)))
-            params = self.ga.ahrs_params(math.sqrt(self.gyr_density ** 2 + self.kappa ** 2 * w2))
-        pim = self.ga.preintegrate(params, self.b0, self.gyr[a:b], dts)
-        if v.all():
-            g.ahrs(i, i + 1, seg, pim)
-        else:
-            dq, _, cov = self.ga.pim_delta(pim)
-            sigma = math.sqrt(self.p.unknown_rate_rad_sqrt_s ** 2 * dts[~v].sum() + np.trace(cov) / 3)
-            g.between_rot(i, i + 1, dq, sigma)
-        return pim
+        a, b = self.L.key_idx[i], self.L.key_idx[i + 1]
+        return interval_factors(self.ga, g, self.p, self.gyr_density, self.kappa, self.b0, self.gyr[a:b],
+                                np.diff(self.t[a:b + 1]), self.valid[a:b], i, int(self.L.seg_of_interval[i]),
+                                self.q_init[a])
 
     def attitude(self, g, i: int) -> None:
         k = self.L.key_idx
@@ -293,8 +342,6 @@ class _GraphBuilder:
 
 
 def _check(p: SmootherParams) -> None:
-    if p.output not in ("filtered", "lagged"):
-        raise InputError(f"smoother_fixed_lag: output must be filtered or lagged, got {p.output!r}")
     if p.robust not in ("none", "huber", "cauchy", "gm"):
         raise InputError(f"smoother: robust must be none, huber, cauchy or gm, got {p.robust!r}")
     for name in ("key_dt_s", "bias_dt_s", "acc_sigma_rad", "acc_gate_m_s2", "bias_rw_rad_s2_sqrt_hz"):
@@ -359,90 +406,3 @@ class Smoother(Estimator):
                 "build_s": t_build, "run_s": time.perf_counter() - t0, "init_at_rest": at_rest,
                 "gyr_density_rad_s_sqrt_hz": gb.gyr_density, "factors": int(g.graph.size())}
         return Track(t_s=imu.t_s.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, cov_rad2=cov, info=info)
-
-
-@dataclasses.dataclass(frozen=True)
-class FixedLagParams(SmootherParams):
-    """The causal estimate leans less on the gyro model than the batch one: gyr_noise_scale, acc_sigma and the
-    scale uncertainty are its own leave-one-dataset-out choices (docs/tuning/smoother_fixed_lag.md)."""
-    gyr_noise_scale: float = 3.0
-    acc_sigma_rad: float = 0.2
-
-
-class FixedLagSmoother(Smoother):
-    """Causal fixed-lag smoother (iSAM2): keyframe i is estimated from data up to keyframe i only."""
-
-    name = "smoother_fixed_lag"
-    Params = FixedLagParams
-    default_gyr_scale_std = 0.01
-
-    def update(self, t_s, gyr_rad_s, acc_m_s2, gyr_valid=True, acc_valid=True):
-        raise InputError("smoother_fixed_lag: per-sample update() is not implemented; run() gives the same causal "
-                         "output (each sample uses only data up to it)")
-
-    def run(self, imu: ImuSeq) -> Track:
-        p = self.params
-        t0, q0, b0, at_rest, gb = self._prepare(imu)
-        ga = gb.ga
-        L = gb.L
-        nk = len(L.key_idx)
-        fl = ga.FixedLag(p.lag_s)
-        g = ga.Graph()
-        gb.priors(g)
-        g.insert_rot(0, q0)
-        g.insert_bias(0, b0)
-        gb.attitude(g, 0)
-        t_key = imu.t_s[L.key_idx]
-        fl.update(g, dict([ga.FixedLag.stamp_rot(0, t_key[0]), ga.FixedLag.stamp_bias(0, t_key[0])]))
-        key_q = np.empty((nk, 4))  # filtered: keyframe i from data up to keyframe i
-        key_b = np.empty((nk, 3))
-        lag_q = np.empty((nk, 4))  # lagged: keyframe j when it leaves the window (data up to t_j + lag)
-        lag_b = np.empty((nk, 3))
-        key_q[0], key_b[0] = fl.rot(0), fl.bias(0)
-        seg_prev = 0
-        j_lag = 0
-        for i in range(nk - 1):
-            g = ga.Graph()
-            seg = int(L.seg_of_interval[i])
-            stamps = dict([ga.FixedLag.stamp_rot(i + 1, t_key[i + 1])])
-            if seg != seg_prev:
-                gb.bias_links(g, seg_prev, seg)
-                for j in range(seg_prev + 1, seg + 1):
-                    g.insert_bias(j, key_b[i])
-                    stamps.update([ga.FixedLag.stamp_bias(j, t_key[i + 1])])
-                seg_prev = seg
-            else:
-                # keep the current bias variable inside the window
-                stamps.update([ga.FixedLag.stamp_bias(seg, t_key[i + 1])])
-            pim = gb.interval(g, i)
-            g.insert_rot(i + 1, quat.mul(key_q[i], ga.pim_delta(pim)[0]))
-            gb.attitude(g, i + 1)
-            # keyframes this update will marginalise (older than the lag): their lagged estimate is final now
-            while j_lag <= i and t_key[j_lag] < t_key[i + 1] - p.lag_s:
-                lag_q[j_lag] = fl.rot(j_lag)
-                lag_b[j_lag] = fl.bias(int(L.seg_of_interval[min(j_lag, nk - 2)]))
-                j_lag += 1
-            fl.update(g, stamps)
-            key_q[i + 1] = fl.rot(i + 1)
-            key_b[i + 1] = fl.bias(seg)
-        for j in range(j_lag, nk):  # the last window: final estimates
-            lag_q[j] = fl.rot(j)
-            lag_b[j] = fl.bias(int(L.seg_of_interval[min(j, nk - 2)]))
-        out = np.empty((len(imu), 4))
-        bias = np.empty((len(imu), 3))
-        if p.output == "lagged":
-            interval_b = np.ascontiguousarray(lag_b[:-1])
-            blend_between_keys(imu.t_s, imu.gyr_rad_s, L.key_idx, lag_q, interval_b, out)
-            for i in range(nk - 1):
-                bias[L.key_idx[i]:L.key_idx[i + 1] + 1] = interval_b[i]
-        else:
-            # causal output: samples after keyframe i are integrated forward from keyframe i's filtered estimate
-            for i in range(nk):
-                a = L.key_idx[i]
-                b = L.key_idx[i + 1] if i + 1 < nk else len(imu)
-                seg_b = np.broadcast_to(key_b[i], (b - a, 3))
-                out[a:b] = dead_reckon(imu.t_s[a:b], imu.gyr_rad_s[a:b], np.ascontiguousarray(seg_b), key_q[i])
-                bias[a:b] = key_b[i]
-        info = {"keyframes": nk, "bias_segments": L.n_seg, "lag_s": p.lag_s, "output": p.output, "run_s": time.perf_counter() - t0,
-                "init_at_rest": at_rest, "gyr_density_rad_s_sqrt_hz": gb.gyr_density}
-        return Track(t_s=imu.t_s.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, info=info)

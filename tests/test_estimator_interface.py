@@ -7,7 +7,7 @@ from data.io import DataRoot, read_imu_raw
 from data.model import InputError
 from calibration import model as cm, pipeline
 
-STREAMING = ["gyro", "ukf", "ukf_bias", "vqf", "fusion"]
+STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def test_streaming_equals_batch(name, imu):
     assert np.allclose(np.abs(np.sum(q * batch.quat_wxyz, axis=1)), 1.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["gyro", "ukf", "ukf_bias"])
+@pytest.mark.parametrize("name", ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag"])
 def test_state_save_restore_mid_sequence(name, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")

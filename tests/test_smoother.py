@@ -8,7 +8,7 @@ import estimators
 from benchmarks.metrics import score
 from conftest import SHORT, imu_from_truth, max_err_deg
 from data import quat, sim
-from data.model import ImuSeq, Track
+from data.model import ImuSeq, InputError, Track
 from test_ukf import _aligned_truth
 
 
@@ -28,7 +28,7 @@ def test_noiseless_ukf_and_smoother_agree_with_truth(exact_truth):
 
 
 def test_fixed_lag_is_causal(exact_truth):
-    """Changing the future must not change the past output of smoother_fixed_lag (beyond its last keyframe)."""
+    """Changing the future must not change any earlier output of smoother_fixed_lag (the initial window aside)."""
     imu = imu_from_truth(exact_truth)
     a = estimators.make("smoother_fixed_lag").run(imu)
     cut = len(imu) // 2
@@ -37,9 +37,21 @@ def test_fixed_lag_is_causal(exact_truth):
     gyr = imu.gyr_rad_s.copy()
     gyr[cut:] += 0.3
     b = estimators.make("smoother_fixed_lag").run(ImuSeq(t_s=imu.t_s, gyr_rad_s=gyr, acc_m_s2=acc))
-    k = estimators.make_params("smoother_fixed_lag").key_dt_s * imu.rate_hz
-    safe = int(cut - 2 * k)
-    assert max_err_deg(a.quat_wxyz[:safe], b.quat_wxyz[:safe]) < 1e-9
+    assert np.array_equal(a.quat_wxyz[:cut], b.quat_wxyz[:cut])
+    assert max_err_deg(a.quat_wxyz[cut + 1:], b.quat_wxyz[cut + 1:]) > 1.0  # and the change is seen after it
+
+
+def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
+    """With the whole lag as latency the fixed-lag estimate is close to the batch one on clean data; the
+    causal output is the noisier of the two but still follows truth."""
+    imu = imu_from_truth(exact_truth)
+    batch = estimators.make("smoother").run(imu)
+    lagged = estimators.make("smoother_fixed_lag", {"output": "lagged"}).run(imu)
+    causal = estimators.make("smoother_fixed_lag").run(imu)
+    assert max_err_deg(lagged.quat_wxyz, batch.quat_wxyz) < 0.2
+    assert max_err_deg(causal.quat_wxyz, _aligned_truth(causal, exact_truth)) < 0.5
+    with pytest.raises(InputError, match="delay_s"):
+        estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 5.0}).run(imu)
 
 
 def test_smoother_bias_converges_to_the_true_bias():
@@ -97,10 +109,15 @@ def test_sustained_translation_is_down_weighted():
     assert robust.inclination_rmse_deg < naive.inclination_rmse_deg
 
 
-def test_output_covariance_from_marginals(exact_truth):
-    tr = estimators.make("smoother", {"output_cov": True}).run(imu_from_truth(exact_truth))
+@pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
+def test_output_covariance_from_marginals(exact_truth, name):
+    """World-frame marginals: positive definite, and yaw (world z, seen by no accelerometer) the least certain."""
+    tr = estimators.make(name, {"output_cov": True}).run(imu_from_truth(exact_truth))
     ev = np.linalg.eigvalsh(tr.cov_rad2)
     assert tr.cov_rad2.shape == (len(tr), 3, 3) and np.all(ev > 0)
+    late = tr.t_s > tr.t_s[0] + 2.0
+    c = tr.cov_rad2[late]
+    assert np.all(c[:, 2, 2] > 4 * np.maximum(c[:, 0, 0], c[:, 1, 1]))
 
 
 @pytest.mark.parametrize("n", range(1, 10))

@@ -1,0 +1,275 @@
+"""``smoother_fixed_lag``: the causal, streaming counterpart of the batch smoother (gtsam's iSAM2 fixed-lag
+smoother over the same factors).
+
+Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe is declared once
+``key_dt_s`` has passed since the previous one (rate independent). At a keyframe the interval's factors
+enter the fixed-lag smoother: an AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown
+uncertainty where the gyro carried no rate), the bias random-walk link when a new ``bias_dt_s`` segment
+starts, and an AttitudeFactorRot3 from the interval's specific force rotated into the keyframe's frame
+(a trailing window: only samples already seen). Between keyframes the output is the latest keyframe
+estimate carried forward by bias-corrected gyro integration, so every output uses only samples up to it.
+
+``output="lagged"`` (``run`` only) reports each keyframe ``delay_s`` (default lag_s) after its stamp instead,
+blended between keyframes like the batch smoother (latency delay_s + key_dt_s). ``output_cov``: the world-frame
+marginal covariance of the latest keyframe, held until the next (filtered output only).
+The saved state is the input log since initialisation (iSAM2 cannot be copied); ``set_state`` replays it,
+which reproduces the estimator exactly.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from data import quat
+from data.model import ImuSeq, InputError, Track
+from .base import Estimator, initial_window
+from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, blend_between_keys,
+                       interval_factors, trailing_acc)
+from .ukf import resolve_scale_std, rest_statistics
+
+
+@dataclasses.dataclass(frozen=True)
+class FixedLagParams(SmootherParams):
+    """The causal estimate leans less on the gyro model than the batch one and corrects more often:
+    gyr_noise_scale, acc_sigma_rad, key_dt_s and the scale uncertainty are its own leave-one-dataset-out
+    choices (docs/tuning/smoother_fixed_lag.md)."""
+    gyr_noise_scale: float = 3.0
+    acc_sigma_rad: float = 0.3
+    key_dt_s: float = 0.05
+    lag_s: float = 3.0  # fixed-lag window, s
+    output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (run() only; latency delay_s)
+    delay_s: float = -1.0  # latency of the lagged output, s (<= lag_s; < 0: lag_s)
+
+
+def _propagate(q, w0, w1, w2, dt):
+    """q (w, x, y, z tuple) composed with exp(omega * dt) in the body frame."""
+    ang = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * dt
+    h = 0.5 * ang
+    k = (math.sin(h) / ang if ang > 1e-8 else 0.5 - ang * ang / 48.0) * dt
+    bw, bx, by, bz = math.cos(h), w0 * k, w1 * k, w2 * k
+    aw, ax, ay, az = q
+    w = aw * bw - ax * bx - ay * by - az * bz
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+class _Engine:
+    """The online fixed-lag smoother: push one sample, get the causal orientation at its stamp."""
+
+    def __init__(self, p: FixedLagParams, q0, b0, gyr_density: float, g_rest: float, kappa: float):
+        from . import gtsam_adapter as ga
+        self.ga, self.p = ga, p
+        self.q0, self.b0 = np.asarray(q0, float), np.asarray(b0, float)
+        self.gyr_density = max(gyr_density, SMOOTHER_GYR_FLOOR)
+        self.g_rest, self.kappa = g_rest, kappa
+        self.fl = ga.FixedLag(p.lag_s)
+        self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
+        self.key_sample: list[int] = []  # sample index of each keyframe
+        self.key_t: list[float] = []
+        self.key_q: list[np.ndarray] = []  # filtered: keyframe i from data up to keyframe i
+        self.key_b: list[np.ndarray] = []
+        self.key_cov: list[np.ndarray] = []  # world-frame 3x3 marginal of each filtered keyframe (output_cov)
+        self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j when it leaves the window
+        self.lag_b: dict[int, np.ndarray] = {}
+        self.seg_of_key: list[int] = []  # bias segment of the interval starting at keyframe i
+        self.seg = 0
+        self.delay = p.lag_s if p.delay_s < 0 else p.delay_s
+        self.j_lag = 0
+        self.n = 0
+        self.q = tuple(self.q0)
+        self.b = self.b0.copy()
+
+    # --- per sample
+    def push(self, t, g0, g1, g2, a0, a1, a2, gv, av) -> tuple:
+        s = (t, g0, g1, g2, a0, a1, a2, gv, av)
+        if self.n == 0:
+            self._first(s)
+        else:
+            tp, p0, p1, p2, _, _, _, pv, _ = self.buf[-1]
+            dt = t - tp
+            if pv:  # zero-order hold of the previous rate; a sample without rate holds the orientation
+                self.q = _propagate(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
+            self.buf.append(s)
+            if t - self.key_t[-1] >= self.p.key_dt_s - 0.5 * dt:
+                self._keyframe(self.n)
+        self.n += 1
+        return self.q
+
+    def _first(self, s) -> None:
+        ga, p = self.ga, self.p
+        g = ga.Graph()
+        g.prior_rot(0, self.q0, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]))
+        g.prior_bias(0, self.b0, p.bias_prior_std_rad_s)
+        g.insert_rot(0, self.q0)
+        g.insert_bias(0, self.b0)
+        self.buf = [s]
+        self._attitude(g, 0, np.array(self.buf, float))
+        self.fl.update(g, dict([ga.FixedLag.stamp_rot(0, s[0]), ga.FixedLag.stamp_bias(0, s[0])]))
+        self.key_sample.append(0)
+        self.key_t.append(s[0])
+        self.key_q.append(self.fl.rot(0))
+        self.key_b.append(self.fl.bias(0))
+        self._cov(0)
+        self.seg_of_key.append(0)
+        self.q, self.b = tuple(self.key_q[0]), self.key_b[0]
+
+    def _attitude(self, g, i: int, arr: np.ndarray) -> None:
+        """Gravity-direction factor at keyframe i from the buffered samples arr (rows of push's arguments),
+        rotated into keyframe i's frame; none if a sample is saturated."""
+        if not arr[:, 8].all():
+            return
+        mean, spread = trailing_acc(arr[:, 0], arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0, self.b)
+        sigma, na = _acc_sigmas(self.p, mean[None, :], np.array([spread]), self.g_rest)
+        if na[0] < 1e-6:
+            return
+        g.attitude(i, mean / na[0], float(sigma[0]), self.p.robust, self.p.robust_k)
+
+    def _keyframe(self, sample: int) -> None:
+        ga, p = self.ga, self.p
+        i = len(self.key_t) - 1  # the interval i -> i + 1 ends at the newest sample
+        arr = np.array(self.buf, float)
+        t, gyr, valid = arr[:, 0], arr[:, 1:4], arr[:, 7].astype(bool)
+        t_new = float(t[-1])
+        seg = int(math.floor((self.key_t[i] - self.key_t[0]) / p.bias_dt_s))
+        g = ga.Graph()
+        stamps = dict([ga.FixedLag.stamp_rot(i + 1, t_new)])
+        if seg != self.seg:
+            sigma = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
+            for j in range(self.seg, seg):
+                g.between_bias(j, j + 1, sigma)
+                g.insert_bias(j + 1, self.b)
+                stamps.update([ga.FixedLag.stamp_bias(j + 1, t_new)])
+            self.seg = seg
+        else:  # keep the current bias variable inside the window
+            stamps.update([ga.FixedLag.stamp_bias(seg, t_new)])
+        interval_factors(ga, g, p, self.gyr_density, self.kappa, self.b0, gyr[:-1], np.diff(t), valid[:-1], i, seg,
+                         self.key_q[i])
+        g.insert_rot(i + 1, np.array(self.q))
+        self._attitude(g, i + 1, arr)
+        # keyframes this update marginalises (older than the lag): their lagged estimate is final now
+        while self.j_lag <= i and self.key_t[self.j_lag] < t_new - p.lag_s:
+            self._capture_lagged(self.j_lag)
+            self.j_lag += 1
+        self.fl.update(g, stamps)
+        self.seg_of_key.append(seg)
+        self.key_sample.append(sample)
+        self.key_t.append(t_new)
+        self.key_q.append(self.fl.rot(i + 1))
+        self.key_b.append(self.fl.bias(seg))
+        self._cov(i + 1)
+        while self.delay < p.lag_s and self.j_lag <= i + 1 and self.key_t[self.j_lag] <= t_new - self.delay:
+            self._capture_lagged(self.j_lag)
+            self.j_lag += 1
+        self.q, self.b = tuple(self.key_q[-1]), self.key_b[-1]
+        self.buf = [self.buf[-1]]
+
+    def _cov(self, i: int) -> None:
+        if self.p.output_cov:
+            R = quat.to_matrix(self.key_q[i])
+            self.key_cov.append(R @ self.fl.rot_cov(i) @ R.T)
+
+    def _capture_lagged(self, j: int) -> None:
+        self.lag_q[j] = self.fl.rot(j)
+        self.lag_b[j] = self.fl.bias(self.seg_of_key[j])
+
+    def finish(self) -> None:
+        """Close the last interval at the newest sample and take every estimate still in the window."""
+        if len(self.buf) > 1:
+            self._keyframe(self.n - 1)
+        for j in range(self.j_lag, len(self.key_t)):
+            self._capture_lagged(j)
+        self.j_lag = len(self.key_t)
+
+
+class FixedLagSmoother(Estimator):
+    """Causal fixed-lag smoother (iSAM2), streaming: each output uses only samples up to it."""
+
+    name = "smoother_fixed_lag"
+    Params = FixedLagParams
+    streaming = True
+    default_gyr_scale_std = 0.01  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_fixed_lag.md)
+
+    def _check(self) -> None:
+        _check(self.params)
+        if self.params.output not in ("filtered", "lagged"):
+            raise InputError(f"smoother_fixed_lag: output must be filtered or lagged, got {self.params.output!r}")
+        if not self.params.lag_s > 0:
+            raise InputError("smoother_fixed_lag: lag_s must be > 0")
+        if self.params.delay_s > self.params.lag_s:
+            raise InputError(f"smoother_fixed_lag: delay_s ({self.params.delay_s}) must not exceed lag_s "
+                             f"({self.params.lag_s})")
+
+    def _init_state(self, q0, b0, density=None, g_rest=9.80665, kappa_stated=None):
+        self._check()
+        p = self.params
+        dens = density * p.gyr_noise_scale if density is not None else p.gyr_noise_rad_s_sqrt_hz
+        kappa = resolve_scale_std(p.gyr_scale_std, kappa_stated, self.default_gyr_scale_std)
+        init = {"q0": np.asarray(q0, float).copy(), "b0": np.asarray(b0, float).copy(), "gyr_density": float(dens),
+                "g_rest": float(g_rest), "kappa": float(kappa)}
+        self._engine = _Engine(p, init["q0"], init["b0"], init["gyr_density"], init["g_rest"], init["kappa"])
+        return {"init": init, "log": []}
+
+    def initialise(self, imu: ImuSeq) -> dict:
+        q0, b0, at_rest = initial_window(imu, self.params.init_s)
+        dens, g = rest_statistics(imu, self.params.init_s)
+        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std)
+        return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
+                "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density}
+
+    def set_state(self, state: dict) -> None:
+        init = state["init"]
+        self.state = {"init": dict(init), "log": []}
+        self._engine = _Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"],
+                               init["kappa"])
+        self._feed(list(state["log"]))
+
+    def _feed(self, rows: list) -> np.ndarray:
+        out = np.empty((len(rows), 4))
+        push, log = self._engine.push, self.state["log"]
+        for k, r in enumerate(rows):
+            out[k] = push(*r)
+        log.extend(rows)
+        return out
+
+    def _step(self, t_s, gyr, acc, gyr_valid, acc_valid):
+        n = len(t_s)
+        av = np.ones(n, bool) if acc_valid is None else np.asarray(acc_valid, bool)
+        rows = list(zip(np.asarray(t_s, float).tolist(), *np.asarray(gyr, float).T.tolist(),
+                        *np.asarray(acc, float).T.tolist(), np.asarray(gyr_valid, bool).tolist(), av.tolist()))
+        e = self._engine
+        n0 = e.n
+        q = self._feed(rows)
+        bias = np.empty((n, 3))  # the bias in use at each output: that of the latest keyframe
+        ks = np.asarray(e.key_sample)
+        kb = np.asarray(e.key_b)
+        idx = np.searchsorted(ks, np.arange(n0, n0 + n), side="right") - 1
+        bias[:] = kb[idx]
+        cov = np.asarray(e.key_cov)[idx] if self.params.output_cov else None  # the latest keyframe's marginal
+        return q, bias, cov
+
+    def run(self, imu: ImuSeq) -> Track:
+        t0 = time.perf_counter()
+        track = super().run(imu)
+        e = self._engine
+        info = track.info
+        info.update(keyframes=len(e.key_t), lag_s=self.params.lag_s, output=self.params.output)
+        if self.params.output == "lagged":
+            e.finish()
+            nk = len(e.key_t)
+            key_idx = np.asarray(e.key_sample, np.int64)
+            lag_q = np.array([e.lag_q[j] for j in range(nk)])
+            interval_b = np.ascontiguousarray([e.lag_b[j] for j in range(nk - 1)])
+            out = np.empty((len(imu), 4))
+            blend_between_keys(imu.t_s, imu.gyr_rad_s, key_idx, lag_q, interval_b, out)
+            bias = np.empty((len(imu), 3))
+            for i in range(nk - 1):
+                bias[key_idx[i]:key_idx[i + 1] + 1] = interval_b[i]
+            track = Track(t_s=imu.t_s.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, info=info)
+        info["run_s"] = time.perf_counter() - t0
+        return track
