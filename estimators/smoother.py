@@ -4,8 +4,9 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
 - Rot3 keyframes every ``key_dt_s`` (rate independent), a Vector3 gyro bias per ``bias_dt_s`` segment with a
   random-walk BetweenFactor chain and a prior at the rest-window bias;
 - an AHRSFactor between consecutive keyframes from the preintegrated bias-corrected gyro; where the gyro
-  carries no information (frozen samples) a BetweenFactorRot3 with the integrated rotation and an
-  uncertainty grown by ``unknown_rate_rad_sqrt_s`` instead;
+  carries no information (frozen samples) a BetweenFactorRot3 that holds the orientation over those samples,
+  its uncertainty grown by ``unknown_rate_rad_sqrt_s`` about the world-horizontal axes only (the
+  accelerometer can correct tilt; nothing can correct yaw, so it is held, as in the UKFs);
 - an AttitudeFactorRot3 at every keyframe (world z up vs the measured specific-force direction, averaged
   over the keyframe's neighbourhood after rotating the samples into the keyframe's frame), with a robust loss
   and a sigma inflated by how far |acc| is from the rest magnitude and by how much the specific force moves
@@ -153,44 +154,51 @@ def blend_between_keys(t, gyr, key_idx, key_q, seg_bias, out):
 
 
 @jit
+def _mean_in_frame(inv, rel, acc, mean):
+    """Rotate each acc[s] by inv * rel[s] (into one frame), write their mean into mean (3,), return the RMS
+    spread of the rotated samples about it."""
+    m = acc.shape[0]
+    buf = np.empty((m, 3))
+    r = np.empty(4)
+    for s in range(m):
+        K.qmul(inv, rel[s], r)
+        # r * a * r^-1
+        w, x, y, z = r[0], r[1], r[2], r[3]
+        ax, ay, az = acc[s, 0], acc[s, 1], acc[s, 2]
+        tx = 2.0 * (y * az - z * ay)
+        ty = 2.0 * (z * ax - x * az)
+        tz = 2.0 * (x * ay - y * ax)
+        buf[s, 0] = ax + w * tx + (y * tz - z * ty)
+        buf[s, 1] = ay + w * ty + (z * tx - x * tz)
+        buf[s, 2] = az + w * tz + (x * ty - y * tx)
+    for j in range(3):
+        mean[j] = buf[:, j].mean()
+    ss = 0.0
+    for s in range(m):
+        for j in range(3):
+            d = buf[s, j] - mean[j]
+            ss += d * d
+    return math.sqrt(ss / m)
+
+
+@jit
 def keyframe_acc(t, acc, q_dr, key_idx, half):
-    """Mean specific force around each keyframe in its body frame (using dead-reckoned relative rotations),
-    its norm, and the RMS spread of the rotated samples about the mean."""
+    """Mean specific force around each keyframe in its body frame (using dead-reckoned relative rotations)
+    and the RMS spread of the rotated samples about the mean."""
     nk = key_idx.shape[0]
     n = t.shape[0]
     mean = np.zeros((nk, 3))
     spread = np.zeros(nk)
     inv = np.empty(4)
-    rel = np.empty(4)
     for i in range(nk):
         c = key_idx[i]
         lo = max(0, c - half)
         hi = min(n - 1, c + half)
-        cnt = hi - lo + 1
         inv[0] = q_dr[c, 0]
         inv[1] = -q_dr[c, 1]
         inv[2] = -q_dr[c, 2]
         inv[3] = -q_dr[c, 3]
-        buf = np.empty((cnt, 3))
-        for s in range(lo, hi + 1):
-            K.qmul(inv, q_dr[s], rel)
-            # rotate acc_s from frame s into frame c: rel * a * rel^-1
-            w, x, y, z = rel[0], rel[1], rel[2], rel[3]
-            ax, ay, az = acc[s, 0], acc[s, 1], acc[s, 2]
-            tx = 2.0 * (y * az - z * ay)
-            ty = 2.0 * (z * ax - x * az)
-            tz = 2.0 * (x * ay - y * ax)
-            buf[s - lo, 0] = ax + w * tx + (y * tz - z * ty)
-            buf[s - lo, 1] = ay + w * ty + (z * tx - x * tz)
-            buf[s - lo, 2] = az + w * tz + (x * ty - y * tx)
-        for j in range(3):
-            mean[i, j] = buf[:, j].mean()
-        ss = 0.0
-        for s in range(cnt):
-            for j in range(3):
-                d = buf[s, j] - mean[i, j]
-                ss += d * d
-        spread[i] = math.sqrt(ss / cnt)
+        spread[i] = _mean_in_frame(inv, q_dr[lo:hi + 1], acc[lo:hi + 1], mean[i])
     return mean, spread
 
 
@@ -212,28 +220,9 @@ def trailing_acc(t, gyr, acc, valid, bias):
             q[:] = tmp
             K.qnormalize(q)
         rel[s + 1] = q
-    inv = np.array([q[0], -q[1], -q[2], -q[3]])
-    buf = np.empty((m, 3))
-    r = np.empty(4)
-    for s in range(m):
-        K.qmul(inv, rel[s], r)
-        w, x, y, z = r[0], r[1], r[2], r[3]
-        ax, ay, az = acc[s, 0], acc[s, 1], acc[s, 2]
-        tx = 2.0 * (y * az - z * ay)
-        ty = 2.0 * (z * ax - x * az)
-        tz = 2.0 * (x * ay - y * ax)
-        buf[s, 0] = ax + w * tx + (y * tz - z * ty)
-        buf[s, 1] = ay + w * ty + (z * tx - x * tz)
-        buf[s, 2] = az + w * tz + (x * ty - y * tx)
     mean = np.zeros(3)
-    for j in range(3):
-        mean[j] = buf[:, j].mean()
-    ss = 0.0
-    for s in range(m):
-        for j in range(3):
-            d = buf[s, j] - mean[j]
-            ss += d * d
-    return mean, math.sqrt(ss / m)
+    spread = _mean_in_frame(np.array([q[0], -q[1], -q[2], -q[3]]), rel, acc, mean)
+    return mean, spread
 
 
 # ------------------------------------------------------------------ graph construction
