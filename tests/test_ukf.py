@@ -153,3 +153,21 @@ def test_same_defaults_work_at_other_rates(rate):
         gt = _aligned_truth(tr, truth)
         e = np.degrees(quat.angle(quat.mul(tr.quat_wxyz, quat.conj(gt))))
         assert np.sqrt(np.mean(e ** 2)) < 1.5, (name, rate, np.sqrt(np.mean(e ** 2)))
+
+
+@pytest.mark.parametrize("n", range(1, 10))
+def test_real_data_seed_ukfs_within_one_degree_of_offline_vqf(shared_root, n):
+    """Issue 3's per-dataset rule with the seed (datasheet) calibration: neither UKF is worse than offline VQF
+    by more than 1 deg, in inclination or total."""
+    if "vqf_offline" not in estimators.available():
+        pytest.skip("vqf not installed")
+    from benchmarks.metrics import score
+    from calibration import model as cm, pipeline
+    from data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+    root = DataRoot(shared_root)
+    imu = pipeline.calibrate_raw(read_imu_raw(root.imu_path(n)), cm.SEED)
+    gt, _ = vicon_track(read_vicon(root.vicon_path(n)))
+    s = {e: score(estimators.make(e).run(imu), gt)[0] for e in ("ukf", "ukf_bias", "vqf_offline")}
+    for e in ("ukf", "ukf_bias"):
+        assert s[e].inclination_rmse_deg < s["vqf_offline"].inclination_rmse_deg + 1.0, (e, s[e], s["vqf_offline"])
+        assert s[e].total_rmse_deg < s["vqf_offline"].total_rmse_deg + 1.0, (e, s[e], s["vqf_offline"])
