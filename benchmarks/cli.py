@@ -109,6 +109,37 @@ def bench_main(argv=None):
     return 0
 
 
+def _track_live(a) -> int:
+    """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
+    import estimators
+    from . import config, live
+    if a.out != "-":
+        raise InputError("--live writes to standard output: pass --out - (a file would be half-written if the "
+                         "stream stopped)")
+    if a.imu_file != "-" and not a.imu_file.endswith(".csv"):
+        raise InputError(f"{a.imu_file}: --live reads an SI .csv (or '-' for standard input)")
+    sets = [s if "." in s.partition("=")[0] else f"{a.estimator}.{s}" for s in a.set]
+    cfg = config.load(a.config, config.parse_set(sets))
+    est = estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
+
+    def write(line):
+        sys.stdout.write(line)
+        sys.stdout.flush()
+
+    if a.imu_file == "-":
+        counts = live.stream(est, sys.stdin, write, where="stdin")
+    else:
+        try:
+            f = open(a.imu_file, errors="replace")
+        except OSError as e:
+            raise InputError(f"{a.imu_file}: cannot open ({e.strerror})") from None
+        with f:
+            counts = live.stream(est, f, write, where=a.imu_file)
+    sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}"
+                     + (f"; {counts['skipped']} NaN/inf rows skipped" if counts["skipped"] else "") + "\n")
+    return 0
+
+
 @guarded
 def track_main(argv=None):
     import estimators
@@ -117,7 +148,7 @@ def track_main(argv=None):
     from . import config
 
     ap = _Parser(prog="track", description="Estimate the orientation track of one IMU recording.")
-    ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat or SI CSV")
+    ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat or SI CSV ('-' with --live: standard input)")
     ap.add_argument("--estimator", required=True)
     ap.add_argument("--config", help="TOML config with [estimators.NAME] parameters")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -125,9 +156,13 @@ def track_main(argv=None):
     ap.add_argument("--calibration", choices=["seed", "rig"], default="rig",
                     help="for raw .mat files: the committed rig calibration (default) or the seed one")
     ap.add_argument("--rig-file", help="rig calibration TOML (default calibration/rigs/ese650.toml)")
-    ap.add_argument("--out", required=True, help="output track, .tum or .csv")
+    ap.add_argument("--out", required=True, help="output track, .tum or .csv ('-' with --live: standard output)")
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    ap.add_argument("--live", action="store_true",
+                    help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
     a = ap.parse_args(argv)
+    if a.live:
+        return _track_live(a)
     out = Path(a.out)
     if out.suffix not in (".tum", ".csv"):
         raise InputError(f"{out}: --out must end in .tum or .csv")

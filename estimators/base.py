@@ -72,10 +72,27 @@ class Estimator:
         """
         if not self.state:
             self.reset()
-        q, _, _ = self._step(np.array([t_s], float), np.asarray(gyr_rad_s, float).reshape(1, 3),
-                             np.asarray(acc_m_s2, float).reshape(1, 3), np.array([bool(gyr_valid)]),
-                             np.array([bool(acc_valid)]))
+        t, gyr, acc = self._checked_sample(t_s, gyr_rad_s, acc_m_s2)
+        q, _, _ = self._step(t, gyr, acc, np.array([bool(gyr_valid)]), np.array([bool(acc_valid)]))
+        self.state["t_last_s"] = float(t[0])
         return q[0]
+
+    def _checked_sample(self, t_s, gyr_rad_s, acc_m_s2):
+        """One streamed sample as (1,) and (1, 3) arrays, or an InputError saying what is wrong with it."""
+        try:
+            t = float(t_s)
+            gyr = np.asarray(gyr_rad_s, float).reshape(1, 3)
+            acc = np.asarray(acc_m_s2, float).reshape(1, 3)
+        except (TypeError, ValueError):
+            raise InputError(f"{self.name}: update() needs a time stamp and two 3-vectors, got t={t_s!r}, "
+                             f"gyr={gyr_rad_s!r}, acc={acc_m_s2!r}") from None
+        if not (np.isfinite(t) and np.isfinite(gyr).all() and np.isfinite(acc).all()):
+            raise InputError(f"{self.name}: non-finite sample at t={t_s!r} (gyr {gyr[0].tolist()}, "
+                             f"acc {acc[0].tolist()}); drop it or mark it invalid")
+        last = self.state.get("t_last_s")
+        if last is not None and not t > last:
+            raise InputError(f"{self.name}: sample at t={t:.6f} s is not after the previous one (t={last:.6f} s)")
+        return np.array([t]), gyr, acc
 
     def initialise(self, imu: ImuSeq) -> dict:
         q0, b0, at_rest = initial_window(imu, self.params.init_s)

@@ -228,6 +228,8 @@ class FixedLagSmoother(Estimator):
         self._engine = _Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"],
                                init["kappa"])
         self._feed(list(state["log"]))
+        if state["log"]:
+            self.state["t_last_s"] = float(state["log"][-1][0])
 
     def _feed(self, rows: list) -> np.ndarray:
         out = np.empty((len(rows), 4))

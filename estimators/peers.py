@@ -54,10 +54,15 @@ class Vqf(Estimator):
             self.state["filter"] = self._make(state["ts"])
             self.state["filter"].state = state["vqf"]
 
-    def run(self, imu: ImuSeq) -> Track:
+    def initialise(self, imu: ImuSeq) -> dict:
+        """VQF takes its sample period up front: the mean period of imu (a head of the stream will do)."""
         self.reset()
         self.state["ts"] = _uniform_period(imu)
         self.state["filter"] = self._make(self.state["ts"])
+        return {"sample_period_s": self.state["ts"]}
+
+    def run(self, imu: ImuSeq) -> Track:
+        self.initialise(imu)
         import time
         t0 = time.perf_counter()
         q, b, _ = self._step(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, imu.gyr_valid_or_all(), None)
@@ -66,7 +71,7 @@ class Vqf(Estimator):
 
     def update(self, t_s, gyr_rad_s, acc_m_s2, gyr_valid=True, acc_valid=True):
         if not self.state or self.state.get("filter") is None:
-            raise InputError("vqf: call run() or set_state() first; VQF needs the sample period up front")
+            raise InputError("vqf: call initialise(), run() or set_state() first; VQF needs the sample period up front")
         return super().update(t_s, gyr_rad_s, acc_m_s2, gyr_valid, acc_valid)
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
@@ -133,7 +138,7 @@ class Fusion(Estimator):
         return {"ahrs": a, "t_prev": None}
 
     def get_state(self):
-        raise NotImplementedError("imufusion does not expose its internal state")
+        raise InputError("fusion: imufusion does not expose its internal state, so it cannot be saved")
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
         a = self.state["ahrs"]

@@ -93,6 +93,54 @@ def test_track_bad_input_exit_2_one_line(tmp_path):
     assert not (tmp_path / "o.tum").exists()
 
 
+@pytest.mark.parametrize("name", ["ukf_bias", "smoother_fixed_lag"])
+def test_track_live_streams_what_run_gives(sim_root, tmp_path, name):
+    """track --live through a pipe: one output row per sample, the same orientations as the batch run (both
+    initialise on the first second), the stream consumed line by line."""
+    import estimators
+    from calibration import model as cm, pipeline
+    from data.io import read_imu_raw
+    imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
+    imu = imu.select(imu.t_s < imu.t_s[0] + 12.0)
+    write_imu_csv(tmp_path / "i.csv", imu)
+    lines = (tmp_path / "i.csv").read_text().splitlines(keepends=True)
+    lines.insert(300, f"{imu.t_s[298] + 1e-4:.9f},nan,0,0,0,0,9.8\n")  # a NaN row between samples 298 and 299
+    r = subprocess.run([sys.executable, "-c", "import sys; from benchmarks.cli import track_main; "
+                        "sys.exit(track_main(sys.argv[1:]))", "-", "--live", "--estimator", name, "--out", "-"],
+                       input="".join(lines), capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "1 NaN/inf rows skipped" in r.stderr and r.stderr.count("\n") == 1
+    rows = r.stdout.splitlines()
+    assert rows[0] == "t_s,qw,qx,qy,qz" and len(rows) == len(imu) + 1
+    q_live = np.array([[float(v) for v in row.split(",")[1:]] for row in rows[1:]])
+    head = imu.select(imu.t_s <= imu.t_s[0] + estimators.make_params(name).init_s)
+    est = estimators.make(name)
+    est.initialise(head)
+    q_run = np.array([est.update(t, g, a) for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2)])
+    assert np.allclose(np.abs(np.sum(q_live * q_run, axis=1)), 1.0, atol=1e-9)
+    batch = estimators.make(name).run(imu).quat_wxyz  # run() takes its noise statistics from the whole recording
+    ang = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q_live * batch, axis=1)), 0, 1)))
+    assert ang.max() < 0.05
+
+
+@pytest.mark.parametrize("args, stdin, msg", [
+    (["--estimator", "smoother", "--out", "-"], None, "batch method"),
+    (["--estimator", "ukf", "--out", "o.csv"], None, "--out -"),
+    (["--estimator", "ukf", "--out", "-"], "t,gyr\n1,2\n", "header"),
+    (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0\n", "line 3 has 6 columns"),
+    (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,x\n", "line 3 is not numeric"),
+    (["--estimator", "ukf", "--out", "-"], "HEADER\n0.02,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n", "not after"),
+])
+def test_track_live_bad_input_exit_2_one_line(args, stdin, msg):
+    from data.io import IMU_CSV_HEADER
+    text = (stdin or "HEADER\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n").replace("HEADER", IMU_CSV_HEADER)
+    r = subprocess.run([sys.executable, "-c", "import sys; from benchmarks.cli import track_main; "
+                        "sys.exit(track_main(sys.argv[1:]))", "-", "--live", *args],
+                       input=text, capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert msg in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
 def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys):
     """The README's main job (no data root: the simulator), here with one dataset and its rendered camera."""
     monkeypatch.chdir(tmp_path)

@@ -22,11 +22,7 @@ def test_streaming_equals_batch(name, imu):
     est = estimators.make(name)
     batch = est.run(imu)
     s = estimators.make(name)
-    if name == "vqf":  # VQF needs its sample period up front: take it from the batch run
-        s.reset()
-        s.state.update(ts=batch.info["sample_period_s"], filter=s._make(batch.info["sample_period_s"]))
-    else:
-        s.initialise(imu)  # the initialisation run() does, then the streaming loop
+    s.initialise(imu)  # the initialisation run() does, then the streaming loop
     q = np.array([s.update(t, g, a) for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2)])
     assert np.allclose(np.abs(np.sum(q * batch.quat_wxyz, axis=1)), 1.0, atol=1e-12)
 
@@ -46,6 +42,33 @@ def test_state_save_restore_mid_sequence(name, imu):
     b.set_state(saved)
     rest = np.array([b.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k]) for k in range(half, len(imu))])
     assert np.allclose(np.abs(np.sum(rest * full[half:], axis=1)), 1.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", STREAMING)
+def test_streaming_rejects_bad_samples(name, imu):
+    """A streamed sample that is not after the previous one, not finite or not 3-vectors is a one-line
+    InputError naming the estimator, and the estimator keeps working with the next good sample."""
+    if name not in estimators.available():
+        pytest.skip(f"{name} not installed")
+    s = estimators.make(name)
+    s.initialise(imu)
+    t, g, a = imu.t_s, imu.gyr_rad_s, imu.acc_m_s2
+    for k in range(3):
+        s.update(t[k], g[k], a[k])
+    for bad, msg in [((t[2], g[3], a[3]), "not after the previous"), ((t[1], g[3], a[3]), "not after the previous"),
+                     ((t[3], [np.nan, 0, 0], a[3]), "non-finite"), ((np.inf, g[3], a[3]), "non-finite"),
+                     ((t[3], [0.0, 0.0], a[3]), "3-vectors"), ((t[3], g[3], "up"), "3-vectors")]:
+        with pytest.raises(InputError, match=msg) as e:
+            s.update(*bad)
+        assert name in str(e.value) and "\n" not in str(e.value)
+    assert np.all(np.isfinite(s.update(t[3], g[3], a[3])))
+
+
+def test_fusion_state_cannot_be_saved_says_so():
+    if "fusion" not in estimators.available():
+        pytest.skip("imufusion not installed")
+    with pytest.raises(InputError, match="cannot be saved"):
+        estimators.make("fusion").get_state()
 
 
 def test_registry_errors():

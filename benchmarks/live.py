@@ -1,0 +1,87 @@
+"""Live tracking: SI CSV rows in (a pipe, a socket, a growing file), orientation rows out, one per sample.
+
+The first ``init_s`` seconds are buffered to initialise the estimator (tilt, gyro bias, noise from the
+rest window, exactly as ``run`` does), then every sample goes through ``update`` and its orientation is
+written at once. Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream
+with an InputError naming the line.
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable, Iterable
+
+import numpy as np
+
+from data.io import IMU_CSV_HEADER, TRACK_CSV_HEADER
+from data.model import ImuSeq, InputError
+
+
+def _parse(line: str, lineno: int, where: str):
+    parts = line.strip().split(",")
+    if len(parts) != 7:
+        raise InputError(f"{where}: line {lineno} has {len(parts)} columns, expected 7 ({IMU_CSV_HEADER})")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise InputError(f"{where}: line {lineno} is not numeric: {line.strip()[:80]!r}") from None
+    return vals
+
+
+def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin") -> dict:
+    """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
+    (``t_s,qw,qx,qy,qz``, header first). Returns counts (samples, skipped rows)."""
+    if not getattr(est, "streaming", True):
+        raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its causal "
+                         f"counterpart)")
+    it = iter(lines)
+    header = next(it, None)
+    if header is None or header.strip().replace(" ", "") != IMU_CSV_HEADER:
+        raise InputError(f"{where}: line 1 must be the header {IMU_CSV_HEADER}")
+    write(TRACK_CSV_HEADER + "\n")
+    init_s = est.params.init_s
+    buf: list[list[float]] = []
+    n = skipped = 0
+    started = False
+    t_last = -math.inf
+
+    def emit(row):
+        q = est.update(row[0], row[1:4], row[4:7])
+        write(f"{row[0]:.9f},{q[0]:.9f},{q[1]:.9f},{q[2]:.9f},{q[3]:.9f}\n")
+
+    for lineno, line in enumerate(it, start=2):
+        if not line.strip():
+            continue
+        row = _parse(line, lineno, where)
+        if not math.isfinite(row[0]):
+            raise InputError(f"{where}: line {lineno} has no valid time stamp")
+        if not all(math.isfinite(v) for v in row[1:]):
+            skipped += 1
+            continue
+        if not row[0] > t_last:
+            raise InputError(f"{where}: line {lineno}: time stamp {row[0]:.6f} s is not after the previous one "
+                             f"({t_last:.6f} s)")
+        t_last = row[0]
+        n += 1
+        if started:
+            emit(row)
+            continue
+        buf.append(row)
+        if row[0] - buf[0][0] >= init_s and len(buf) >= 2:
+            _initialise(est, buf)
+            for r in buf:
+                emit(r)
+            started = True
+    if not started:  # a stream shorter than the initial window: initialise on what there is
+        if len(buf) < 2:
+            raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
+        _initialise(est, buf)
+        for r in buf:
+            emit(r)
+    return {"samples": n, "skipped": skipped}
+
+
+def _initialise(est, rows: list) -> None:
+    a = np.asarray(rows, float)
+    head = ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live")
+    if hasattr(est, "initialise"):
+        est.initialise(head)
