@@ -12,8 +12,8 @@ estimate carried forward by bias-corrected gyro integration, so every output use
 ``output="lagged"`` (``run`` only) reports each keyframe ``delay_s`` (default lag_s) after its stamp instead,
 blended between keyframes like the batch smoother (latency delay_s + key_dt_s). ``output_cov``: the world-frame
 marginal covariance of the latest keyframe, held until the next (filtered output only).
-The saved state is the input log since initialisation (iSAM2 cannot be copied); ``set_state`` replays it,
-which reproduces the estimator exactly.
+The saved state is the input log since initialisation (iSAM2 cannot be copied; 72 bytes a sample, off with
+``keep_log=False``); ``set_state`` replays it, which reproduces the estimator exactly.
 """
 from __future__ import annotations
 
@@ -42,6 +42,7 @@ class FixedLagParams(SmootherParams):
     lag_s: float = 3.0  # fixed-lag window, s
     output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (run() only; latency delay_s)
     delay_s: float = -1.0  # latency of the lagged output, s (<= lag_s; < 0: lag_s)
+    keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
 
 
 def _propagate(q, w0, w1, w2, dt):
@@ -59,8 +60,39 @@ def _propagate(q, w0, w1, w2, dt):
     return (w / n, x / n, y / n, z / n)
 
 
+class _Log:
+    """Growable float64 buffer of pushed rows (9 numbers each): the saved state of the fixed-lag smoother."""
+
+    def __init__(self):
+        self._a = np.empty((1024, 9))
+        self._n = 0
+
+    def extend(self, rows: list) -> None:
+        m = len(rows)
+        if self._n + m > len(self._a):
+            a = np.empty((max(2 * len(self._a), self._n + m), 9))
+            a[:self._n] = self._a[:self._n]
+            self._a = a
+        self._a[self._n:self._n + m] = rows
+        self._n += m
+
+    def rows(self) -> np.ndarray:
+        return self._a[:self._n]
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __deepcopy__(self, memo):
+        c = _Log()
+        c.extend(self.rows())
+        return c
+
+
 class _Engine:
-    """The online fixed-lag smoother: push one sample, get the causal orientation at its stamp."""
+    """The online fixed-lag smoother: push one sample, get the causal orientation at its stamp.
+
+    Memory stays bounded in the default (filtered) mode: only the newest keyframe's estimate is kept (iSAM2
+    marginalises what leaves the window). The lagged output (run() only) records every keyframe."""
 
     def __init__(self, p: FixedLagParams, q0, b0, gyr_density: float, g_rest: float, kappa: float):
         from . import gtsam_adapter as ga
@@ -70,17 +102,17 @@ class _Engine:
         self.g_rest, self.kappa = g_rest, kappa
         self.fl = ga.FixedLag(p.lag_s)
         self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
-        self.key_sample: list[int] = []  # sample index of each keyframe
-        self.key_t: list[float] = []
-        self.key_q: list[np.ndarray] = []  # filtered: keyframe i from data up to keyframe i
-        self.key_b: list[np.ndarray] = []
-        self.key_cov: list[np.ndarray] = []  # world-frame 3x3 marginal of each filtered keyframe (output_cov)
-        self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j when it leaves the window
-        self.lag_b: dict[int, np.ndarray] = {}
-        self.seg_of_key: list[int] = []  # bias segment of the interval starting at keyframe i
+        self.nk = 0  # keyframes so far; the newest is nk - 1
+        self.t_first = self.t_key = 0.0  # stamps of the first and the newest keyframe
+        self.q_key = self.q0.copy()  # filtered estimate of the newest keyframe (data up to it)
+        self.cov_key = None  # its world-frame 3x3 marginal (output_cov)
         self.seg = 0
+        self.lagged = p.output == "lagged"
         self.delay = p.lag_s if p.delay_s < 0 else p.delay_s
-        self.j_lag = 0
+        self.pending: list[tuple[int, float, int]] = []  # lagged: (keyframe, stamp, bias segment) not yet taken
+        self.key_sample: list[int] = []  # lagged: sample index of each keyframe
+        self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
+        self.lag_b: dict[int, np.ndarray] = {}
         self.n = 0
         self.q = tuple(self.q0)
         self.b = self.b0.copy()
@@ -96,7 +128,7 @@ class _Engine:
             if pv:  # zero-order hold of the previous rate; a sample without rate holds the orientation
                 self.q = _propagate(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
             self.buf.append(s)
-            if t - self.key_t[-1] >= self.p.key_dt_s - 0.5 * dt:
+            if t - self.t_key >= self.p.key_dt_s - 0.5 * dt:
                 self._keyframe(self.n)
         self.n += 1
         return self.q
@@ -111,13 +143,22 @@ class _Engine:
         self.buf = [s]
         self._attitude(g, 0, np.array(self.buf, float))
         self.fl.update(g, dict([ga.FixedLag.stamp_rot(0, s[0]), ga.FixedLag.stamp_bias(0, s[0])]))
-        self.key_sample.append(0)
-        self.key_t.append(s[0])
-        self.key_q.append(self.fl.rot(0))
-        self.key_b.append(self.fl.bias(0))
-        self._cov(0)
-        self.seg_of_key.append(0)
-        self.q, self.b = tuple(self.key_q[0]), self.key_b[0]
+        self.t_first = s[0]
+        self._newest(0, 0, s[0], 0)
+
+    def _newest(self, i: int, sample: int, t: float, seg: int) -> None:
+        """Keyframe i (at sample, stamp t, its interval in bias segment seg) has just been estimated."""
+        self.nk, self.t_key = i + 1, t
+        self.q_key, self.b = self.fl.rot(i), self.fl.bias(seg)
+        if self.p.output_cov:
+            R = quat.to_matrix(self.q_key)
+            self.cov_key = R @ self.fl.rot_cov(i) @ R.T
+        if self.lagged:
+            self.key_sample.append(sample)
+            self.pending.append((i, t, seg))
+            while self.delay < self.p.lag_s and self.pending and self.pending[0][1] <= t - self.delay:
+                self._capture_lagged()
+        self.q = tuple(self.q_key)
 
     def _attitude(self, g, i: int, arr: np.ndarray) -> None:
         """Gravity-direction factor at keyframe i from the buffered samples arr (rows of push's arguments),
@@ -132,11 +173,11 @@ class _Engine:
 
     def _keyframe(self, sample: int) -> None:
         ga, p = self.ga, self.p
-        i = len(self.key_t) - 1  # the interval i -> i + 1 ends at the newest sample
+        i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
         arr = np.array(self.buf, float)
         t, gyr, valid = arr[:, 0], arr[:, 1:4], arr[:, 7].astype(bool)
         t_new = float(t[-1])
-        seg = int(math.floor((self.key_t[i] - self.key_t[0]) / p.bias_dt_s))
+        seg = int(math.floor((self.t_key - self.t_first) / p.bias_dt_s))
         g = ga.Graph()
         stamps = dict([ga.FixedLag.stamp_rot(i + 1, t_new)])
         if seg != self.seg:
@@ -149,42 +190,27 @@ class _Engine:
         else:  # keep the current bias variable inside the window
             stamps.update([ga.FixedLag.stamp_bias(seg, t_new)])
         interval_factors(ga, g, p, self.gyr_density, self.kappa, self.b0, gyr[:-1], np.diff(t), valid[:-1], i, seg,
-                         self.key_q[i])
+                         self.q_key)
         g.insert_rot(i + 1, np.array(self.q))
         self._attitude(g, i + 1, arr)
-        # keyframes this update marginalises (older than the lag): their lagged estimate is final now
-        while self.j_lag <= i and self.key_t[self.j_lag] < t_new - p.lag_s:
-            self._capture_lagged(self.j_lag)
-            self.j_lag += 1
+        # lagged: keyframes this update marginalises (older than the lag) must be taken before it
+        while self.pending and self.pending[0][1] < t_new - p.lag_s:
+            self._capture_lagged()
         self.fl.update(g, stamps)
-        self.seg_of_key.append(seg)
-        self.key_sample.append(sample)
-        self.key_t.append(t_new)
-        self.key_q.append(self.fl.rot(i + 1))
-        self.key_b.append(self.fl.bias(seg))
-        self._cov(i + 1)
-        while self.delay < p.lag_s and self.j_lag <= i + 1 and self.key_t[self.j_lag] <= t_new - self.delay:
-            self._capture_lagged(self.j_lag)
-            self.j_lag += 1
-        self.q, self.b = tuple(self.key_q[-1]), self.key_b[-1]
+        self._newest(i + 1, sample, t_new, seg)
         self.buf = [self.buf[-1]]
 
-    def _cov(self, i: int) -> None:
-        if self.p.output_cov:
-            R = quat.to_matrix(self.key_q[i])
-            self.key_cov.append(R @ self.fl.rot_cov(i) @ R.T)
-
-    def _capture_lagged(self, j: int) -> None:
+    def _capture_lagged(self) -> None:
+        j, _, seg = self.pending.pop(0)
         self.lag_q[j] = self.fl.rot(j)
-        self.lag_b[j] = self.fl.bias(self.seg_of_key[j])
+        self.lag_b[j] = self.fl.bias(seg)
 
     def finish(self) -> None:
         """Close the last interval at the newest sample and take every estimate still in the window."""
         if len(self.buf) > 1:
             self._keyframe(self.n - 1)
-        for j in range(self.j_lag, len(self.key_t)):
-            self._capture_lagged(j)
-        self.j_lag = len(self.key_t)
+        while self.pending:
+            self._capture_lagged()
 
 
 class FixedLagSmoother(Estimator):
@@ -213,7 +239,7 @@ class FixedLagSmoother(Estimator):
         init = {"q0": np.asarray(q0, float).copy(), "b0": np.asarray(b0, float).copy(), "gyr_density": float(dens),
                 "g_rest": float(g_rest), "kappa": float(kappa)}
         self._engine = _Engine(p, init["q0"], init["b0"], init["gyr_density"], init["g_rest"], init["kappa"])
-        return {"init": init, "log": []}
+        return {"init": init, "log": _Log() if p.keep_log else None}
 
     def initialise(self, imu: ImuSeq) -> dict:
         q0, b0, at_rest = initial_window(imu, self.params.init_s)
@@ -222,48 +248,52 @@ class FixedLagSmoother(Estimator):
         return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
                 "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density}
 
+    def get_state(self) -> dict:
+        if self.state and self.state["log"] is None:
+            raise InputError("smoother_fixed_lag: keep_log is off, so its state cannot be saved")
+        return super().get_state()
+
     def set_state(self, state: dict) -> None:
-        init = state["init"]
-        self.state = {"init": dict(init), "log": []}
+        init, log = state["init"], state["log"]
+        self.state = {"init": dict(init), "log": _Log() if log is not None else None}
         self._engine = _Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"],
                                init["kappa"])
-        self._feed(list(state["log"]))
-        if state["log"]:
-            self.state["t_last_s"] = float(state["log"][-1][0])
+        if log is not None and len(log):
+            self._feed(log.rows().tolist())
+            self.state["t_last_s"] = float(log.rows()[-1, 0])
 
-    def _feed(self, rows: list) -> np.ndarray:
-        out = np.empty((len(rows), 4))
-        push, log = self._engine.push, self.state["log"]
+    def _feed(self, rows: list):
+        """Push rows (t, gyr xyz, acc xyz, gyr_valid, acc_valid); orientation, bias and covariance in use at each."""
+        n = len(rows)
+        out_q, out_b = np.empty((n, 4)), np.empty((n, 3))
+        out_c = np.empty((n, 3, 3)) if self.params.output_cov else None
+        e = self._engine
+        push = e.push
         for k, r in enumerate(rows):
-            out[k] = push(*r)
-        log.extend(rows)
-        return out
+            out_q[k] = push(*r)
+            out_b[k] = e.b
+            if out_c is not None:
+                out_c[k] = e.cov_key
+        if self.state["log"] is not None:
+            self.state["log"].extend(rows)
+        return out_q, out_b, out_c
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid):
         n = len(t_s)
         av = np.ones(n, bool) if acc_valid is None else np.asarray(acc_valid, bool)
         rows = list(zip(np.asarray(t_s, float).tolist(), *np.asarray(gyr, float).T.tolist(),
                         *np.asarray(acc, float).T.tolist(), np.asarray(gyr_valid, bool).tolist(), av.tolist()))
-        e = self._engine
-        n0 = e.n
-        q = self._feed(rows)
-        bias = np.empty((n, 3))  # the bias in use at each output: that of the latest keyframe
-        ks = np.asarray(e.key_sample)
-        kb = np.asarray(e.key_b)
-        idx = np.searchsorted(ks, np.arange(n0, n0 + n), side="right") - 1
-        bias[:] = kb[idx]
-        cov = np.asarray(e.key_cov)[idx] if self.params.output_cov else None  # the latest keyframe's marginal
-        return q, bias, cov
+        return self._feed(rows)
 
     def run(self, imu: ImuSeq) -> Track:
         t0 = time.perf_counter()
         track = super().run(imu)
         e = self._engine
         info = track.info
-        info.update(keyframes=len(e.key_t), lag_s=self.params.lag_s, output=self.params.output)
+        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output)
         if self.params.output == "lagged":
             e.finish()
-            nk = len(e.key_t)
+            nk = e.nk
             key_idx = np.asarray(e.key_sample, np.int64)
             lag_q = np.array([e.lag_q[j] for j in range(nk)])
             interval_b = np.ascontiguousarray([e.lag_b[j] for j in range(nk - 1)])

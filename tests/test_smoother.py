@@ -139,3 +139,29 @@ def test_real_data_ukf_and_smoother_agree_and_beat_gyro(shared_root, n):
     rel = quat.mul(tracks["ukf"].quat_wxyz, quat.conj(tracks["smoother"].quat_wxyz))
     _, incl = quat.twist_swing_z(rel)
     assert np.degrees(np.sqrt(np.mean(incl ** 2))) < 2.5
+
+
+def test_fixed_lag_live_memory_is_bounded_without_the_log():
+    """Streaming with keep_log=False keeps only the window: the Python memory held after 60 s of data is what
+    it was after 15 s (within 20 kB; the log alone would add 72 bytes a sample, 330 kB here), and saving the
+    state says why it cannot."""
+    import tracemalloc
+    spec = dataclasses.replace(SHORT, duration_s=62.0, rest_windows=())
+    imu = imu_from_truth(sim.simulate(spec, seed=5)[4])
+    est = estimators.make("smoother_fixed_lag", {"keep_log": False})
+    est.initialise(imu)
+    rows = list(zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2))
+    n15 = int(np.searchsorted(imu.t_s, imu.t_s[0] + 15.0))
+    for r in rows[:200]:
+        est.update(*r)
+    tracemalloc.start()
+    for r in rows[200:n15]:
+        est.update(*r)
+    at15 = tracemalloc.get_traced_memory()[0]
+    for r in rows[n15:]:
+        est.update(*r)
+    at60 = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert at60 - at15 < 20e3, (at15, at60)
+    with pytest.raises(InputError, match="keep_log"):
+        est.get_state()
