@@ -22,8 +22,12 @@ class InitParams:
     init_s: float = 1.0  # initial window used for tilt (and gyro bias when at rest), s
 
 
-def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05):
-    """(q0_wxyz with zero yaw, gyro bias rad/s or zeros, at_rest) from the first init_s seconds."""
+def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):
+    """(q0_wxyz with zero yaw, gyro bias rad/s or zeros, at_rest) from the first init_s seconds.
+
+    At rest: the gyro's block_s means stay within max_gyr_dev_rad_s of the window mean (means over a fixed
+    time, so the test does not tighten as per-sample noise grows with the sample rate) and the mean is small.
+    """
     m = imu.t_s <= imu.t_s[0] + init_s
     if m.sum() < 1:
         m[0] = True
@@ -31,7 +35,11 @@ def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05):
     if np.linalg.norm(acc) < 1e-6:
         raise InputError(f"{imu.name}: zero specific force in the initial window; cannot find the tilt")
     gyr = imu.gyr_rad_s[m]
-    at_rest = bool(m.sum() >= 5 and np.abs(gyr - gyr.mean(axis=0)).max() < max_gyr_dev_rad_s
+    blk = np.floor((imu.t_s[m] - imu.t_s[0]) / block_s).astype(int)
+    counts = np.bincount(blk)
+    sums = np.stack([np.bincount(blk, weights=gyr[:, j]) for j in range(3)], axis=1)
+    means = sums[counts > 0] / counts[counts > 0, None]
+    at_rest = bool(m.sum() >= 5 and np.abs(means - gyr.mean(axis=0)).max() < max_gyr_dev_rad_s
                    and np.linalg.norm(gyr.mean(axis=0)) < 0.1)
     bias = gyr.mean(axis=0) if at_rest else np.zeros(3)
     return quat.tilt_from_acc(acc), bias, at_rest

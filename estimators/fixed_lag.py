@@ -39,6 +39,10 @@ class FixedLagParams(SmootherParams):
     gyr_noise_scale: float = 3.0
     acc_sigma_rad: float = 0.3
     key_dt_s: float = 0.05
+    # the world yaw is arbitrary (the initial heading defines it): fix that gauge. Left weak, as in the batch
+    # smoother, iSAM2's one linearised step per keyframe lets the whole window turn in yaw whenever the
+    # accelerometer pulls the tilt: 2.3 deg of yaw error in 15 s on simulated data with an exact gyro
+    init_yaw_std_rad: float = 1e-3
     lag_s: float = 3.0  # fixed-lag window, s
     output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (run() only; latency delay_s)
     delay_s: float = -1.0  # latency of the lagged output, s (<= lag_s; < 0: lag_s)

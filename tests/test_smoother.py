@@ -165,3 +165,16 @@ def test_fixed_lag_live_memory_is_bounded_without_the_log():
     assert at60 - at15 < 20e3, (at15, at60)
     with pytest.raises(InputError, match="keep_log"):
         est.get_state()
+
+
+@pytest.mark.parametrize("rate", [50.0, 100.0, 1000.0])
+def test_fixed_lag_keeps_the_exact_gyro_heading(rate):
+    """Exact gyro, accelerometer with 0.3 m/s^2 linear acceleration: the accelerometer can only pull tilt, so
+    the causal output's yaw must stay with the gyro's (which is exact here)."""
+    spec = dataclasses.replace(SHORT, rate_hz=rate, duration_s=15.0, rest_windows=())
+    truth = sim.simulate(dataclasses.replace(spec.clean(), lin_acc_m_s2=0.3), seed=4)[4]
+    imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=truth.gyr_rad_s, acc_m_s2=truth.acc_m_s2)
+    tr = estimators.make("smoother_fixed_lag").run(imu)
+    yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
+    yaw = np.degrees(np.unwrap(yaw))
+    assert np.abs(yaw - yaw[0]).max() < 0.3, np.abs(yaw - yaw[0]).max()

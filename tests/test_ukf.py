@@ -148,7 +148,7 @@ def test_same_defaults_work_at_other_rates(rate):
     n = len(truth.t_s)
     imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=truth.gyr_rad_s + rng.normal(size=(n, 3)) * 0.0012 * np.sqrt(rate),
                  acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.004 * np.sqrt(rate))
-    for name in ("ukf", "ukf_bias"):
+    for name in ("ukf", "ukf_bias", "smoother", "smoother_fixed_lag"):
         tr = estimators.make(name).run(imu)
         gt = _aligned_truth(tr, truth)
         e = np.degrees(quat.angle(quat.mul(tr.quat_wxyz, quat.conj(gt))))
