@@ -111,13 +111,21 @@ def test_sustained_translation_is_down_weighted():
 
 @pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
 def test_output_covariance_from_marginals(exact_truth, name):
-    """World-frame marginals: positive definite, and yaw (world z, seen by no accelerometer) the least certain."""
+    """World-frame marginals: positive definite, and yaw (world z, seen by no accelerometer) the least certain.
+    The batch smoother's yaw is weakly anchored, so it is uncertain throughout; the fixed-lag smoother's yaw is
+    fixed at the start (the gauge), so its uncertainty grows from there while the tilt stays bounded."""
     tr = estimators.make(name, {"output_cov": True}).run(imu_from_truth(exact_truth))
     ev = np.linalg.eigvalsh(tr.cov_rad2)
     assert tr.cov_rad2.shape == (len(tr), 3, 3) and np.all(ev > 0)
+    c = tr.cov_rad2
+    tilt = np.maximum(c[:, 0, 0], c[:, 1, 1])
     late = tr.t_s > tr.t_s[0] + 2.0
-    c = tr.cov_rad2[late]
-    assert np.all(c[:, 2, 2] > 4 * np.maximum(c[:, 0, 0], c[:, 1, 1]))
+    if name == "smoother":
+        assert np.all(c[late, 2, 2] > 4 * tilt[late])
+    else:
+        k2 = int(np.searchsorted(tr.t_s, tr.t_s[0] + 2.0))
+        assert c[-1, 2, 2] > 4 * c[k2, 2, 2] and c[-1, 2, 2] > 4 * tilt[-1]
+        assert tilt[late].max() < 2 * tilt[k2]
 
 
 @pytest.mark.parametrize("n", range(1, 10))
