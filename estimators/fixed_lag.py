@@ -33,11 +33,10 @@ from .ukf import resolve_scale_std, rest_statistics
 
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(SmootherParams):
-    """The causal estimate leans less on the gyro model than the batch one and corrects more often:
-    gyr_noise_scale, acc_sigma_rad, key_dt_s and the scale uncertainty are its own leave-one-dataset-out
-    choices (docs/tuning/smoother_fixed_lag.md)."""
-    gyr_noise_scale: float = 3.0
-    acc_sigma_rad: float = 0.3
+    """The causal estimate corrects more often and with less weight per correction than the batch one:
+    gyr_noise_scale (10, as the batch one), acc_sigma_rad, key_dt_s and the scale uncertainty are its own
+    leave-one-dataset-out choices (docs/tuning/smoother_fixed_lag.md)."""
+    acc_sigma_rad: float = 0.4
     key_dt_s: float = 0.05
     # the world yaw is arbitrary (the initial heading defines it): fix that gauge. Left weak, as in the batch
     # smoother, iSAM2's one linearised step per keyframe lets the whole window turn in yaw whenever the
@@ -223,7 +222,7 @@ class FixedLagSmoother(Estimator):
     name = "smoother_fixed_lag"
     Params = FixedLagParams
     streaming = True
-    default_gyr_scale_std = 0.01  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_fixed_lag.md)
+    default_gyr_scale_std = 0.02  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_fixed_lag.md)
 
     def _check(self) -> None:
         _check(self.params)
