@@ -299,7 +299,8 @@ class FixedLagSmoother(Estimator):
             nk = e.nk
             key_idx = np.asarray(e.key_sample, np.int64)
             lag_q = np.array([e.lag_q[j] for j in range(nk)])
-            interval_b = np.ascontiguousarray([e.lag_b[j] for j in range(nk - 1)])
+            # lag_b[j] is the bias of the segment of the interval that ends at keyframe j
+            interval_b = np.ascontiguousarray([e.lag_b[j + 1] for j in range(nk - 1)])
             out = np.empty((len(imu), 4))
             blend_between_keys(imu.t_s, imu.gyr_rad_s, key_idx, lag_q, interval_b, out)
             bias = np.empty((len(imu), 3))
