@@ -22,6 +22,30 @@ def qmul(a, b, out):
 
 
 @jit
+def qconj(q, out):
+    """out = q^-1 of a unit quaternion (w, x, y, z)."""
+    out[0] = q[0]
+    out[1] = -q[1]
+    out[2] = -q[2]
+    out[3] = -q[3]
+
+
+@jit
+def qmatrix(q, R):
+    """R (3, 3) = rotation matrix of the unit quaternion q (rotates body vectors into the world frame)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@jit
 def qexp(v0, v1, v2, out):
     ang = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     h = 0.5 * ang

@@ -68,10 +68,7 @@ def _slerp(a, b, u, out):
     rel = np.empty(4)
     v = np.empty(3)
     dq = np.empty(4)
-    inv[0] = a[0]
-    inv[1] = -a[1]
-    inv[2] = -a[2]
-    inv[3] = -a[3]
+    K.qconj(a, inv)
     K.qmul(inv, b, rel)
     K.qlog(rel, v)
     K.qexp(v[0] * u, v[1] * u, v[2] * u, dq)
@@ -194,10 +191,7 @@ def keyframe_acc(t, acc, q_dr, key_idx, half):
         c = key_idx[i]
         lo = max(0, c - half)
         hi = min(n - 1, c + half)
-        inv[0] = q_dr[c, 0]
-        inv[1] = -q_dr[c, 1]
-        inv[2] = -q_dr[c, 2]
-        inv[3] = -q_dr[c, 3]
+        K.qconj(q_dr[c], inv)
         spread[i] = _mean_in_frame(inv, q_dr[lo:hi + 1], acc[lo:hi + 1], mean[i])
     return mean, spread
 
@@ -220,8 +214,10 @@ def trailing_acc(t, gyr, acc, valid, bias):
             q[:] = tmp
             K.qnormalize(q)
         rel[s + 1] = q
+    inv = np.empty(4)
+    K.qconj(q, inv)
     mean = np.zeros(3)
-    spread = _mean_in_frame(np.array([q[0], -q[1], -q[2], -q[3]]), rel, acc, mean)
+    spread = _mean_in_frame(inv, rel, acc, mean)
     return mean, spread
 
 

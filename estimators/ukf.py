@@ -255,10 +255,7 @@ def quat_mean(Q, q0, use_eigen, max_iter, tol, qbar, E):
         qbar[:] = q0
         for it in range(max_iter):
             mean = np.zeros(3)
-            inv[0] = qbar[0]
-            inv[1] = -qbar[1]
-            inv[2] = -qbar[2]
-            inv[3] = -qbar[3]
+            K.qconj(qbar, inv)
             for i in range(m):
                 K.qmul(inv, Q[i], tmp)
                 K.qlog(tmp, e)  # qlog takes the shorter arc: sign-consistent
@@ -270,10 +267,7 @@ def quat_mean(Q, q0, use_eigen, max_iter, tol, qbar, E):
             K.qnormalize(qbar)
             if math.sqrt(mean[0] ** 2 + mean[1] ** 2 + mean[2] ** 2) < tol:
                 break
-    inv[0] = qbar[0]
-    inv[1] = -qbar[1]
-    inv[2] = -qbar[2]
-    inv[3] = -qbar[3]
+    K.qconj(qbar, inv)
     for i in range(m):
         K.qmul(inv, Q[i], tmp)
         K.qlog(tmp, e)
@@ -302,14 +296,8 @@ def _acc_meas(acc, g_rest, r_acc, gate, z):
 @jit
 def _add_horizontal_noise(A, q, var):
     """A[0:3, 0:3] += R^T diag(var, var, 0) R: attitude noise about world-horizontal axes only (body error)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
     R = np.empty((3, 3))
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
+    K.qmatrix(q, R)
     for i in range(3):
         for j in range(3):
             A[i, j] += var * (R[0, i] * R[0, j] + R[1, i] * R[1, j])
@@ -318,17 +306,8 @@ def _add_horizontal_noise(A, q, var):
 @jit
 def _world_cov(q, P, out):
     """out = R(q) P[0:3,0:3] R(q)^T: body-frame attitude covariance expressed in the world frame."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
     R = np.empty((3, 3))
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
+    K.qmatrix(q, R)
     for i in range(3):
         for j in range(3):
             s = 0.0
