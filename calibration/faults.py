@@ -46,13 +46,18 @@ def intervals(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
     return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
 
 
+def _window_samples(t_s: np.ndarray, win_s: float) -> int:
+    """Samples in a rolling window of win_s seconds at the recording's mean rate (at least 5)."""
+    rate = (len(t_s) - 1) / (t_s[-1] - t_s[0])
+    return max(5, int(round(win_s * rate)))
+
+
 def rest_mask(t_s: np.ndarray, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, win_s: float = 0.5,
               gyr_std_rad_s: float = 0.02, acc_std_m_s2: float = 0.08, min_s: float = 0.5,
               exclude: np.ndarray | None = None) -> np.ndarray:
     """(N,) True on samples inside rest intervals at least ``min_s`` long."""
     n = len(t_s)
-    rate = (n - 1) / (t_s[-1] - t_s[0])
-    w = max(5, int(round(win_s * rate)))
+    w = _window_samples(t_s, win_s)
     if n <= w:
         return np.zeros(n, bool)
     gs = _rolling_std(gyr_rad_s, w).max(axis=1)
@@ -71,8 +76,7 @@ def frozen_gyro_mask(t_s: np.ndarray, gyr_counts: np.ndarray, rest_level: np.nda
                      max_std_counts: float = 0.6, min_dev_counts: float = 4.0) -> np.ndarray:
     """(N,) True where the raw gyro channels (N, 3 counts) are stuck away from the rest level."""
     n = len(t_s)
-    rate = (n - 1) / (t_s[-1] - t_s[0])
-    w = max(5, int(round(win_s * rate)))
+    w = _window_samples(t_s, win_s)
     if n <= w:
         return np.zeros(n, bool)
     sd = _rolling_std(gyr_counts, w)
