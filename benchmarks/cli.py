@@ -109,18 +109,24 @@ def bench_main(argv=None):
     return 0
 
 
+def _estimator_from_args(a):
+    """track's estimator: --estimator with its parameters from --config and --set (KEY or NAME.KEY)."""
+    import estimators
+    from . import config
+    sets = [s if "." in s.partition("=")[0] else f"{a.estimator}.{s}" for s in a.set]
+    cfg = config.load(a.config, config.parse_set(sets))
+    return estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
+
+
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
-    import estimators
-    from . import config, live
+    from . import live
     if a.out != "-":
         raise InputError("--live writes to standard output: pass --out - (a file would be half-written if the "
                          "stream stopped)")
     if a.imu_file != "-" and not a.imu_file.endswith(".csv"):
         raise InputError(f"{a.imu_file}: --live reads an SI .csv (or '-' for standard input)")
-    sets = [s if "." in s.partition("=")[0] else f"{a.estimator}.{s}" for s in a.set]
-    cfg = config.load(a.config, config.parse_set(sets))
-    est = estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
+    est = _estimator_from_args(a)
 
     def write(line):
         sys.stdout.write(line)
@@ -142,10 +148,8 @@ def _track_live(a) -> int:
 
 @guarded
 def track_main(argv=None):
-    import estimators
     from calibration import pipeline, select
     from data.io import read_imu_csv, read_imu_raw, write_track
-    from . import config
 
     ap = _Parser(prog="track", description="Estimate the orientation track of one IMU recording.")
     ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat or SI CSV ('-' with --live: standard input)")
@@ -168,9 +172,7 @@ def track_main(argv=None):
         raise InputError(f"{out}: --out must end in .tum or .csv")
     if out.exists() and not a.force:
         raise InputError(f"{out}: exists already (pass --force to overwrite)")
-    sets = [s if "." in s.partition("=")[0] else f"{a.estimator}.{s}" for s in a.set]
-    cfg = config.load(a.config, config.parse_set(sets))
-    est = estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
+    est = _estimator_from_args(a)
     p = Path(a.imu_file)
     if p.suffix == ".mat":
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
