@@ -185,50 +185,48 @@ def kalman_update(Pxz, Pzz, innov, P, dx, Lv, Kg):
 
 
 @jit
+def _sigma_mean(X, out):
+    """out[i] = mean over the sigma points (rows) of X[:, i], for the first len(out) columns."""
+    for i in range(out.shape[0]):
+        out[i] = 0.0
+        for s in range(N_SIG):
+            out[i] += X[s, i]
+        out[i] /= N_SIG
+
+
+@jit
+def _sigma_cross(A, B, out):
+    """out[i, j] = mean over the sigma points (rows) of A[s, i] * B[s, j]."""
+    for i in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            a = 0.0
+            for s in range(N_SIG):
+                a += A[s, i] * B[s, j]
+            out[i, j] = a / N_SIG
+
+
+@jit
 def predicted_moments(Yq, Yx, q0, use_eigen, iters, tol, qbar, E, xbar, Wp, P):
     """Mean (qbar, xbar) and covariance P of transformed sigma points; Wp gets their error vectors."""
     quat_mean(Yq, q0, use_eigen, iters, tol, qbar, E)
-    for i in range(3):
-        xbar[i] = 0.0
-        for s in range(N_SIG):
-            xbar[i] += Yx[s, i]
-        xbar[i] /= N_SIG
+    _sigma_mean(Yx, xbar)
     for s in range(N_SIG):
         for i in range(3):
             Wp[s, i] = E[s, i]
             Wp[s, 3 + i] = Yx[s, i] - xbar[i]
-    for i in range(N_ERR):
-        for j in range(N_ERR):
-            a = 0.0
-            for s in range(N_SIG):
-                a += Wp[s, i] * Wp[s, j]
-            P[i, j] = a / N_SIG
+    _sigma_cross(Wp, Wp, P)
 
 
 @jit
 def measurement_moments(Z, Wp, zbar, Pzz, Pxz):
     """Mean zbar, covariance Pzz (no noise yet) and cross-covariance Pxz of predicted measurements Z (centred in place)."""
     m = Z.shape[1]
-    for i in range(m):
-        zbar[i] = 0.0
-        for s in range(N_SIG):
-            zbar[i] += Z[s, i]
-        zbar[i] /= N_SIG
+    _sigma_mean(Z, zbar)
     for s in range(N_SIG):
         for i in range(m):
             Z[s, i] -= zbar[i]
-    for i in range(m):
-        for j in range(m):
-            a = 0.0
-            for s in range(N_SIG):
-                a += Z[s, i] * Z[s, j]
-            Pzz[i, j] = a / N_SIG
-    for i in range(N_ERR):
-        for j in range(m):
-            a = 0.0
-            for s in range(N_SIG):
-                a += Wp[s, i] * Z[s, j]
-            Pxz[i, j] = a / N_SIG
+    _sigma_cross(Z, Z, Pzz)
+    _sigma_cross(Wp, Z, Pxz)
 
 
 @jit
