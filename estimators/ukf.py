@@ -218,6 +218,16 @@ def predicted_moments(Yq, Yx, q0, use_eigen, iters, tol, qbar, E, xbar, Wp, P):
 
 
 @jit
+def _correct(qbar, xbar, dx, dq, q, x):
+    """Posterior state from the mean and the 6-dim correction dx: q = qbar * exp(dx[0:3]), x = xbar + dx[3:6]."""
+    K.qexp(dx[0], dx[1], dx[2], dq)
+    K.qmul(qbar, dq, q)
+    K.qnormalize(q)
+    for i in range(3):
+        x[i] = xbar[i] + dx[3 + i]
+
+
+@jit
 def measurement_moments(Z, Wp, zbar, Pzz, Pxz):
     """Mean zbar, covariance Pzz (no noise yet) and cross-covariance Pxz of predicted measurements Z (centred in place)."""
     m = Z.shape[1]
@@ -409,11 +419,7 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
             innov[i] = zm[i] - zbar[i]
         if not kalman_update(Pxz, Pzz, innov, P, dx, Lv, Kg):
             return k
-        K.qexp(dx[0], dx[1], dx[2], dq)
-        K.qmul(qbar, dq, q)
-        K.qnormalize(q)
-        for i in range(3):
-            w[i] = wbar[i] + dx[3 + i]
+        _correct(qbar, wbar, dx, dq, q, w)
         out_q[k] = q
         out_w[k] = w
         if want_cov:
@@ -484,11 +490,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
                 innov[i] = zm[i] - zbar[i]
             if not kalman_update(Pxz, Pzz, innov, P, dx, Lv, Kg):
                 return k
-            K.qexp(dx[0], dx[1], dx[2], dq)
-            K.qmul(qbar, dq, q)
-            K.qnormalize(q)
-            for i in range(3):
-                b[i] = bbar[i] + dx[3 + i]
+            _correct(qbar, bbar, dx, dq, q, b)
         tw[0] = t[k]
         tw[1] = gyr[k, 0]
         tw[2] = gyr[k, 1]
