@@ -30,7 +30,7 @@ def _parse(line: str, lineno: int, where: str):
 def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin") -> dict:
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
     (``t_s,qw,qx,qy,qz``, header first). Returns counts (samples, skipped rows)."""
-    if not getattr(est, "streaming", True):
+    if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its causal "
                          f"counterpart)")
     it = iter(lines)
@@ -82,6 +82,4 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
 
 def _initialise(est, rows: list) -> None:
     a = np.asarray(rows, float)
-    head = ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live")
-    if hasattr(est, "initialise"):
-        est.initialise(head)
+    est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live"))
