@@ -43,6 +43,8 @@ class FixedLagParams(SmootherParams):
     # accelerometer pulls the tilt: 2.3 deg of yaw error in 15 s on simulated data with an exact gyro
     init_yaw_std_rad: float = 1e-3
     lag_s: float = 3.0  # fixed-lag window, s
+    relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
+    relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
     output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (run() only; latency delay_s)
     delay_s: float = -1.0  # latency of the lagged output, s (<= lag_s; < 0: lag_s)
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
@@ -103,7 +105,7 @@ class _Engine:
         self.q0, self.b0 = np.asarray(q0, float), np.asarray(b0, float)
         self.gyr_density = max(gyr_density, SMOOTHER_GYR_FLOOR)
         self.g_rest, self.kappa = g_rest, kappa
-        self.fl = ga.FixedLag(p.lag_s)
+        self.fl = ga.FixedLag(p.lag_s, p.relin_threshold_rad, p.relin_skip)
         self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
         self.nk = 0  # keyframes so far; the newest is nk - 1
         self.t_first = self.t_key = 0.0  # stamps of the first and the newest keyframe
@@ -230,6 +232,8 @@ class FixedLagSmoother(Estimator):
             raise InputError(f"smoother_fixed_lag: output must be filtered or lagged, got {self.params.output!r}")
         if not self.params.lag_s > 0:
             raise InputError("smoother_fixed_lag: lag_s must be > 0")
+        if not (self.params.relin_threshold_rad > 0 and self.params.relin_skip >= 1):
+            raise InputError("smoother_fixed_lag: relin_threshold_rad must be > 0 and relin_skip >= 1")
         if self.params.delay_s > self.params.lag_s:
             raise InputError(f"smoother_fixed_lag: delay_s ({self.params.delay_s}) must not exceed lag_s "
                              f"({self.params.lag_s})")

@@ -148,12 +148,17 @@ class FixedLag:
     """gtsam's incremental (iSAM2) fixed-lag smoother over the same factors.
 
     QR factorisation: with the default Cholesky, iSAM2 declares the system indeterminate when stiff AHRS
-    factors (a quiet gyro) meet the weak yaw prior; QR solves the same problem.
+    factors (a quiet gyro) meet the weak yaw prior; QR solves the same problem. Relinearisation: iSAM2's
+    defaults (a variable is relinearised once its update exceeds 0.1 rad, checked every 10th update) leave the
+    solution away from the batch optimum of the same factors (ESE650 dataset 3, one window over the whole
+    recording: heading RMSE 3.67 deg vs the batch 1.75); threshold 1e-3 every update reaches it (1.73).
     """
 
-    def __init__(self, lag_s: float):
+    def __init__(self, lag_s: float, relin_threshold: float = 1e-3, relin_skip: int = 1):
         p = gtsam.ISAM2Params()
         p.setFactorization("QR")
+        p.setRelinearizeThreshold(float(relin_threshold))
+        p.relinearizeSkip = int(relin_skip)
         self.smoother = gtsam.IncrementalFixedLagSmoother(float(lag_s), p)
 
     def update(self, g: Graph, stamps: dict[int, float]) -> None:

@@ -71,3 +71,12 @@ def test_fixed_lag_smoother_api():
     g.insert_bias(0, np.zeros(3))
     fl.update(g, dict([ga.FixedLag.stamp_rot(0, 0.0), ga.FixedLag.stamp_bias(0, 0.0)]))
     assert np.allclose(fl.rot(0), [1, 0, 0, 0]) and np.allclose(fl.bias(0), 0)
+
+
+def test_fixed_lag_relinearisation_settings_reach_isam2():
+    """The relinearisation threshold and skip are set on the ISAM2 parameters (not silently ignored)."""
+    import re
+    text = str(ga.FixedLag(1.0, relin_threshold=2.5e-3, relin_skip=3).smoother.params())
+    assert float(re.search(r"relinearizeThreshold:\s*([0-9.e-]+)", text).group(1)) == 2.5e-3
+    assert int(re.search(r"relinearizeSkip:\s*([0-9]+)", text).group(1)) == 3
+    assert re.search(r"factorization:\s*QR", text)

@@ -54,6 +54,25 @@ def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
         estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 5.0}).run(imu)
 
 
+def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
+    """iSAM2 with one window over the whole recording and the batch smoother's weights must find the batch
+    solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
+    gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.64 deg here)."""
+    spec = dataclasses.replace(SHORT, duration_s=30.0)
+    truth = sim.simulate(dataclasses.replace(spec.clean(), lin_acc_m_s2=0.5), seed=5)[4]
+    rng = np.random.default_rng(1)
+    n = len(truth.t_s)
+    gyr = truth.gyr_rad_s * [1.01, 0.99, 1.015] + np.radians([0.5, -0.3, 0.4]) + rng.normal(size=(n, 3)) * 0.01
+    imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=gyr, acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.1)
+    batch = estimators.make("smoother").run(imu)
+    like_batch = {"acc_sigma_rad": 0.1, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "output": "lagged", "lag_s": 40.0}
+    ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
+    err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
+    assert np.degrees(err["total"].max()) < 0.2, np.degrees(err["total"].max())
+    loose = {**like_batch, "relin_threshold_rad": 0.1, "relin_skip": 10}
+    assert np.degrees(score(estimators.make("smoother_fixed_lag", loose).run(imu), ref)[1]["total"].max()) > 0.4
+
+
 def test_smoother_bias_converges_to_the_true_bias():
     spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.2, duration_s=40.0)
     truth = sim.simulate(spec, seed=2)[4]
