@@ -1,5 +1,8 @@
 """Live tracking: SI CSV rows in (a pipe, a socket, a growing file), orientation rows out, one per sample.
 
+With ``smoother_fixed_lag``'s ``output="lagged"`` each sample's row is written once it is final (at most
+delay_s + key_dt_s later), the last ones at the end of the stream.
+
 The first ``init_s`` seconds are buffered to initialise the estimator (tilt, gyro bias, noise from the
 rest window, exactly as ``run`` does), then every sample goes through ``update`` and its orientation is
 written at once. Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream
@@ -44,9 +47,21 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     started = False
     t_last = -math.inf
 
+    lagged = getattr(est.params, "output", None) == "lagged"  # smoother_fixed_lag: rows follow delay_s later
+
+    def put(t, q):
+        write(f"{t:.9f},{q[0]:.9f},{q[1]:.9f},{q[2]:.9f},{q[3]:.9f}\n")
+
+    def put_lagged(finish=False):
+        for t, q in zip(*est.lagged_rows(finish=finish)[:2]):
+            put(t, q)
+
     def emit(row):
         q = est.update(row[0], row[1:4], row[4:7])
-        write(f"{row[0]:.9f},{q[0]:.9f},{q[1]:.9f},{q[2]:.9f},{q[3]:.9f}\n")
+        if lagged:
+            put_lagged()
+        else:
+            put(row[0], q)
 
     for lineno, line in enumerate(it, start=2):
         if not line.strip():
@@ -77,6 +92,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         _initialise(est, buf)
         for r in buf:
             emit(r)
+    if lagged:
+        put_lagged(finish=True)
     return {"samples": n, "skipped": skipped}
 
 

@@ -9,9 +9,11 @@ starts, and an AttitudeFactorRot3 from the interval's specific force rotated int
 (a trailing window: only samples already seen). Between keyframes the output is the latest keyframe
 estimate carried forward by bias-corrected gyro integration, so every output uses only samples up to it.
 
-``output="lagged"`` (``run`` only) reports each keyframe ``delay_s`` (default lag_s) after its stamp instead,
-blended between keyframes like the batch smoother (latency delay_s + key_dt_s). ``output_cov``: the world-frame
-marginal covariance of the latest keyframe, held until the next (filtered output only).
+``output="lagged"`` takes each keyframe's estimate ``delay_s`` (default lag_s) after its stamp instead and blends
+between keyframes like the batch smoother. Streaming: ``update`` still returns the causal estimate and
+``lagged_rows()`` hands out the rows finished since its last call (a sample's row is finished between delay_s
+and delay_s + 2 key_dt_s after it; ``lagged_rows(finish=True)`` ends the stream); ``run`` is the same loop.
+``output_cov``: the world-frame marginal covariance of the latest keyframe, held until the next (filtered output).
 The saved state is the input log since initialisation (iSAM2 cannot be copied; 72 bytes a sample, off with
 ``keep_log=False``); ``set_state`` replays it, which reproduces the estimator exactly.
 """
@@ -45,8 +47,8 @@ class FixedLagParams(SmootherParams):
     lag_s: float = 3.0  # fixed-lag window, s
     relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
-    output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (run() only; latency delay_s)
-    delay_s: float = -1.0  # latency of the lagged output, s (<= lag_s; < 0: lag_s)
+    output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (rows delay_s to delay_s + 2 key_dt_s late)
+    delay_s: float = -1.0  # delay of the lagged output, s (<= lag_s; < 0: lag_s)
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
 
 
@@ -115,16 +117,24 @@ class _Engine:
         self.lagged = p.output == "lagged"
         self.delay = p.lag_s if p.delay_s < 0 else p.delay_s
         self.pending: list[tuple[int, float, int]] = []  # lagged: (keyframe, stamp, bias segment) not yet taken
-        self.key_sample: list[int] = []  # lagged: sample index of each keyframe
+        self.key_sample: dict[int, int] = {}  # lagged: sample index of each keyframe not yet written out
         self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
-        self.lag_b: dict[int, np.ndarray] = {}
+        self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
+        self.hist: list[tuple] = []  # lagged: (t, gyr xyz, gyr_valid) from the oldest keyframe not yet written out
+        self.hist_start = 0  # its sample index
+        self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz) rows not yet taken
+        self.finished = False
         self.n = 0
         self.q = tuple(self.q0)
         self.b = self.b0.copy()
 
     # --- per sample
     def push(self, t, g0, g1, g2, a0, a1, a2, gv, av) -> tuple:
+        if self.finished:
+            raise InputError("smoother_fixed_lag: the lagged stream was finished; start a new estimator")
         s = (t, g0, g1, g2, a0, a1, a2, gv, av)
+        if self.lagged:
+            self.hist.append((t, g0, g1, g2, gv))
         if self.n == 0:
             self._first(s)
         else:
@@ -159,7 +169,7 @@ class _Engine:
             R = quat.to_matrix(self.q_key)
             self.cov_key = R @ self.fl.rot_cov(i) @ R.T
         if self.lagged:
-            self.key_sample.append(sample)
+            self.key_sample[i] = sample
             self.pending.append((i, t, seg))
             while self.delay < self.p.lag_s and self.pending and self.pending[0][1] <= t - self.delay:
                 self._capture_lagged()
@@ -209,13 +219,42 @@ class _Engine:
         j, _, seg = self.pending.pop(0)
         self.lag_q[j] = self.fl.rot(j)
         self.lag_b[j] = self.fl.bias(seg)
+        if j > 0:
+            self._write_interval(j - 1)
+
+    def _write_interval(self, i: int) -> None:
+        """Lagged rows of the samples from keyframe i up to (not including) keyframe i + 1: forward from i and
+        backward from i + 1 with that interval's bias, blended in time (as the batch smoother)."""
+        a, b = self.key_sample.pop(i), self.key_sample[i + 1]
+        rows = np.array(self.hist[a - self.hist_start:b - self.hist_start + 1], float)
+        bias = self.lag_b[i + 1]
+        gyr = np.where(rows[:, 4:5] > 0, rows[:, 1:4], bias)  # samples without rate: the orientation is held
+        q = np.empty((len(rows), 4))
+        blend_between_keys(rows[:, 0], np.ascontiguousarray(gyr), np.array([0, b - a], np.int64),
+                           np.array([self.lag_q.pop(i), self.lag_q[i + 1]]), bias[None, :].copy(), q)
+        self.out_rows.extend((rows[k, 0], q[k], bias) for k in range(b - a))
+        del self.hist[:b - self.hist_start]
+        self.hist_start = b
+        self.lag_b.pop(i, None)
 
     def finish(self) -> None:
-        """Close the last interval at the newest sample and take every estimate still in the window."""
+        """End of the stream: close the last interval at the newest sample, take every estimate still in the
+        window and write the remaining lagged rows (the newest sample's included)."""
+        if self.finished or self.n == 0:
+            return
         if len(self.buf) > 1:
             self._keyframe(self.n - 1)
         while self.pending:
             self._capture_lagged()
+        if self.lagged:
+            j = self.nk - 1
+            self.out_rows.append((self.hist[-1][0], self.lag_q[j], self.lag_b.get(j, self.b)))
+        self.finished = True
+
+    def take(self) -> list:
+        """Lagged rows finished since the last call, oldest first."""
+        rows, self.out_rows = self.out_rows, []
+        return rows
 
 
 class FixedLagSmoother(Estimator):
@@ -255,6 +294,22 @@ class FixedLagSmoother(Estimator):
         return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
                 "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density}
 
+    def lagged_rows(self, finish: bool = False):
+        """output="lagged": the rows finished since the last call as (t_s (k,), quat_wxyz (k, 4), bias_rad_s
+        (k, 3)), oldest first; a sample's row is finished delay_s + key_dt_s after it at most. finish=True ends
+        the stream (no more update()) and returns every remaining row."""
+        if self.params.output != "lagged":
+            raise InputError('smoother_fixed_lag: lagged_rows() needs output="lagged"')
+        e = self._engine
+        if finish:
+            e.finish()
+            self.state["finished"] = True
+        rows = e.take()
+        self.state["lag_taken"] = self.state.get("lag_taken", 0) + len(rows)
+        if not rows:
+            return np.empty(0), np.empty((0, 4)), np.empty((0, 3))
+        return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), np.array([r[2] for r in rows]))
+
     def get_state(self) -> dict:
         if self.state and self.state["log"] is None:
             raise InputError("smoother_fixed_lag: keep_log is off, so its state cannot be saved")
@@ -268,6 +323,12 @@ class FixedLagSmoother(Estimator):
         if log is not None and len(log):
             self._feed(log.rows().tolist())
             self.state["t_last_s"] = float(log.rows()[-1, 0])
+        if state.get("finished"):
+            self._engine.finish()
+            self.state["finished"] = True
+        taken = int(state.get("lag_taken", 0))  # rows handed out before the save are not handed out again
+        self._engine.out_rows = self._engine.out_rows[taken:]
+        self.state["lag_taken"] = taken
 
     def _feed(self, rows: list):
         """Push rows (t, gyr xyz, acc xyz, gyr_valid, acc_valid); orientation, bias and covariance in use at each."""
@@ -298,18 +359,10 @@ class FixedLagSmoother(Estimator):
         e = self._engine
         info = track.info
         info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output)
-        if self.params.output == "lagged":
-            e.finish()
-            nk = e.nk
-            key_idx = np.asarray(e.key_sample, np.int64)
-            lag_q = np.array([e.lag_q[j] for j in range(nk)])
-            # lag_b[j] is the bias of the segment of the interval that ends at keyframe j
-            interval_b = np.ascontiguousarray([e.lag_b[j + 1] for j in range(nk - 1)])
-            out = np.empty((len(imu), 4))
-            blend_between_keys(imu.t_s, imu.gyr_rad_s, key_idx, lag_q, interval_b, out)
-            bias = np.empty((len(imu), 3))
-            for i in range(nk - 1):
-                bias[key_idx[i]:key_idx[i + 1] + 1] = interval_b[i]
-            track = Track(t_s=imu.t_s.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, info=info)
+        if self.params.output == "lagged":  # the same loop's lagged rows: what a live caller takes as it goes
+            t, q, b = self.lagged_rows(finish=True)
+            if len(t) != len(imu) or not np.array_equal(t, imu.t_s):
+                raise AssertionError(f"smoother_fixed_lag: {len(t)} lagged rows for {len(imu)} samples")
+            track = Track(t_s=t, quat_wxyz=q, name=self.name, bias_rad_s=b, info=info)
         info["run_s"] = time.perf_counter() - t0
         return track

@@ -376,10 +376,11 @@ class Smoother(Estimator):
         seg_b = gb.ga.biases_of(res, L.n_seg)
         interval_b = seg_b[L.seg_of_interval]
         out = np.empty((len(imu), 4))
-        blend_between_keys(imu.t_s, imu.gyr_rad_s, L.key_idx, key_q, np.ascontiguousarray(interval_b), out)
         bias = np.empty((len(imu), 3))
         for i in range(nk - 1):
             bias[L.key_idx[i]:L.key_idx[i + 1] + 1] = interval_b[i]
+        gyr = np.where(gb.valid[:, None], imu.gyr_rad_s, bias)  # samples without rate: the orientation is held
+        blend_between_keys(imu.t_s, gyr, L.key_idx, key_q, np.ascontiguousarray(interval_b), out)
         cov = None
         if p.output_cov:
             covs = gb.ga.marginal_rot_covs(g, res, nk)

@@ -123,6 +123,32 @@ def test_track_live_streams_what_run_gives(sim_root, tmp_path, name):
     assert ang.max() < 0.05
 
 
+def test_track_live_lagged_fixed_lag_writes_every_row_once(sim_root, tmp_path):
+    """track --live with smoother_fixed_lag's lagged output: every sample's row once, in time order, the rows
+    of update() + lagged_rows() (the last ones at the end of the stream)."""
+    import estimators
+    from calibration import model as cm, pipeline
+    from data.io import read_imu_raw
+    imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
+    imu = imu.select(imu.t_s < imu.t_s[0] + 8.0)
+    write_imu_csv(tmp_path / "i.csv", imu)
+    r = subprocess.run([sys.executable, "-c", "import sys; from benchmarks.cli import track_main; "
+                        "sys.exit(track_main(sys.argv[1:]))", str(tmp_path / "i.csv"), "--live", "--estimator",
+                        "smoother_fixed_lag", "--set", 'output="lagged"', "--set", "delay_s=0.5", "--out", "-"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rows = np.array([[float(v) for v in row.split(",")] for row in r.stdout.splitlines()[1:]])
+    assert np.allclose(rows[:, 0], imu.t_s, atol=1e-9, rtol=0)
+    est = estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 0.5})
+    est.initialise(imu.select(imu.t_s <= imu.t_s[0] + est.params.init_s))
+    q = []
+    for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2):
+        est.update(t, g, a)
+        q += list(est.lagged_rows()[1])
+    q += list(est.lagged_rows(finish=True)[1])
+    assert np.allclose(np.abs(np.sum(rows[:, 1:] * np.array(q), axis=1)), 1.0, atol=1e-9)
+
+
 @pytest.mark.parametrize("args, stdin, msg", [
     (["--estimator", "smoother", "--out", "-"], None, "batch method"),
     (["--estimator", "ukf", "--out", "o.csv"], None, "--out -"),

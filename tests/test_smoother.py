@@ -168,25 +168,31 @@ def test_real_data_ukf_and_smoother_agree_and_beat_gyro(shared_root, n):
     assert np.degrees(np.sqrt(np.mean(incl ** 2))) < 2.5
 
 
-def test_fixed_lag_live_memory_is_bounded_without_the_log():
+@pytest.mark.parametrize("extra", [{}, {"output": "lagged", "delay_s": 0.5}])
+def test_fixed_lag_live_memory_is_bounded_without_the_log(extra):
     """Streaming with keep_log=False keeps only the window: the Python memory held after 60 s of data is what
     it was after 15 s (within 20 kB; the log alone would add 72 bytes a sample, 330 kB here), and saving the
-    state says why it cannot."""
+    state says why it cannot. The lagged output, its rows taken as they finish, is bounded too."""
     import tracemalloc
     spec = dataclasses.replace(SHORT, duration_s=62.0, rest_windows=())
     imu = imu_from_truth(sim.simulate(spec, seed=5)[4])
-    est = estimators.make("smoother_fixed_lag", {"keep_log": False})
+    est = estimators.make("smoother_fixed_lag", {"keep_log": False, **extra})
     est.initialise(imu)
     rows = list(zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2))
     n15 = int(np.searchsorted(imu.t_s, imu.t_s[0] + 15.0))
-    for r in rows[:200]:
-        est.update(*r)
+    lagged = bool(extra)
+
+    def feed(part):
+        for r in part:
+            est.update(*r)
+            if lagged:
+                est.lagged_rows()
+
+    feed(rows[:200])
     tracemalloc.start()
-    for r in rows[200:n15]:
-        est.update(*r)
+    feed(rows[200:n15])
     at15 = tracemalloc.get_traced_memory()[0]
-    for r in rows[n15:]:
-        est.update(*r)
+    feed(rows[n15:])
     at60 = tracemalloc.get_traced_memory()[0]
     tracemalloc.stop()
     assert at60 - at15 < 20e3, (at15, at60)
@@ -205,3 +211,52 @@ def test_fixed_lag_keeps_the_exact_gyro_heading(rate):
     yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
     yaw = np.degrees(np.unwrap(yaw))
     assert np.abs(yaw - yaw[0]).max() < 0.3, np.abs(yaw - yaw[0]).max()
+
+
+def _lag_stream(est, imu, start=0, stop=None):
+    """Feed samples start..stop through update(), taking the finished lagged rows after each: (t, q, stamp of
+    the sample whose update finished each row)."""
+    out_t, out_q, when = [], [], []
+    for k in range(start, len(imu) if stop is None else stop):
+        est.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k])
+        t, q, _ = est.lagged_rows()
+        out_t += list(t)
+        out_q += list(q)
+        when += [imu.t_s[k]] * len(t)
+    return out_t, out_q, when
+
+
+def test_fixed_lag_lagged_output_streams_as_run_gives_it():
+    """output="lagged" through update(): every row arrives within delay_s + 2 key_dt_s (+ one sample) of its
+    stamp, in order, once each, and the rows equal run()'s; a state saved mid-stream resumes without repeating
+    or losing a row."""
+    spec = dataclasses.replace(SHORT, duration_s=14.0, gyro_freeze=((6.0, 0.8),))
+    imu = imu_from_truth(sim.simulate(spec, seed=6)[4])
+    p = {"output": "lagged", "delay_s": 0.3}
+    ref = estimators.make("smoother_fixed_lag", p).run(imu)
+    est = estimators.make("smoother_fixed_lag", p)
+    est.initialise(imu)
+    t, q, when = _lag_stream(est, imu)
+    t_end, q_end, _ = est.lagged_rows(finish=True)
+    assert len(t) > 0.9 * len(imu)
+    latency = np.array(when) - np.array(t)
+    assert latency.max() <= 0.3 + 2 * 0.05 + 0.011 and latency.min() >= 0.3 - 0.011, (latency.min(), latency.max())
+    assert np.array_equal(np.r_[t, t_end], imu.t_s)
+    assert np.allclose(np.vstack([q, q_end]), ref.quat_wxyz, atol=1e-12, rtol=0)  # update() == run() to 1 ulp
+    with pytest.raises(InputError, match="finished"):
+        est.update(imu.t_s[-1] + 0.01, np.zeros(3), [0, 0, 9.8])
+    # save mid-stream (some finished rows not yet taken), restore into a fresh estimator, continue
+    a = estimators.make("smoother_fixed_lag", p)
+    a.initialise(imu)
+    half = len(imu) // 2
+    t1, q1, _ = _lag_stream(a, imu, 0, half)
+    for k in range(half, half + 6):  # > key_dt_s of samples: a keyframe finishes rows that stay untaken
+        a.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k])
+    b = estimators.make("smoother_fixed_lag", p)
+    b.set_state(a.get_state())
+    t2, q2, _ = b.lagged_rows()
+    assert len(t2) > 0
+    t3, q3, _ = _lag_stream(b, imu, half + 6)
+    t4, q4, _ = b.lagged_rows(finish=True)
+    assert np.array_equal(np.r_[t1, t2, t3, t4], imu.t_s)
+    assert np.allclose(np.vstack([x for x in (q1, q2, q3, q4) if len(x)]), ref.quat_wxyz, atol=1e-12, rtol=0)
