@@ -36,10 +36,13 @@ from .ukf import resolve_scale_std, rest_statistics
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(SmootherParams):
     """The causal estimate corrects more often and with less weight per correction than the batch one:
-    gyr_noise_scale (10, as the batch one), acc_sigma_rad, key_dt_s and the scale uncertainty are its own
-    leave-one-dataset-out choices (docs/tuning/smoother_fixed_lag.md)."""
+    gyr_noise_scale (10, as the batch one), acc_sigma_rad, key_dt_s (docs/tuning/smoother_fixed_lag.md), the
+    tilt freed where the gyro carries no rate and the scale uncertainty (docs/tuning/smoother_fixed_lag_spell*.md)
+    are its own leave-one-dataset-out choices."""
     acc_sigma_rad: float = 0.4
     key_dt_s: float = 0.05
+    # without the future the tilt in a frozen-gyro spell can only come from the accelerometer: free it
+    unknown_rate_rad_sqrt_s: float = 5.0
     # the world yaw is arbitrary (the initial heading defines it): fix that gauge. Left weak, as in the batch
     # smoother, iSAM2's one linearised step per keyframe lets the whole window turn in yaw whenever the
     # accelerometer pulls the tilt: 2.3 deg of yaw error in 15 s on simulated data with an exact gyro
@@ -263,7 +266,7 @@ class FixedLagSmoother(Estimator):
     name = "smoother_fixed_lag"
     Params = FixedLagParams
     streaming = True
-    default_gyr_scale_std = 0.02  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_fixed_lag.md)
+    default_gyr_scale_std = 0.04  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_spell_fine.md)
 
     def _check(self) -> None:
         _check(self.params)

@@ -65,7 +65,9 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     gyr = truth.gyr_rad_s * [1.01, 0.99, 1.015] + np.radians([0.5, -0.3, 0.4]) + rng.normal(size=(n, 3)) * 0.01
     imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=gyr, acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.1)
     batch = estimators.make("smoother").run(imu)
-    like_batch = {"acc_sigma_rad": 0.1, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "output": "lagged", "lag_s": 40.0}
+    like_batch = {"acc_sigma_rad": 0.1, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
+                  "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
+                  "output": "lagged", "lag_s": 40.0}
     ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
     err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
     assert np.degrees(err["total"].max()) < 0.2, np.degrees(err["total"].max())
@@ -144,7 +146,10 @@ def test_output_covariance_from_marginals(exact_truth, name):
     else:
         k2 = int(np.searchsorted(tr.t_s, tr.t_s[0] + 2.0))
         assert c[-1, 2, 2] > 4 * c[k2, 2, 2] and c[-1, 2, 2] > 4 * tilt[-1]
-        assert tilt[late].max() < 2 * tilt[k2]
+        # tilt: larger in motion than at rest (the scale uncertainty), but no growth through the motion
+        t_rel = tr.t_s - tr.t_s[0]
+        first, second = (t_rel > 4.0) & (t_rel < 12.0), t_rel >= 12.0
+        assert tilt[second].max() < 1.5 * tilt[first].max()
 
 
 @pytest.mark.parametrize("n", range(1, 10))
