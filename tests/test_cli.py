@@ -178,3 +178,14 @@ def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys
     assert (tmp_path / "results" / ".sim" / "seed0-n1" / "cam" / "cam1.mat").is_file()
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["simulated"] and s["panorama"]["1"]["status"] == "ok"
+
+
+def test_scale_observability_smoke(sim_root, capsys):
+    """The scale diagnostic behind docs/results.md runs on simulated data and prints one row per dataset; a
+    bad dataset list is a one-line error, exit 2."""
+    from benchmarks import scale_observability
+    assert scale_observability.main(["--data-root", str(sim_root), "--datasets", "1", "--passes", "2"]) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| 1 |")]
+    assert len(rows) == 1 and rows[0].count("->") == 1
+    assert scale_observability.main(["--data-root", str(sim_root), "--datasets", "x"]) == 2
+    assert "--datasets" in capsys.readouterr().err
