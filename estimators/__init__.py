@@ -43,8 +43,9 @@ def estimator_class(name: str):
     mod, cls = REGISTRY[name]
     try:
         return getattr(importlib.import_module(mod), cls)
-    except (ImportError, AttributeError):
-        raise InputError(f"estimator '{name}' is not available in this installation") from None
+    except (ImportError, AttributeError) as e:  # say why: a missing package and a broken import read alike
+        raise InputError(f"estimator '{name}' is not available in this installation "
+                         f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else 'no detail'})") from None
 
 
 def make_params(name: str, values: dict | None = None, where: str = "config"):

@@ -84,3 +84,11 @@ def test_params_are_frozen():
     p = estimators.make_params("gyro")
     with pytest.raises(Exception):
         p.init_s = 3.0
+
+
+def test_unavailable_estimator_says_why(monkeypatch):
+    """An estimator whose module does not import is an InputError naming it and the import's own reason."""
+    monkeypatch.setitem(estimators.REGISTRY, "broken", ("estimators.no_such_module", "X"))
+    with pytest.raises(InputError, match=r"'broken' is not available.*ModuleNotFoundError.*no_such_module"):
+        estimators.estimator_class("broken")
+    assert "broken" not in estimators.available()
