@@ -299,8 +299,8 @@ class FixedLagSmoother(Estimator):
 
     def lagged_rows(self, finish: bool = False):
         """output="lagged": the rows finished since the last call as (t_s (k,), quat_wxyz (k, 4), bias_rad_s
-        (k, 3)), oldest first; a sample's row is finished delay_s + key_dt_s after it at most. finish=True ends
-        the stream (no more update()) and returns every remaining row."""
+        (k, 3)), oldest first; a sample's row is finished between delay_s and delay_s + 2 key_dt_s after it.
+        Rows not taken accumulate. finish=True ends the stream (no more update()) and returns every remaining row."""
         if self.params.output != "lagged":
             raise InputError('smoother_fixed_lag: lagged_rows() needs output="lagged"')
         e = self._engine
