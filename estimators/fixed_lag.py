@@ -303,6 +303,8 @@ class FixedLagSmoother(Estimator):
         Rows not taken accumulate. finish=True ends the stream (no more update()) and returns every remaining row."""
         if self.params.output != "lagged":
             raise InputError('smoother_fixed_lag: lagged_rows() needs output="lagged"')
+        if not self.state:  # as update(): an estimator never initialised starts from identity
+            self.reset()
         e = self._engine
         if finish:
             e.finish()

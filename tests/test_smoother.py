@@ -238,6 +238,9 @@ def test_fixed_lag_lagged_output_streams_as_run_gives_it():
     spec = dataclasses.replace(SHORT, duration_s=14.0, gyro_freeze=((6.0, 0.8),))
     imu = imu_from_truth(sim.simulate(spec, seed=6)[4])
     p = {"output": "lagged", "delay_s": 0.3}
+    assert len(estimators.make("smoother_fixed_lag", p).lagged_rows()[0]) == 0  # nothing fed yet: no rows
+    with pytest.raises(InputError, match="needs output"):
+        estimators.make("smoother_fixed_lag").lagged_rows()
     ref = estimators.make("smoother_fixed_lag", p).run(imu)
     est = estimators.make("smoother_fixed_lag", p)
     est.initialise(imu)
