@@ -30,7 +30,7 @@ from data.model import ImuSeq, InputError, Track
 from .base import Estimator, initial_window
 from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, blend_between_keys,
                        interval_factors, trailing_acc)
-from .ukf import resolve_scale_std, rest_statistics
+from .ukf import resolve_scale_std, rest_bias_std, rest_statistics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,15 +101,17 @@ class _Log:
 class _Engine:
     """The online fixed-lag smoother: push one sample, get the causal orientation at its stamp.
 
-    Memory stays bounded in the default (filtered) mode: only the newest keyframe's estimate is kept (iSAM2
-    marginalises what leaves the window). The lagged output (run() only) records every keyframe."""
+    Memory stays bounded: only the newest keyframe's estimate is kept (iSAM2 marginalises what leaves the
+    window); the lagged output adds the keyframes and samples not yet written out (delay_s of them) and the
+    finished rows until they are taken."""
 
-    def __init__(self, p: FixedLagParams, q0, b0, gyr_density: float, g_rest: float, kappa: float):
+    def __init__(self, p: FixedLagParams, q0, b0, gyr_density: float, g_rest: float, kappa: float,
+                 bias_std: float):
         from . import gtsam_adapter as ga
         self.ga, self.p = ga, p
         self.q0, self.b0 = np.asarray(q0, float), np.asarray(b0, float)
         self.gyr_density = max(gyr_density, SMOOTHER_GYR_FLOOR)
-        self.g_rest, self.kappa = g_rest, kappa
+        self.g_rest, self.kappa, self.bias_std = g_rest, kappa, bias_std
         self.fl = ga.FixedLag(p.lag_s, p.relin_threshold_rad, p.relin_skip)
         self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
         self.nk = 0  # keyframes so far; the newest is nk - 1
@@ -155,7 +157,7 @@ class _Engine:
         ga, p = self.ga, self.p
         g = ga.Graph()
         g.prior_rot(0, self.q0, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]))
-        g.prior_bias(0, self.b0, p.bias_prior_std_rad_s)
+        g.prior_bias(0, self.b0, self.bias_std)
         g.insert_rot(0, self.q0)
         g.insert_bias(0, self.b0)
         self.buf = [s]
@@ -280,22 +282,29 @@ class FixedLagSmoother(Estimator):
             raise InputError(f"smoother_fixed_lag: delay_s ({self.params.delay_s}) must not exceed lag_s "
                              f"({self.params.lag_s})")
 
-    def _init_state(self, q0, b0, density=None, g_rest=9.80665, kappa_stated=None):
+    def _init_state(self, q0, b0, density=None, g_rest=9.80665, kappa_stated=None, bias_std=None):
         self._check()
         p = self.params
         dens = density * p.gyr_noise_scale if density is not None else p.gyr_noise_rad_s_sqrt_hz
         kappa = resolve_scale_std(p.gyr_scale_std, kappa_stated, self.default_gyr_scale_std)
         init = {"q0": np.asarray(q0, float).copy(), "b0": np.asarray(b0, float).copy(), "gyr_density": float(dens),
-                "g_rest": float(g_rest), "kappa": float(kappa)}
-        self._engine = _Engine(p, init["q0"], init["b0"], init["gyr_density"], init["g_rest"], init["kappa"])
+                "g_rest": float(g_rest), "kappa": float(kappa),
+                "bias_std": float(p.bias_prior_std_rad_s if bias_std is None else bias_std)}
+        self._engine = self._new_engine(init)
         return {"init": init, "log": _Log() if p.keep_log else None}
+
+    def _new_engine(self, init: dict) -> _Engine:
+        return _Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"], init["kappa"],
+                       init.get("bias_std", self.params.bias_prior_std_rad_s))
 
     def initialise(self, imu: ImuSeq) -> dict:
         q0, b0, at_rest = initial_window(imu, self.params.init_s)
         dens, g = rest_statistics(imu, self.params.init_s)
-        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std)
+        p = self.params
+        bias_std = rest_bias_std(imu, p.init_s, dens, p.bias_prior_std_rad_s) if p.bias_prior_from_rest else None
+        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_std)
         return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
-                "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density}
+                "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density, "bias_prior_std_rad_s": self._engine.bias_std}
 
     def lagged_rows(self, finish: bool = False):
         """output="lagged": the rows finished since the last call as (t_s (k,), quat_wxyz (k, 4), bias_rad_s
@@ -323,8 +332,7 @@ class FixedLagSmoother(Estimator):
     def set_state(self, state: dict) -> None:
         init, log = state["init"], state["log"]
         self.state = {"init": dict(init), "log": _Log() if log is not None else None}
-        self._engine = _Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"],
-                               init["kappa"])
+        self._engine = self._new_engine(init)
         if log is not None and len(log):
             self._feed(log.rows().tolist())
             self.state["t_last_s"] = float(log.rows()[-1, 0])

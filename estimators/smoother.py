@@ -30,7 +30,7 @@ from data import quat
 from data.model import ImuSeq, InputError, Track
 from . import _kernels as K
 from .base import Estimator, initial_window
-from .ukf import resolve_scale_std, rest_statistics
+from .ukf import resolve_scale_std, rest_bias_std, rest_statistics
 
 jit = K.jit
 SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier once scaled
@@ -46,7 +46,8 @@ class SmootherParams:
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # used when no rest window is found
     gyr_noise_scale: float = 10.0  # multiplies the rest-window density (scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
-    bias_prior_std_rad_s: float = 0.01
+    bias_prior_std_rad_s: float = 0.01  # the bias prior when the initial window is not at rest (or not from_rest)
+    bias_prior_from_rest: bool = True  # at rest: the standard error of the window's mean rate instead
     acc_sigma_rad: float = 0.1  # gravity-direction sigma of one keyframe factor when at rest
     acc_gate_m_s2: float = 1.6  # sigma *= sqrt(1 + (d / gate)^2 + (spread / gate)^2)
     robust: str = "cauchy"  # none | huber | cauchy | gm
@@ -284,6 +285,8 @@ class _GraphBuilder:
         self.valid = imu.gyr_valid_or_all()
         self.sat = imu.saturated if imu.saturated is not None else np.zeros(len(imu), bool)
         dens, self.g_rest = rest_statistics(imu, p.init_s)
+        self.bias_prior_std = (rest_bias_std(imu, p.init_s, dens, p.bias_prior_std_rad_s) if p.bias_prior_from_rest
+                               else p.bias_prior_std_rad_s)
         self.gyr_density = (dens * p.gyr_noise_scale) if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         # floor: a near-noiseless gyro makes the AHRS factors so stiff against the weak yaw prior that iSAM2
         # and gtsam.Marginals report an indeterminate system (seen at 2e-4 rad/s/sqrt(Hz))
@@ -303,7 +306,7 @@ class _GraphBuilder:
     def priors(self, g) -> None:
         p = self.p
         g.prior_rot(0, self.q0, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]))
-        g.prior_bias(0, self.b0, p.bias_prior_std_rad_s)
+        g.prior_bias(0, self.b0, self.bias_prior_std)
 
     def interval(self, g, i: int):
         """Factors between keyframes i and i+1; returns their preintegration (for initial values)."""
@@ -390,5 +393,6 @@ class Smoother(Estimator):
             cov = cov_w[nearest]
         info = {"keyframes": nk, "bias_segments": L.n_seg, "iterations": iters, "final_error": err,
                 "build_s": t_build, "run_s": time.perf_counter() - t0, "init_at_rest": at_rest,
-                "gyr_density_rad_s_sqrt_hz": gb.gyr_density, "factors": int(g.graph.size())}
+                "gyr_density_rad_s_sqrt_hz": gb.gyr_density, "bias_prior_std_rad_s": gb.bias_prior_std,
+                "factors": int(g.graph.size())}
         return Track(t_s=imu.t_s.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, cov_rad2=cov, info=info)

@@ -57,7 +57,7 @@ def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
 def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     """iSAM2 with one window over the whole recording and the batch smoother's weights must find the batch
     solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
-    gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.64 deg here)."""
+    gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
     spec = dataclasses.replace(SHORT, duration_s=30.0)
     truth = sim.simulate(dataclasses.replace(spec.clean(), lin_acc_m_s2=0.5), seed=5)[4]
     rng = np.random.default_rng(1)
@@ -72,7 +72,25 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
     assert np.degrees(err["total"].max()) < 0.2, np.degrees(err["total"].max())
     loose = {**like_batch, "relin_threshold_rad": 0.1, "relin_skip": 10}
-    assert np.degrees(score(estimators.make("smoother_fixed_lag", loose).run(imu), ref)[1]["total"].max()) > 0.4
+    assert np.degrees(score(estimators.make("smoother_fixed_lag", loose).run(imu), ref)[1]["total"].max()) > 0.25
+
+
+@pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
+def test_bias_prior_is_the_rest_window_standard_error(name):
+    """Starting at rest, the gyro-bias prior is the standard error of the window's mean rate (sigma / sqrt(N)
+    for white noise of sigma per sample); starting in motion it is the a-priori bias_prior_std_rad_s."""
+    spec = dataclasses.replace(SHORT.clean(), duration_s=8.0)
+    truth = sim.simulate(spec, seed=3)[4]
+    n, sigma = len(truth.t_s), 0.02
+    gyr = truth.gyr_rad_s + np.random.default_rng(2).normal(size=(n, 3)) * sigma
+    imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=gyr, acc_m_s2=truth.acc_m_s2)
+    est = estimators.make(name)
+    n_win = int((imu.t_s <= imu.t_s[0] + est.params.init_s).sum())
+    info = est.run(imu).info
+    assert info["init_at_rest"] and info["bias_prior_std_rad_s"] == pytest.approx(sigma / np.sqrt(n_win), rel=0.15)
+    moving = imu.select(imu.t_s > imu.t_s[0] + spec.rest_start_s + 0.5)
+    info = estimators.make(name).run(moving).info
+    assert not info["init_at_rest"] and info["bias_prior_std_rad_s"] == estimators.make_params(name).bias_prior_std_rad_s
 
 
 def test_smoother_bias_converges_to_the_true_bias():
@@ -117,8 +135,8 @@ def test_sustained_translation_is_down_weighted():
     """A cart accelerating at 2 m/s^2 (held 2-5 s, 70% of the time) tilts apparent gravity by 11.5 deg.
 
     That is indistinguishable from tilt for a 6-axis IMU except through |acc| and the gyro; the weighted,
-    robust factors keep the smoother measurably closer than a naive one (measured: 4.1 vs 4.4 deg
-    inclination, 15.6 vs 17.6 deg total on this seed), and the limit is stated in docs/results.md.
+    robust factors keep the smoother measurably closer than a naive one (measured: 3.9 vs 4.3 deg
+    inclination, 9.0 vs 10.7 deg total on this seed), and the limit is stated in docs/results.md.
     """
     imu, gt, lin = _translating(0.3, 2.0)
     assert np.mean(lin > 1.5) > 0.3
