@@ -233,10 +233,10 @@ class _Engine:
         a, b = self.key_sample.pop(i), self.key_sample[i + 1]
         rows = np.array(self.hist[a - self.hist_start:b - self.hist_start + 1], float)
         bias = self.lag_b[i + 1]
-        gyr = np.where(rows[:, 4:5] > 0, rows[:, 1:4], bias)  # samples without rate: the orientation is held
         q = np.empty((len(rows), 4))
-        blend_between_keys(rows[:, 0], np.ascontiguousarray(gyr), np.array([0, b - a], np.int64),
-                           np.array([self.lag_q.pop(i), self.lag_q[i + 1]]), bias[None, :].copy(), q)
+        blend_between_keys(rows[:, 0], np.ascontiguousarray(rows[:, 1:4]), rows[:, 4] > 0,
+                           np.array([0, b - a], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
+                           bias[None, :].copy(), q)
         self.out_rows.extend((rows[k, 0], q[k], bias) for k in range(b - a))
         del self.hist[:b - self.hist_start]
         self.hist_start = b

@@ -114,8 +114,9 @@ def dead_reckon(t, gyr, bias, q0):
 
 
 @jit
-def blend_between_keys(t, gyr, key_idx, key_q, seg_bias, out):
-    """Forward from keyframe i, backward from keyframe i+1 (bias of interval i), blended linearly in time."""
+def blend_between_keys(t, gyr, valid, key_idx, key_q, seg_bias, out):
+    """Forward from keyframe i, backward from keyframe i+1 (bias of interval i), blended linearly in time;
+    a sample without rate (valid False) holds the orientation over its step."""
     fw = np.empty(4)
     bw = np.empty(4)
     dq = np.empty(4)
@@ -130,20 +131,22 @@ def blend_between_keys(t, gyr, key_idx, key_q, seg_bias, out):
         fw[:] = key_q[i]
         F[0] = fw
         for s in range(a, b):
-            dt = t[s + 1] - t[s]
-            K.qexp((gyr[s, 0] - seg_bias[i, 0]) * dt, (gyr[s, 1] - seg_bias[i, 1]) * dt,
-                   (gyr[s, 2] - seg_bias[i, 2]) * dt, dq)
-            K.qmul(fw, dq, tmp)
-            fw[:] = tmp
+            if valid[s]:
+                dt = t[s + 1] - t[s]
+                K.qexp((gyr[s, 0] - seg_bias[i, 0]) * dt, (gyr[s, 1] - seg_bias[i, 1]) * dt,
+                       (gyr[s, 2] - seg_bias[i, 2]) * dt, dq)
+                K.qmul(fw, dq, tmp)
+                fw[:] = tmp
             F[s + 1 - a] = fw
         bw[:] = key_q[i + 1]
         B[m] = bw
         for s in range(b - 1, a - 1, -1):
-            dt = t[s + 1] - t[s]
-            K.qexp(-(gyr[s, 0] - seg_bias[i, 0]) * dt, -(gyr[s, 1] - seg_bias[i, 1]) * dt,
-                   -(gyr[s, 2] - seg_bias[i, 2]) * dt, dq)
-            K.qmul(bw, dq, tmp)
-            bw[:] = tmp
+            if valid[s]:
+                dt = t[s + 1] - t[s]
+                K.qexp(-(gyr[s, 0] - seg_bias[i, 0]) * dt, -(gyr[s, 1] - seg_bias[i, 1]) * dt,
+                       -(gyr[s, 2] - seg_bias[i, 2]) * dt, dq)
+                K.qmul(bw, dq, tmp)
+                bw[:] = tmp
             B[s - a] = bw
         span = t[b] - t[a]
         for s in range(a, b + 1):
@@ -382,8 +385,8 @@ class Smoother(Estimator):
         bias = np.empty((len(imu), 3))
         for i in range(nk - 1):
             bias[L.key_idx[i]:L.key_idx[i + 1] + 1] = interval_b[i]
-        gyr = np.where(gb.valid[:, None], imu.gyr_rad_s, bias)  # samples without rate: the orientation is held
-        blend_between_keys(imu.t_s, gyr, L.key_idx, key_q, np.ascontiguousarray(interval_b), out)
+        blend_between_keys(imu.t_s, imu.gyr_rad_s, gb.valid, L.key_idx, key_q, np.ascontiguousarray(interval_b),
+                           out)
         cov = None
         if p.output_cov:
             covs = gb.ga.marginal_rot_covs(g, res, nk)
