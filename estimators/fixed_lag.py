@@ -28,9 +28,9 @@ import numpy as np
 from data import quat
 from data.model import ImuSeq, InputError, Track
 from .base import Estimator, initial_window
-from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, blend_between_keys,
-                       interval_factors, trailing_acc)
-from .ukf import resolve_scale_std, rest_bias_std, rest_statistics
+from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, bias_prior_std,
+                       blend_between_keys, interval_factors, trailing_acc)
+from .ukf import resolve_scale_std, rest_statistics
 
 
 @dataclasses.dataclass(frozen=True)
@@ -300,9 +300,7 @@ class FixedLagSmoother(Estimator):
     def initialise(self, imu: ImuSeq) -> dict:
         q0, b0, at_rest = initial_window(imu, self.params.init_s)
         dens, g = rest_statistics(imu, self.params.init_s)
-        p = self.params
-        bias_std = rest_bias_std(imu, p.init_s, dens, p.bias_prior_std_rad_s) if p.bias_prior_from_rest else None
-        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_std)
+        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_prior_std(self.params, imu, dens))
         return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
                 "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density, "bias_prior_std_rad_s": self._engine.bias_std}
 

@@ -30,7 +30,7 @@ from data import quat
 from data.model import ImuSeq, InputError, Track
 from . import _kernels as K
 from .base import Estimator, initial_window
-from .ukf import resolve_scale_std, rest_bias_std, rest_statistics
+from .ukf import resolve_scale_std, rest_statistics
 
 jit = K.jit
 SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier once scaled
@@ -275,6 +275,20 @@ def interval_factors(ga, g, p: SmootherParams, gyr_density: float, kappa: float,
     return pim
 
 
+BIAS_PRIOR_FLOOR = 1e-4  # rad/s: below any MEMS gyro's bias stability over minutes
+
+
+def bias_prior_std(p: SmootherParams, imu: ImuSeq, density) -> float:
+    """Std (rad/s) of the prior on the first gyro-bias segment: with bias_prior_from_rest and the initial window
+    at rest (density known), the standard error of its mean rate, density / sqrt(window length), floored;
+    otherwise the a-priori bias_prior_std_rad_s."""
+    if density is None or not p.bias_prior_from_rest:
+        return p.bias_prior_std_rad_s
+    m = imu.t_s <= imu.t_s[0] + p.init_s
+    span = float(imu.t_s[m][-1] - imu.t_s[0]) + 1.0 / imu.rate_hz
+    return max(density / math.sqrt(span), BIAS_PRIOR_FLOOR)
+
+
 class _GraphBuilder:
     """Builds the factors of one keyframe interval at a time (shared by batch and fixed-lag)."""
 
@@ -288,8 +302,7 @@ class _GraphBuilder:
         self.valid = imu.gyr_valid_or_all()
         self.sat = imu.saturated if imu.saturated is not None else np.zeros(len(imu), bool)
         dens, self.g_rest = rest_statistics(imu, p.init_s)
-        self.bias_prior_std = (rest_bias_std(imu, p.init_s, dens, p.bias_prior_std_rad_s) if p.bias_prior_from_rest
-                               else p.bias_prior_std_rad_s)
+        self.bias_prior_std = bias_prior_std(p, imu, dens)
         self.gyr_density = (dens * p.gyr_noise_scale) if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         # floor: a near-noiseless gyro makes the AHRS factors so stiff against the weak yaw prior that iSAM2
         # and gtsam.Marginals report an indeterminate system (seen at 2e-4 rad/s/sqrt(Hz))

@@ -523,19 +523,6 @@ def rest_statistics(imu, init_s: float):
     return max(float(sd / math.sqrt(imu.rate_hz)), GYR_DENSITY_FLOOR), g
 
 
-BIAS_PRIOR_FLOOR = 1e-4  # rad/s: below any MEMS gyro's bias stability over minutes
-
-
-def rest_bias_std(imu, init_s: float, density, fallback: float) -> float:
-    """Std (rad/s) of the initial gyro-bias estimate: with the initial window at rest (density known), the
-    standard error of its mean rate, density / sqrt(window length), floored; otherwise ``fallback``."""
-    if density is None:
-        return fallback
-    m = imu.t_s <= imu.t_s[0] + init_s
-    span = float(imu.t_s[m][-1] - imu.t_s[0]) + 1.0 / imu.rate_hz
-    return max(density / math.sqrt(span), BIAS_PRIOR_FLOOR)
-
-
 class _UkfBase(Estimator):
     def _check_fail(self, k, t_s):
         if k >= 0:
