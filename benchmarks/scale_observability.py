@@ -24,7 +24,7 @@ from calibration.pipeline import calibrate_raw
 from data import quat
 from data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
 from data.model import InputError
-from estimators.smoother import SmootherParams, _layout
+from estimators.smoother import SmootherParams, _layout, dead_reckon
 from .config import parse_datasets
 from .metrics import score
 
@@ -33,20 +33,17 @@ def self_scale_step(imu, track, key_idx) -> np.ndarray:
     """Least-squares per-axis scale correction s (omega_true = omega * (1 + s)) from the residual rotations
     between each keyframe interval's bias-corrected gyro integral and the track's keyframes."""
     q, valid = track.quat_wxyz, imu.gyr_valid_or_all()
-    A, b = np.zeros((3, 3)), np.zeros(3)
-    for i0, i1 in zip(key_idx[:-1], key_idx[1:]):
-        if not valid[i0:i1].all():
-            continue
-        w = imu.gyr_rad_s[i0:i1] - track.bias_rad_s[i0:i1]
-        dt = np.diff(imu.t_s[i0:i1 + 1])
-        dq = np.array([1.0, 0.0, 0.0, 0.0])
-        for k in range(i1 - i0):
-            dq = quat.mul(dq, quat.exp(w[k] * dt[k]))
-        r = quat.log(quat.mul(quat.conj(dq), quat.mul(quat.conj(q[i0]), q[i1])))
-        J = np.diag((w * dt[:, None]).sum(axis=0))
-        A += J.T @ J
-        b += J.T @ r
-    return np.linalg.solve(A, b)
+    d = dead_reckon(imu.t_s, imu.gyr_rad_s, track.bias_rad_s, np.array([1.0, 0.0, 0.0, 0.0]))
+    w_dt = (imu.gyr_rad_s[:-1] - track.bias_rad_s[:-1]) * np.diff(imu.t_s)[:, None]
+    angle = np.vstack([np.zeros(3), np.cumsum(w_dt, axis=0)])  # integrated rate per axis, for the Jacobian
+    bad = np.r_[0, np.cumsum(~valid)]
+    i0, i1 = key_idx[:-1], key_idx[1:]
+    ok = bad[i1] == bad[i0]  # intervals whose every sample carries a rate
+    i0, i1 = i0[ok], i1[ok]
+    gyro_rel = quat.mul(quat.conj(d[i0]), d[i1])
+    r = quat.log(quat.mul(quat.conj(gyro_rel), quat.mul(quat.conj(q[i0]), q[i1])))
+    J = angle[i1] - angle[i0]  # diagonal of each interval's Jacobian
+    return np.sum(J * r, axis=0) / np.sum(J * J, axis=0)
 
 
 def _gain_zz(calib) -> float:
@@ -88,12 +85,13 @@ def main(argv=None) -> int:
             except InputError as e:  # e.g. no rest window to take the gyro offset from
                 s_own = dz = f"n/a ({str(e).split(':')[-1].strip()[:40]})"
             scale, totals = np.ones(3), []
+            p = SmootherParams()
+            key_idx = _layout(imu.t_s, p.key_dt_s, p.bias_dt_s).key_idx  # the smoother's keyframes
             for _ in range(a.passes):
                 x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
                 tr = estimators.make("smoother").run(x)
                 totals.append(score(tr, gt, clock_offset_s=off)[0].total_rmse_deg)
-                p = SmootherParams()
-                scale = scale * (1.0 + self_scale_step(x, tr, _layout(x.t_s, p.key_dt_s, p.bias_dt_s).key_idx))
+                scale = scale * (1.0 + self_scale_step(x, tr, key_idx))
             print(f"| {n} | {dz} | {_fmt(s_loo)} | {s_own} | "
                   f"{', '.join(f'{(v - 1) * 100:+.2f}' for v in scale)} | {' -> '.join(f'{t:.2f}' for t in totals)} |")
     except InputError as e:
