@@ -126,7 +126,6 @@ class _Engine:
         self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
         self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
         self.hist: list[tuple] = []  # lagged: (t, gyr xyz, gyr_valid) from the oldest keyframe not yet written out
-        self.hist_start = 0  # its sample index
         self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz) rows not yet taken
         self.finished = False
         self.n = 0
@@ -230,17 +229,16 @@ class _Engine:
     def _write_interval(self, i: int) -> None:
         """Lagged rows of the samples from keyframe i up to (not including) keyframe i + 1: forward from i and
         backward from i + 1 with that interval's bias, blended in time (as the batch smoother)."""
-        a, b = self.key_sample.pop(i), self.key_sample[i + 1]
-        rows = np.array(self.hist[a - self.hist_start:b - self.hist_start + 1], float)
+        a, b = self.key_sample.pop(i), self.key_sample[i + 1]  # hist starts at sample a
+        rows = np.array(self.hist[:b - a + 1], float)
         bias = self.lag_b[i + 1]
         q = np.empty((len(rows), 4))
         blend_between_keys(rows[:, 0], np.ascontiguousarray(rows[:, 1:4]), rows[:, 4] > 0,
                            np.array([0, b - a], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
                            bias[None, :].copy(), q)
         self.out_rows.extend((rows[k, 0], q[k], bias) for k in range(b - a))
-        del self.hist[:b - self.hist_start]
-        self.hist_start = b
-        self.lag_b.pop(i, None)
+        del self.hist[:b - a]
+        del self.lag_b[i]
 
     def finish(self) -> None:
         """End of the stream: close the last interval at the newest sample, take every estimate still in the
@@ -253,7 +251,7 @@ class _Engine:
             self._capture_lagged()
         if self.lagged:
             j = self.nk - 1
-            self.out_rows.append((self.hist[-1][0], self.lag_q[j], self.lag_b.get(j, self.b)))
+            self.out_rows.append((self.hist[-1][0], self.lag_q[j], self.lag_b[j]))
         self.finished = True
 
     def take(self) -> list:
