@@ -1,12 +1,11 @@
 """Live tracking: SI CSV rows in (a pipe, a socket, a growing file), orientation rows out, one per sample.
 
-With ``smoother_fixed_lag``'s ``output="lagged"`` each sample's row is written once it is final (at most
-delay_s + key_dt_s later), the last ones at the end of the stream.
-
 The first ``init_s`` seconds are buffered to initialise the estimator (tilt, gyro bias, noise from the
 rest window, exactly as ``run`` does), then every sample goes through ``update`` and its orientation is
-written at once. Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream
-with an InputError naming the line.
+written at once. With ``smoother_fixed_lag``'s ``output="lagged"`` each sample's row is written once it is
+final instead (between delay_s and delay_s + 2 key_dt_s later), the last ones at the end of the stream.
+Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream with an
+InputError naming the line.
 """
 from __future__ import annotations
 

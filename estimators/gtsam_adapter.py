@@ -69,7 +69,6 @@ def pim_delta(pim) -> tuple[np.ndarray, float, np.ndarray]:
     return quat_of(pim.deltaRij()), float(pim.deltaTij()), np.asarray(pim.preintMeasCov())
 
 
-
 def _robust(base, kind: str, k: float):
     if kind == "none":
         return base
