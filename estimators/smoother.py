@@ -78,9 +78,11 @@ def _slerp(a, b, u, out):
 
 
 @jit
-def tilt_corrected_init(t, gyr, acc, bias, q0, gain):
-    """Initial values only: zero-order-hold gyro integration with a proportional tilt correction (Mahony,
-    no integral term), so long recordings start LM near the solution. gain in rad/s per unit direction error."""
+def tilt_corrected_init(t, gyr, acc, bias, valid, q0, gain):
+    """Zero-order-hold integration of (gyr - bias) with a proportional tilt correction (Mahony, no integral
+    term; gain in rad/s per unit direction error, 0 for plain integration); a sample without rate (valid False)
+    holds the orientation over its step. With a gain, initial values only: long recordings start LM near the
+    solution."""
     n = t.shape[0]
     out = np.empty((n, 4))
     q = q0.copy()
@@ -90,6 +92,9 @@ def tilt_corrected_init(t, gyr, acc, bias, q0, gain):
     g = np.empty(3)
     out[0] = q
     for k in range(n - 1):
+        if not valid[k]:
+            out[k + 1] = q
+            continue
         dt = t[k + 1] - t[k]
         K.rotate_inv(q, up, g)
         na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
@@ -110,7 +115,7 @@ def tilt_corrected_init(t, gyr, acc, bias, q0, gain):
 
 def dead_reckon(t, gyr, bias, q0):
     """Orientation at every stamp by zero-order-hold integration of (gyr - bias) (bias (N, 3))."""
-    return tilt_corrected_init(t, gyr, np.zeros_like(gyr), bias, q0, 0.0)
+    return tilt_corrected_init(t, gyr, np.zeros_like(gyr), bias, np.ones(len(t), np.bool_), q0, 0.0)
 
 
 @jit
@@ -205,21 +210,12 @@ def trailing_acc(t, gyr, acc, valid, bias):
     """Specific force of samples 0..m-1 rotated into the frame of sample m-1 (relative rotations from the
     bias-corrected gyro, zero-order hold, samples without rate held): (mean (3,), RMS spread about it)."""
     m = t.shape[0]
-    rel = np.empty((m, 4))
-    q = np.array([1.0, 0.0, 0.0, 0.0])
-    dq = np.empty(4)
-    tmp = np.empty(4)
-    rel[0] = q
-    for s in range(m - 1):
-        if valid[s]:
-            dt = t[s + 1] - t[s]
-            K.qexp((gyr[s, 0] - bias[0]) * dt, (gyr[s, 1] - bias[1]) * dt, (gyr[s, 2] - bias[2]) * dt, dq)
-            K.qmul(q, dq, tmp)
-            q[:] = tmp
-            K.qnormalize(q)
-        rel[s + 1] = q
+    b = np.empty((m, 3))
+    for s in range(m):
+        b[s] = bias
+    rel = tilt_corrected_init(t, gyr, np.zeros((m, 3)), b, valid, np.array([1.0, 0.0, 0.0, 0.0]), 0.0)
     inv = np.empty(4)
-    K.qconj(q, inv)
+    K.qconj(rel[m - 1], inv)
     mean = np.zeros(3)
     spread = _mean_in_frame(inv, rel, acc, mean)
     return mean, spread
@@ -312,7 +308,7 @@ class _GraphBuilder:
         self.q0, self.b0 = q0, b0
         bias = np.broadcast_to(b0, (len(imu), 3)).copy()
         self.q_dr = dead_reckon(self.t, self.gyr, bias, q0)  # local rotations for averaging the accelerometer
-        self.q_init = tilt_corrected_init(self.t, self.gyr, imu.acc_m_s2, bias, q0, 1.0)
+        self.q_init = tilt_corrected_init(self.t, self.gyr, imu.acc_m_s2, bias, np.ones(len(imu), np.bool_), q0, 1.0)
         k = self.L.key_idx
         half = max(1, int(np.median(np.diff(k))) // 2) if len(k) > 1 else 1
         self.mean_acc, self.spread = keyframe_acc(self.t, imu.acc_m_s2, self.q_dr, k, half)
