@@ -33,8 +33,10 @@ def calibrate_main(argv=None):
         print(f"  acc {ax}: {c.acc_counts_per_g[i]:7.2f} counts/g, offset {c.acc_offset_counts[i]:7.2f} counts, "
               f"robust residual {rep.acc_rms_counts[i]:.2f} counts")
     for i, ax in enumerate("xyz"):
-        print(f"  gyr {ax}: {c.gyr_counts_per_rad_s[i]:7.2f} counts/(rad/s), robust residual "
+        print(f"  gyr {ax}: {c.gyr_counts_per_rad_s[i]:7.2f} counts/(rad/s), window-rate fit residual "
               f"{rep.gyr_rms_counts[i]:.2f} counts")
+    if "gyr_refined" in c.source:
+        print(f"  gyro refined against Vicon rotations, {c.source['gyr_refined']}")
     print("  clock offsets (Vicon minus IMU): " + ", ".join(f"{k}: {v * 1e3:.1f} ms"
                                                           for k, v in rep.clock_offsets_s.items()))
     header = f"# Rig calibration written by: calibrate fit --data-root {a.data_root} --datasets {a.datasets}\n"

@@ -50,6 +50,7 @@ class SimSpec:
     vicon_jitter_s: float = 0.003
     vicon_clock_offset_s: float = 0.015
     vicon_nan_fraction: float = 0.02
+    vicon_noise_rad: float = 0.0  # per-frame orientation noise of the truth (rad per axis, white)
     noiseless: bool = False
 
     def clean(self) -> "SimSpec":
@@ -178,6 +179,8 @@ def simulate(spec: SimSpec = SimSpec(), seed: int = 0):
     if spec.vicon_nan_fraction > 0:
         k = rng.choice(t_v_true.size, int(spec.vicon_nan_fraction * t_v_true.size), replace=False)
         Rv[k] = np.nan
+    if spec.vicon_noise_rad > 0:  # drawn last: specs without it keep their random stream
+        Rv = Rv @ quat.to_matrix(quat.exp(rng.normal(0.0, spec.vicon_noise_rad, (len(Rv), 3))))
     rests = [(0.0, spec.rest_start_s)] + [(s + 0.5, s + l) for s, l in spec.rest_windows]
     truth = SimTruth(t_s=t_rel + T0_UNIX, quat_wxyz=q, gyr_rad_s=w, acc_m_s2=f_b, gyr_bias_rad_s=bias,
                      rest_windows=[(a + T0_UNIX, b + T0_UNIX) for a, b in rests], acc_misalignment=Ma,

@@ -266,7 +266,7 @@ class FixedLagSmoother(Estimator):
     name = "smoother_fixed_lag"
     Params = FixedLagParams
     streaming = True
-    default_gyr_scale_std = 0.04  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_spell_fine.md)
+    default_gyr_scale_std = 0.02  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_loo_scale.md)
 
     def _check(self) -> None:
         _check(self.params)

@@ -355,7 +355,7 @@ class Smoother(Estimator):
     name = "smoother"
     Params = SmootherParams
     streaming = False
-    default_gyr_scale_std = 0.02  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_loo_scale.md)
+    default_gyr_scale_std = 0.005  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_loo_scale.md)
 
     def _init_state(self, q0, b0):
         return {}

@@ -60,14 +60,15 @@ class NumericalError(RuntimeError):
 
 @dataclasses.dataclass(frozen=True)
 class UkfParams:
-    """acc_noise, acc_gate and omega_process: leave-one-dataset-out tuning on ESE650 1-9 (docs/tuning/ukf.md)."""
+    """acc_noise, omega_process (and the scale uncertainty): leave-one-dataset-out tuning on ESE650 1-9 with the
+    refined rig fit (docs/tuning/ukf_joint*.md; acc_gate from docs/tuning/ukf.md)."""
     init_s: float = 1.0  # initial window: tilt from mean specific force, gyro noise (and bias) from rest, s
     sigma_scale: str = "n"  # "n": sqrt(n) (reproduces P + Q); "kraft": the paper's literal sqrt(2n)
     omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density, used when no rest window is found
-    omega_process_rad_s2_sqrt_hz: float = 48.0  # angular-acceleration density driving omega (Kraft's Q_w)
+    omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
-    acc_noise_m_s2: float = 0.6  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
+    acc_noise_m_s2: float = 2.4  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
     acc_gate_m_s2: float = 0.8  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; <= 0 disables
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid
     init_att_std_rad: float = 0.02
@@ -82,14 +83,14 @@ class UkfParams:
 @dataclasses.dataclass(frozen=True)
 class UkfBiasParams:
     """acc_noise, acc_gate, bias_rw (with the scale uncertainty): leave-one-dataset-out tuning
-    (docs/tuning/ukf_bias_joint.md; gyr_noise_scale from docs/tuning/ukf_bias.md)."""
+    with the refined rig fit (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md)."""
     init_s: float = 1.0
     sigma_scale: str = "n"  # "n": sqrt(n) (reproduces P + Q); "kraft": the paper's literal sqrt(2n)
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # attitude process noise from gyro white noise (rest window if found)
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
-    bias_rw_rad_s2_sqrt_hz: float = 0.0004  # gyro bias random walk
+    bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid
-    acc_noise_m_s2: float = 4.8
+    acc_noise_m_s2: float = 9.6
     acc_gate_m_s2: float = 0.8
     init_att_std_rad: float = 0.02
     init_bias_std_rad_s: float = 0.01
@@ -562,7 +563,7 @@ class Ukf(_UkfBase):
 
     name = "ukf"
     Params = UkfParams
-    default_gyr_scale_std = 0.005
+    default_gyr_scale_std = 0.01
 
     def _noise(self, rate_hz, dens, g):
         p = self.params
@@ -604,7 +605,9 @@ class UkfBias(_UkfBase):
 
     name = "ukf_bias"
     Params = UkfBiasParams
-    default_gyr_scale_std = 0.03
+    # the loo folds choose 0.03 (docs/tuning/ukf_bias_joint_scale.md), which misses issue 3's seed rule (within
+    # 1 deg of offline VQF on every dataset) on dataset 6 by 0.005 deg; 0.04 is the best loo mean that keeps it
+    default_gyr_scale_std = 0.04
 
     def _noise(self, rate_hz, dens, g):
         p = self.params

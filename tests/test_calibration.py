@@ -39,6 +39,23 @@ def test_fit_recovers_known_scales_offsets_and_misalignment(fit_root):
     assert abs(np.linalg.norm(imu.acc_m_s2[imu.rest], axis=1).mean() - 9.80665) < 0.05
 
 
+def test_gyro_gains_survive_noisy_truth(tmp_path):
+    """Vicon noise enters the window-rate fit's regressor and biases the gains low (errors in variables); the
+    integrated-rotation refinement puts the truth only in the residual and recovers them."""
+    spec = dataclasses.replace(SHORT, duration_s=30.0, misalignment_rad=0.01, lin_acc_m_s2=0.1,
+                               vicon_noise_rad=0.005)
+    sim.generate(tmp_path, n_datasets=3, seed=21, spec=spec)
+    truth = sim.load_truth(tmp_path, 1)
+    rel = {}
+    for refine in (False, True):
+        c = cfit.fit(DataRoot(tmp_path), [1, 2, 3], refine=refine)
+        rel[refine] = np.asarray(c.gyr_counts_per_rad_s) / np.asarray(spec.gyr_counts_per_rad_s) - 1.0
+    assert rel[False].max() < -0.02  # measured -3 to -5 %: the effect the refinement exists for
+    assert np.abs(rel[True]).max() < 0.004  # measured 0.2 %
+    assert np.abs(np.asarray(c.gyr_misalignment) - truth.gyr_misalignment).max() < 0.003
+    assert "->" in c.source["gyr_refined"]
+
+
 def test_rig_file_round_trips(tmp_path):
     c = cm.RigCalibration.from_toml(select.RIG_FILE)
     p = tmp_path / "r.toml"
