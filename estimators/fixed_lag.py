@@ -6,8 +6,10 @@ Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe 
 enter the fixed-lag smoother: an AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown
 uncertainty where the gyro carried no rate), the bias random-walk link when a new ``bias_dt_s`` segment
 starts, and an AttitudeFactorRot3 from the interval's specific force rotated into the keyframe's frame
-(a trailing window: only samples already seen). Between keyframes the output is the latest keyframe
-estimate carried forward by bias-corrected gyro integration, so every output uses only samples up to it.
+(a trailing window: only samples already seen), and zero-rotation factors for the recent intervals that the
+trailing samples show inside a still window (``rest_mask`` on what has been seen). Between keyframes the output
+is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses only
+samples up to it.
 
 ``output="lagged"`` takes each keyframe's estimate ``delay_s`` (default lag_s) after its stamp instead and blends
 between keyframes like the batch smoother. Streaming: ``update`` still returns the causal estimate and
@@ -19,6 +21,7 @@ The saved state is the input log since initialisation (iSAM2 cannot be copied; 7
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import time
@@ -29,7 +32,7 @@ from data import quat
 from data.model import ImuSeq, InputError, Track
 from .base import Estimator, initial_window
 from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, bias_prior_std,
-                       blend_between_keys, interval_factors, trailing_acc)
+                       blend_between_keys, interval_factors, rest_interval_factor, rest_mask, trailing_acc)
 from .ukf import resolve_scale_std, rest_statistics
 
 
@@ -39,7 +42,7 @@ class FixedLagParams(SmootherParams):
     gyr_noise_scale (10, as the batch one), acc_sigma_rad, key_dt_s (docs/tuning/smoother_fixed_lag.md), the
     tilt freed where the gyro carries no rate and the scale uncertainty (docs/tuning/smoother_fixed_lag_spell*.md)
     are its own leave-one-dataset-out choices."""
-    acc_sigma_rad: float = 0.4
+    acc_sigma_rad: float = 0.25
     key_dt_s: float = 0.05
     # without the future the tilt in a frozen-gyro spell can only come from the accelerometer: free it
     unknown_rate_rad_sqrt_s: float = 5.0
@@ -127,6 +130,14 @@ class _Engine:
         self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
         self.hist: list[tuple] = []  # lagged: (t, gyr xyz, gyr_valid) from the oldest keyframe not yet written out
         self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz) rows not yet taken
+        # rest factors: the trailing samples a still window can span, the recent keyframes (index, stamp) and the
+        # intervals already given a zero-rotation factor
+        self.rest_on = p.rest_factors
+        self.tail: collections.deque = collections.deque()
+        self.tail_s = p.rest_min_s + 2.0 * p.rest_block_s + p.key_dt_s
+        self.recent_keys: collections.deque = collections.deque()
+        self.rest_done: set = set()
+        self.n_rest = 0
         self.finished = False
         self.n = 0
         self.q = tuple(self.q0)
@@ -139,6 +150,10 @@ class _Engine:
         s = (t, g0, g1, g2, a0, a1, a2, gv, av)
         if self.lagged:
             self.hist.append((t, g0, g1, g2, gv))
+        if self.rest_on:
+            self.tail.append(s)
+            while self.tail[0][0] < t - self.tail_s:
+                self.tail.popleft()
         if self.n == 0:
             self._first(s)
         else:
@@ -163,6 +178,8 @@ class _Engine:
         self._attitude(g, 0, np.array(self.buf, float))
         self.fl.update(g, dict([ga.FixedLag.stamp_rot(0, s[0]), ga.FixedLag.stamp_bias(0, s[0])]))
         self.t_first = s[0]
+        if self.rest_on:
+            self.recent_keys.append((0, s[0]))
         self._newest(0, 0, s[0], 0)
 
     def _newest(self, i: int, sample: int, t: float, seg: int) -> None:
@@ -212,12 +229,36 @@ class _Engine:
                          self.q_key)
         g.insert_rot(i + 1, np.array(self.q))
         self._attitude(g, i + 1, arr)
+        if self.rest_on:
+            self._rest(g, i + 1, t_new)
         # lagged: keyframes this update marginalises (older than the lag) must be taken before it
         while self.pending and self.pending[0][1] < t_new - p.lag_s:
             self._capture_lagged()
         self.fl.update(g, stamps)
         self._newest(i + 1, sample, t_new, seg)
         self.buf = [self.buf[-1]]
+
+    def _rest(self, g, newest: int, t_new: float) -> None:
+        """Zero-rotation factors for the recent keyframe intervals that lie inside a still window of the trailing
+        samples (the batch smoother's rest_mask on what has been seen; keyframes still inside the lag)."""
+        rk = self.recent_keys
+        rk.append((newest, t_new))
+        while rk and rk[0][1] < t_new - self.tail_s:
+            rk.popleft()
+        if len(rk) < 2:
+            return
+        arr = np.array(self.tail, float)
+        t = arr[:, 0]
+        mask = rest_mask(t, arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0, self.b0, self.p, self.t_first)
+        for (j, tj), (_, tj1) in zip(list(rk)[:-1], list(rk)[1:]):
+            if j in self.rest_done or tj < t[0] or tj < t_new - self.p.lag_s + self.p.key_dt_s:
+                continue
+            inside = (t >= tj) & (t <= tj1)
+            if mask[inside].all():
+                rest_interval_factor(g, self.p, j, tj1 - tj)
+                self.rest_done.add(j)
+                self.n_rest += 1
+        self.rest_done = {j for j in self.rest_done if j >= rk[0][0]}
 
     def _capture_lagged(self) -> None:
         j, _, seg = self.pending.pop(0)
@@ -276,6 +317,10 @@ class FixedLagSmoother(Estimator):
             raise InputError("smoother_fixed_lag: lag_s must be > 0")
         if not (self.params.relin_threshold_rad > 0 and self.params.relin_skip >= 1):
             raise InputError("smoother_fixed_lag: relin_threshold_rad must be > 0 and relin_skip >= 1")
+        p = self.params
+        if p.rest_factors and p.rest_min_s + 2 * p.rest_block_s + p.key_dt_s >= p.lag_s:
+            raise InputError(f"smoother_fixed_lag: a still window (rest_min_s {p.rest_min_s} + 2 rest_block_s + "
+                             f"key_dt_s) must fit inside lag_s ({p.lag_s}), or set rest_factors=false")
         if self.params.delay_s > self.params.lag_s:
             raise InputError(f"smoother_fixed_lag: delay_s ({self.params.delay_s}) must not exceed lag_s "
                              f"({self.params.lag_s})")
@@ -367,7 +412,7 @@ class FixedLagSmoother(Estimator):
         track = super().run(imu)
         e = self._engine
         info = track.info
-        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output)
+        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest)
         if self.params.output == "lagged":  # the same loop's lagged rows: what a live caller takes as it goes
             t, q, b = self.lagged_rows(finish=True)
             if len(t) != len(imu) or not np.array_equal(t, imu.t_s):

@@ -11,7 +11,9 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
   over the keyframe's neighbourhood after rotating the samples into the keyframe's frame), with a robust loss
   and a sigma inflated by how far |acc| is from the rest magnitude and by how much the specific force moves
   inside the window (linear acceleration, shaking); windows with saturated samples get no factor;
-- a prior that fixes the tilt from the rest window and anchors yaw only weakly.
+- a prior that fixes the tilt from the rest window and anchors yaw only weakly;
+- a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``rest_mask``: gyro and specific
+  force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -56,6 +58,16 @@ class SmootherParams:
     init_yaw_std_rad: float = 1.0
     unknown_rate_rad_sqrt_s: float = 1.0
     gyr_scale_std: float = -1.0  # relative gyro scale uncertainty; < 0: the calibration's, else a tuned default
+    # rest: where the gyro and the specific force stay still for rest_min_s, the rig does not turn: those
+    # keyframe intervals get a zero-rotation factor. Thresholds a priori (VQF-like), on rest_block_s block means
+    # so that they do not depend on the sample rate
+    rest_factors: bool = True
+    rest_min_s: float = 1.5
+    rest_block_s: float = 0.1
+    rest_gyr_dev_rad_s: float = 0.02  # block means of the gyro within this of the window's mean
+    rest_gyr_mean_rad_s: float = 0.01  # the window's mean rate within this of the initial bias
+    rest_acc_dev_m_s2: float = 0.2  # block means of the specific force within this of the window's mean
+    rest_rate_std_rad_s: float = 1e-3  # rotation rate left at rest (vibration): the zero-rotation sigma per second
     max_iter: int = 50
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
     output_cov: bool = False
@@ -271,6 +283,53 @@ def interval_factors(ga, g, p: SmootherParams, gyr_density: float, kappa: float,
     return pim
 
 
+def rest_mask(t, gyr, acc, valid, b0, p: SmootherParams, t_origin: float) -> np.ndarray:
+    """Samples inside a still window (its first and last block excepted): rest_min_s of consecutive rest_block_s
+    blocks (counted from t_origin), every sample with rate, the blocks' mean gyro and specific force within
+    rest_gyr_dev_rad_s / rest_acc_dev_m_s2 of the window's mean and the window's mean rate within
+    rest_gyr_mean_rad_s of b0. Causal: a window is judged from its own samples, so a stream can apply this to its
+    trailing samples."""
+    n = len(t)
+    w = max(2, int(round(p.rest_min_s / p.rest_block_s)))
+    out = np.zeros(n, bool)
+    if n == 0:
+        return out
+    blk = np.floor((t - t_origin) / p.rest_block_s + 1e-9).astype(np.int64)
+    blk -= blk[0]
+    nb = int(blk[-1]) + 1
+    if nb < w:
+        return out
+    cnt = np.bincount(blk, minlength=nb).astype(float)
+    bad = np.bincount(blk, weights=(~np.asarray(valid, bool)).astype(float), minlength=nb) > 0
+    c = np.maximum(cnt, 1.0)
+    gm = np.stack([np.bincount(blk, weights=gyr[:, j], minlength=nb) for j in range(3)], axis=1) / c[:, None]
+    am = np.stack([np.bincount(blk, weights=acc[:, j], minlength=nb) for j in range(3)], axis=1) / c[:, None]
+    from numpy.lib.stride_tricks import sliding_window_view as win
+    C = win(cnt, w)  # (nwin, w)
+    G = win(gm, w, axis=0)  # (nwin, 3, w)
+    A = win(am, w, axis=0)
+    tot = C.sum(-1)
+    ok = (C.min(-1) > 0) & ~win(bad, w).any(-1)
+    gmean = (G * C[:, None, :]).sum(-1) / np.maximum(tot, 1.0)[:, None]
+    amean = (A * C[:, None, :]).sum(-1) / np.maximum(tot, 1.0)[:, None]
+    ok &= np.abs(G - gmean[..., None]).max(axis=(1, 2)) < p.rest_gyr_dev_rad_s
+    ok &= np.abs(A - amean[..., None]).max(axis=(1, 2)) < p.rest_acc_dev_m_s2
+    ok &= np.abs(gmean - np.asarray(b0, float)).max(-1) < p.rest_gyr_mean_rad_s
+    k = np.flatnonzero(ok)
+    # a window's first and last block are left out: at the edge of a rest the rig already (or still) turns slowly
+    cover = np.zeros(nb + 1, np.int64)
+    np.add.at(cover, k + 1, 1)
+    np.add.at(cover, k + w - 1, -1)
+    return (np.cumsum(cover[:nb]) > 0)[blk]
+
+
+def rest_interval_factor(g, p: SmootherParams, i: int, span_s: float) -> None:
+    """Keyframes i and i+1 inside a still window: no rotation between them (sigma rest_rate_std_rad_s per
+    second). A bias measurement from the same samples (their mean rate) was measured and left out: it made
+    heading worse on 7 of 9 ESE650 recordings (docs/results.md)."""
+    g.between_rot(i, i + 1, np.array([1.0, 0.0, 0.0, 0.0]), sigma=max(p.rest_rate_std_rad_s * span_s, 1e-9))
+
+
 BIAS_PRIOR_FLOOR = 1e-4  # rad/s: below any MEMS gyro's bias stability over minutes
 
 
@@ -314,6 +373,8 @@ class _GraphBuilder:
         self.mean_acc, self.spread = keyframe_acc(self.t, imu.acc_m_s2, self.q_dr, k, half)
         self.acc_sigma, self.acc_norm = _acc_sigmas(p, self.mean_acc, self.spread, self.g_rest)
         self.half = half
+        self.rest = (rest_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
+                     else np.zeros(len(imu), bool))
 
     def priors(self, g) -> None:
         p = self.p
@@ -326,6 +387,14 @@ class _GraphBuilder:
         return interval_factors(self.ga, g, self.p, self.gyr_density, self.kappa, self.b0, self.gyr[a:b],
                                 np.diff(self.t[a:b + 1]), self.valid[a:b], i, int(self.L.seg_of_interval[i]),
                                 self.q_init[a])
+
+    def rest_interval(self, g, i: int) -> bool:
+        """Rest factors between keyframes i and i+1 if every sample between them is inside a still window."""
+        a, b = self.L.key_idx[i], self.L.key_idx[i + 1]
+        if not self.rest[a:b + 1].all():
+            return False
+        rest_interval_factor(g, self.p, i, float(self.t[b] - self.t[a]))
+        return True
 
     def attitude(self, g, i: int) -> None:
         k = self.L.key_idx
@@ -344,9 +413,13 @@ class _GraphBuilder:
 def _check(p: SmootherParams) -> None:
     if p.robust not in ("none", "huber", "cauchy", "gm"):
         raise InputError(f"smoother: robust must be none, huber, cauchy or gm, got {p.robust!r}")
-    for name in ("key_dt_s", "bias_dt_s", "acc_sigma_rad", "acc_gate_m_s2", "bias_rw_rad_s2_sqrt_hz"):
+    for name in ("key_dt_s", "bias_dt_s", "acc_sigma_rad", "acc_gate_m_s2", "bias_rw_rad_s2_sqrt_hz", "rest_min_s",
+                 "rest_block_s", "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2",
+                 "rest_rate_std_rad_s"):
         if not getattr(p, name) > 0:
             raise InputError(f"smoother: {name} must be > 0")
+    if p.rest_min_s < 3 * p.rest_block_s:
+        raise InputError(f"smoother: rest_min_s ({p.rest_min_s}) must span at least 3 rest_block_s ({p.rest_block_s})")
 
 
 class Smoother(Estimator):
@@ -383,8 +456,10 @@ class Smoother(Estimator):
         for i in range(nk):
             g.insert_rot(i, gb.q_init[L.key_idx[i]])
             gb.attitude(g, i)
+        n_rest = 0
         for i in range(nk - 1):
             gb.interval(g, i)
+            n_rest += gb.rest_interval(g, i)
         t_build = time.perf_counter() - t0
         res, iters, err = g.optimize(p.max_iter, p.rel_tol)
         key_q = gb.ga.rots_of(res, nk)
@@ -406,5 +481,5 @@ class Smoother(Estimator):
         info = {"keyframes": nk, "bias_segments": L.n_seg, "iterations": iters, "final_error": err,
                 "build_s": t_build, "run_s": time.perf_counter() - t0, "init_at_rest": at_rest,
                 "gyr_density_rad_s_sqrt_hz": gb.gyr_density, "bias_prior_std_rad_s": gb.bias_prior_std,
-                "factors": int(g.graph.size())}
+                "factors": int(g.graph.size()), "rest_intervals": n_rest}
         return Track(t_s=imu.t_s.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, cov_rad2=cov, info=info)

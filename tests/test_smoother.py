@@ -111,6 +111,61 @@ def test_smoother_bias_converges_to_the_true_bias():
     assert score(sm, gt)[0].total_rmse_deg < 0.3 * score(g, gt)[0].total_rmse_deg
 
 
+def _noisy(truth, gyr_bias=None, seed=0, gyr_density=0.001, acc_density=0.005):
+    """SI samples from simulated truth with white noise of the given densities (per sqrt(Hz)) and an optional
+    (N, 3) gyro bias."""
+    rng = np.random.default_rng(seed)
+    n = len(truth.t_s)
+    rate = (n - 1) / (truth.t_s[-1] - truth.t_s[0])
+    b = 0.0 if gyr_bias is None else gyr_bias
+    return ImuSeq(t_s=truth.t_s, gyr_rad_s=truth.gyr_rad_s + b + rng.normal(size=(n, 3)) * gyr_density * np.sqrt(rate),
+                  acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * acc_density * np.sqrt(rate))
+
+
+@pytest.mark.parametrize("rate", [50.0, 1000.0])
+def test_rest_mask_finds_the_still_windows_and_nothing_in_motion(rate):
+    """Rate independent (block means): the simulated rest windows are found at 50 and 1000 Hz, no sample turning
+    faster than 0.05 rad/s is called still, and a frozen-gyro stretch is never still."""
+    from estimators.smoother import SmootherParams, rest_mask
+    spec = dataclasses.replace(SHORT.clean(), rate_hz=rate, duration_s=30.0, rest_windows=((12.0, 4.0),))
+    truth = sim.simulate(spec, seed=4)[4]
+    imu = _noisy(truth)
+    valid = np.ones(len(imu), bool)
+    t_rel = imu.t_s - imu.t_s[0]
+    valid[(t_rel > 22.0) & (t_rel < 25.0)] = False
+    m = rest_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, valid, np.zeros(3), SmootherParams(), imu.t_s[0])
+    for a, b in truth.rest_windows:
+        inner = (imu.t_s > a + 0.2) & (imu.t_s < b - 0.2)
+        assert m[inner].mean() > 0.9, (a - imu.t_s[0], m[inner].mean())
+    assert not m[np.linalg.norm(truth.gyr_rad_s, axis=1) > 0.05].any()
+    assert not m[~valid].any()
+
+
+@pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
+def test_rest_factors_recover_a_bias_that_moved(name):
+    """A z-gyro bias that changed after the initial window cannot be seen from the accelerometer while the rig is
+    level, so the heading drifts. A later still window shows the rig not turning: its zero-rotation factors
+    expose the bias, which corrects the heading (the fixed lag causally, from the rest seen so far) and holds it
+    (measured: heading error late in the rest 2.6 -> 1.1 deg batch, 3.2 -> 1.3 fixed lag)."""
+    spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((18.0, 7.0),))
+    truth = sim.simulate(spec, seed=6)[4]
+    t_rel = truth.t_s - truth.t_s[0]
+    imu = _noisy(truth, np.outer(t_rel > 5.0, np.radians([0.0, 0.0, 0.3])))
+    _, b = truth.rest_windows[1]
+    late = (truth.t_s > b - 1.0) & (truth.t_s < b - 0.2)
+    err, drift = {}, {}
+    for on in (True, False):
+        tr = estimators.make(name, {"rest_factors": on}).run(imu)
+        yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
+        yaw = np.degrees(np.unwrap(yaw))
+        err[on] = abs(yaw[late].mean() - yaw[t_rel < 2.5].mean())  # the initial yaw gauge removed
+        drift[on] = abs(yaw[late][-20:].mean() - yaw[late][:20].mean())
+        if on:
+            assert tr.info["rest_intervals"] > 0
+    assert err[False] > 2.0 and err[True] < 0.6 * err[False], err
+    assert drift[True] < 0.06, drift
+
+
 def _translating(lin_rms, sustained, seed=8):
     spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=lin_rms, sustained_acc_m_s2=sustained, duration_s=40.0,
                                rest_windows=())
