@@ -32,7 +32,8 @@ from data import quat
 from data.model import ImuSeq, InputError, Track
 from .base import Estimator, initial_window
 from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, bias_prior_std,
-                       blend_between_keys, interval_factors, rest_interval_factor, rest_mask, trailing_acc)
+                       blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
+                       trailing_acc)
 from .ukf import resolve_scale_std, rest_statistics
 
 
@@ -130,11 +131,12 @@ class _Engine:
         self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
         self.hist: list[tuple] = []  # lagged: (t, gyr xyz, gyr_valid) from the oldest keyframe not yet written out
         self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz) rows not yet taken
-        # rest factors: the trailing samples a still window can span, the recent keyframes (index, stamp) and the
-        # intervals already given a zero-rotation factor
+        # rest factors: running sums of the newest rest blocks ([block, count, gyro xyz, acc xyz, any without rate]),
+        # the recent keyframes (index, stamp) and the intervals already given a zero-rotation factor
         self.rest_on = p.rest_factors
-        self.tail: collections.deque = collections.deque()
-        self.tail_s = p.rest_min_s + 2.0 * p.rest_block_s + p.key_dt_s
+        self.rest_w = rest_window_blocks(p)
+        self.blocks: collections.deque = collections.deque()
+        self.tail_s = (self.rest_w + 2) * p.rest_block_s + p.key_dt_s
         self.recent_keys: collections.deque = collections.deque()
         self.rest_done: set = set()
         self.n_rest = 0
@@ -151,9 +153,7 @@ class _Engine:
         if self.lagged:
             self.hist.append((t, g0, g1, g2, gv))
         if self.rest_on:
-            self.tail.append(s)
-            while self.tail[0][0] < t - self.tail_s:
-                self.tail.popleft()
+            self._rest_sums(t, g0, g1, g2, a0, a1, a2, gv)
         if self.n == 0:
             self._first(s)
         else:
@@ -238,23 +238,47 @@ class _Engine:
         self._newest(i + 1, sample, t_new, seg)
         self.buf = [self.buf[-1]]
 
+    def _block(self, t: float) -> int:
+        return int(math.floor((t - self.t_first) / self.p.rest_block_s + 1e-9))
+
+    def _rest_sums(self, t, g0, g1, g2, a0, a1, a2, gv) -> None:
+        """Add one sample to its rest block (blocks as the batch smoother's rest_mask, from the first stamp)."""
+        if self.n == 0:
+            self.t_first = t
+        bid, bl = self._block(t), self.blocks
+        while not bl or bl[-1][0] < bid:  # a gap leaves empty blocks, as in the batch
+            bl.append([bl[-1][0] + 1 if bl else bid, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False])
+            if len(bl) > self.rest_w + 3:
+                bl.popleft()
+        e = bl[-1]
+        e[1] += 1
+        e[2] += g0
+        e[3] += g1
+        e[4] += g2
+        e[5] += a0
+        e[6] += a1
+        e[7] += a2
+        e[8] = e[8] or not gv
+
     def _rest(self, g, newest: int, t_new: float) -> None:
-        """Zero-rotation factors for the recent keyframe intervals that lie inside a still window of the trailing
-        samples (the batch smoother's rest_mask on what has been seen; keyframes still inside the lag)."""
+        """Zero-rotation factors for the recent keyframe intervals whose blocks the newest blocks show inside a
+        still window (the batch smoother's rest_blocks on what has been seen; keyframes still inside the lag)."""
         rk = self.recent_keys
         rk.append((newest, t_new))
         while rk and rk[0][1] < t_new - self.tail_s:
             rk.popleft()
-        if len(rk) < 2:
+        if len(rk) < 2 or len(self.blocks) < self.rest_w:
             return
-        arr = np.array(self.tail, float)
-        t = arr[:, 0]
-        mask = rest_mask(t, arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0, self.b0, self.p, self.t_first)
+        arr = np.array(self.blocks, float)
+        first = int(arr[0, 0])
+        covered = rest_blocks(arr[:, 1], arr[:, 2:5], arr[:, 5:8], arr[:, 8] > 0, self.b0, self.p)
+        if not covered.any():
+            return
         for (j, tj), (_, tj1) in zip(list(rk)[:-1], list(rk)[1:]):
-            if j in self.rest_done or tj < t[0] or tj < t_new - self.p.lag_s + self.p.key_dt_s:
+            ba, bb = self._block(tj) - first, self._block(tj1) - first
+            if j in self.rest_done or ba < 0 or tj < t_new - self.p.lag_s + self.p.key_dt_s:
                 continue
-            inside = (t >= tj) & (t <= tj1)
-            if mask[inside].all():
+            if covered[ba:bb + 1].all():
                 rest_interval_factor(g, self.p, j, tj1 - tj)
                 self.rest_done.add(j)
                 self.n_rest += 1

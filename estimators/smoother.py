@@ -283,44 +283,59 @@ def interval_factors(ga, g, p: SmootherParams, gyr_density: float, kappa: float,
     return pim
 
 
-def rest_mask(t, gyr, acc, valid, b0, p: SmootherParams, t_origin: float) -> np.ndarray:
-    """Samples inside a still window (its first and last block excepted): rest_min_s of consecutive rest_block_s
-    blocks (counted from t_origin), every sample with rate, the blocks' mean gyro and specific force within
-    rest_gyr_dev_rad_s / rest_acc_dev_m_s2 of the window's mean and the window's mean rate within
-    rest_gyr_mean_rad_s of b0. Causal: a window is judged from its own samples, so a stream can apply this to its
-    trailing samples."""
-    n = len(t)
-    w = max(2, int(round(p.rest_min_s / p.rest_block_s)))
-    out = np.zeros(n, bool)
-    if n == 0:
-        return out
-    blk = np.floor((t - t_origin) / p.rest_block_s + 1e-9).astype(np.int64)
-    blk -= blk[0]
-    nb = int(blk[-1]) + 1
+def rest_window_blocks(p: SmootherParams) -> int:
+    """Blocks in one still window (rest_min_s of rest_block_s blocks)."""
+    return max(3, int(round(p.rest_min_s / p.rest_block_s)))
+
+
+def rest_blocks(cnt, gyr_sum, acc_sum, bad, b0, p: SmootherParams) -> np.ndarray:
+    """Which of consecutive rest_block_s blocks (sample count, summed gyro and specific force (n, 3), any sample
+    without rate) lie inside a still window: rest_window_blocks consecutive blocks, none empty or with a sample
+    without rate, whose block means of the gyro and of the specific force stay within rest_gyr_dev_rad_s /
+    rest_acc_dev_m_s2 of the window's mean, with the window's mean rate within rest_gyr_mean_rad_s of b0. A
+    window's first and last block are left out (at the edge of a rest the rig already, or still, turns slowly).
+    Causal: a window is judged from its own blocks, so a stream can apply this to its newest blocks."""
+    cnt = np.asarray(cnt, float)
+    nb, w = len(cnt), rest_window_blocks(p)
     if nb < w:
-        return out
-    cnt = np.bincount(blk, minlength=nb).astype(float)
-    bad = np.bincount(blk, weights=(~np.asarray(valid, bool)).astype(float), minlength=nb) > 0
-    c = np.maximum(cnt, 1.0)
-    gm = np.stack([np.bincount(blk, weights=gyr[:, j], minlength=nb) for j in range(3)], axis=1) / c[:, None]
-    am = np.stack([np.bincount(blk, weights=acc[:, j], minlength=nb) for j in range(3)], axis=1) / c[:, None]
+        return np.zeros(nb, bool)
+    c = np.maximum(cnt, 1.0)[:, None]
+    gm, am = np.asarray(gyr_sum, float) / c, np.asarray(acc_sum, float) / c
     from numpy.lib.stride_tricks import sliding_window_view as win
     C = win(cnt, w)  # (nwin, w)
     G = win(gm, w, axis=0)  # (nwin, 3, w)
     A = win(am, w, axis=0)
-    tot = C.sum(-1)
-    ok = (C.min(-1) > 0) & ~win(bad, w).any(-1)
-    gmean = (G * C[:, None, :]).sum(-1) / np.maximum(tot, 1.0)[:, None]
-    amean = (A * C[:, None, :]).sum(-1) / np.maximum(tot, 1.0)[:, None]
+    tot = np.maximum(C.sum(-1), 1.0)[:, None]
+    ok = (C.min(-1) > 0) & ~win(np.asarray(bad, bool), w).any(-1)
+    gmean = (G * C[:, None, :]).sum(-1) / tot
+    amean = (A * C[:, None, :]).sum(-1) / tot
     ok &= np.abs(G - gmean[..., None]).max(axis=(1, 2)) < p.rest_gyr_dev_rad_s
     ok &= np.abs(A - amean[..., None]).max(axis=(1, 2)) < p.rest_acc_dev_m_s2
     ok &= np.abs(gmean - np.asarray(b0, float)).max(-1) < p.rest_gyr_mean_rad_s
     k = np.flatnonzero(ok)
-    # a window's first and last block are left out: at the edge of a rest the rig already (or still) turns slowly
     cover = np.zeros(nb + 1, np.int64)
     np.add.at(cover, k + 1, 1)
     np.add.at(cover, k + w - 1, -1)
-    return (np.cumsum(cover[:nb]) > 0)[blk]
+    return np.cumsum(cover[:nb]) > 0
+
+
+def rest_block_index(t, p: SmootherParams, t_origin: float):
+    """Block of each stamp, counted from t_origin."""
+    return np.floor((np.asarray(t, float) - t_origin) / p.rest_block_s + 1e-9).astype(np.int64)
+
+
+def rest_mask(t, gyr, acc, valid, b0, p: SmootherParams, t_origin: float) -> np.ndarray:
+    """Samples inside a still window (``rest_blocks``), blocks counted from t_origin."""
+    n = len(t)
+    if n == 0:
+        return np.zeros(0, bool)
+    blk = rest_block_index(t, p, t_origin)
+    blk -= blk[0]
+    nb = int(blk[-1]) + 1
+    sums = [np.stack([np.bincount(blk, weights=x[:, j], minlength=nb) for j in range(3)], axis=1)
+            for x in (np.asarray(gyr, float), np.asarray(acc, float))]
+    bad = np.bincount(blk, weights=(~np.asarray(valid, bool)).astype(float), minlength=nb) > 0
+    return rest_blocks(np.bincount(blk, minlength=nb), sums[0], sums[1], bad, b0, p)[blk]
 
 
 def rest_interval_factor(g, p: SmootherParams, i: int, span_s: float) -> None:
