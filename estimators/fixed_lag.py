@@ -39,10 +39,11 @@ from .ukf import resolve_scale_std, rest_statistics
 
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(SmootherParams):
-    """The causal estimate corrects more often and with less weight per correction than the batch one:
-    gyr_noise_scale (10, as the batch one), acc_sigma_rad, key_dt_s (docs/tuning/smoother_fixed_lag.md), the
-    tilt freed where the gyro carries no rate and the scale uncertainty (docs/tuning/smoother_fixed_lag_spell*.md)
-    are its own leave-one-dataset-out choices."""
+    """The causal estimate corrects more often and with less weight per correction than the batch one. Its own
+    leave-one-dataset-out choices: gyr_noise_scale (10, as the batch one) and key_dt_s
+    (docs/tuning/smoother_fixed_lag.md), the tilt freed where the gyro carries no rate
+    (docs/tuning/smoother_fixed_lag_spell*.md), acc_sigma_rad (docs/tuning/smoother_fixed_lag_acc.md) and, with the
+    refined calibration, the scale uncertainty (docs/tuning/smoother_fixed_lag_loo_scale.md)."""
     acc_sigma_rad: float = 0.25
     key_dt_s: float = 0.05
     # without the future the tilt in a frozen-gyro spell can only come from the accelerometer: free it

@@ -195,7 +195,7 @@ def test_sustained_translation_is_down_weighted():
     """
     imu, gt, lin = _translating(0.3, 2.0)
     assert np.mean(lin > 1.5) > 0.3
-    # exact gyro scales in this simulation: no scale uncertainty (with the default 0.02 both end near 9 deg)
+    # exact gyro scales in this simulation: no scale uncertainty (with the default both end near 9 deg)
     robust = score(estimators.make("smoother", {"gyr_scale_std": 0.0}).run(imu), gt)[0]
     naive = score(estimators.make("smoother", {"robust": "none", "acc_gate_m_s2": 1e6, "gyr_scale_std": 0.0}
                                   ).run(imu), gt)[0]
