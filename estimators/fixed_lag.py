@@ -6,8 +6,9 @@ Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe 
 enter the fixed-lag smoother: an AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown
 uncertainty where the gyro carried no rate), the bias random-walk link when a new ``bias_dt_s`` segment
 starts, and an AttitudeFactorRot3 from the interval's specific force rotated into the keyframe's frame
-(a trailing window: only samples already seen), and zero-rotation factors for the recent intervals that the
-trailing samples show inside a still window (``rest_mask`` on what has been seen). Between keyframes the output
+(a trailing window: only samples already seen), and zero-rotation factors for the recent intervals that its
+newest rest blocks show inside a still window (the batch smoother's ``rest_blocks`` test on running block sums of
+what has been seen). Between keyframes the output
 is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses only
 samples up to it.
 

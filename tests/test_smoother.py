@@ -166,6 +166,22 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     assert drift[True] < 0.06, drift
 
 
+def test_fixed_lag_finds_the_batch_rest_intervals_causally():
+    """The fixed lag applies the batch smoother's rest test to running sums of its newest blocks: the still time it
+    gives zero-rotation factors to matches the batch smoother's within one keyframe interval per rest window."""
+    from estimators.smoother import SmootherParams, rest_mask
+    spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((12.0, 4.0), (22.0, 5.0)))
+    imu = _noisy(sim.simulate(spec, seed=9)[4])
+    m = rest_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, np.ones(len(imu), bool), imu.gyr_rad_s[:100].mean(axis=0),
+                  SmootherParams(), imu.t_s[0])
+    still_s = float(np.sum(np.diff(imu.t_s)[m[:-1] & m[1:]]))
+    fl = estimators.make("smoother_fixed_lag")
+    tr = fl.run(imu)
+    fl_s = tr.info["rest_intervals"] * fl.params.key_dt_s
+    assert still_s > 8.0  # initial rest and both windows found
+    assert abs(fl_s - still_s) < 3 * 2 * fl.params.key_dt_s + 0.05, (fl_s, still_s)
+
+
 def _translating(lin_rms, sustained, seed=8):
     spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=lin_rms, sustained_acc_m_s2=sustained, duration_s=40.0,
                                rest_windows=())
