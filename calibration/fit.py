@@ -140,13 +140,15 @@ def refine_gyro(recs: list, calib_of, Ag: np.ndarray, window_s: float = 1.0, ite
     RigCalibration for a given Ag. Returns (Ag, RMS window residual before, after; deg)."""
     from .pipeline import calibrate_raw
     rms = []
+    windows = [None] * len(recs)  # stamps, rate validity and saturation do not depend on the gains: once
     for it in range(iters + 1):
         calib = calib_of(Ag)
         Js, ys = [], []
         for d, (raw, gt, off) in enumerate(recs):
             imu = calibrate_raw(raw, calib)
-            rows, q_v = _rotation_windows(imu, gt, off, window_s)
-            JC, Jb, r = _window_system(imu, rows, q_v)
+            if windows[d] is None:
+                windows[d] = _rotation_windows(imu, gt, off, window_s)
+            JC, Jb, r = _window_system(imu, *windows[d])
             for jc, jb, rr in zip(JC, Jb, r):
                 J = np.zeros((3, 9 + 3 * len(recs)))
                 J[:, :9] = jc
