@@ -32,7 +32,7 @@ import numpy as np
 from data import quat
 from data.model import ImuSeq, InputError, Track
 from .base import Estimator, initial_window
-from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, bias_prior_std,
+from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, _acc_sigmas, _check, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
 from .ukf import resolve_scale_std, rest_statistics
@@ -154,6 +154,8 @@ class _Engine:
         s = (t, g0, g1, g2, a0, a1, a2, gv, av)
         if self.lagged:
             self.hist.append((t, g0, g1, g2, gv))
+        if self.n == 0:
+            self.t_first = t
         if self.rest_on:
             self._rest_sums(t, g0, g1, g2, a0, a1, a2, gv)
         if self.n == 0:
@@ -179,7 +181,6 @@ class _Engine:
         self.buf = [s]
         self._attitude(g, 0, np.array(self.buf, float))
         self.fl.update(g, dict([ga.FixedLag.stamp_rot(0, s[0]), ga.FixedLag.stamp_bias(0, s[0])]))
-        self.t_first = s[0]
         if self.rest_on:
             self.recent_keys.append((0, s[0]))
         self._newest(0, 0, s[0], 0)
@@ -219,9 +220,8 @@ class _Engine:
         g = ga.Graph()
         stamps = dict([ga.FixedLag.stamp_rot(i + 1, t_new)])
         if seg != self.seg:
-            sigma = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
+            bias_links(g, p, self.seg, seg)
             for j in range(self.seg, seg):
-                g.between_bias(j, j + 1, sigma)
                 g.insert_bias(j + 1, self.b)
                 stamps.update([ga.FixedLag.stamp_bias(j + 1, t_new)])
             self.seg = seg
@@ -245,8 +245,6 @@ class _Engine:
 
     def _rest_sums(self, t, g0, g1, g2, a0, a1, a2, gv) -> None:
         """Add one sample to its rest block (blocks as the batch smoother's rest_mask, from the first stamp)."""
-        if self.n == 0:
-            self.t_first = t
         bid, bl = self._block(t), self.blocks
         while not bl or bl[-1][0] < bid:  # a gap leaves empty blocks, as in the batch
             bl.append([bl[-1][0] + 1 if bl else bid, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False])

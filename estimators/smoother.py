@@ -345,6 +345,13 @@ def rest_interval_factor(g, p: SmootherParams, i: int, span_s: float) -> None:
     g.between_rot(i, i + 1, np.array([1.0, 0.0, 0.0, 0.0]), sigma=max(p.rest_rate_std_rad_s * span_s, 1e-9))
 
 
+def bias_links(g, p: SmootherParams, seg_from: int, seg_to: int) -> None:
+    """Random-walk links between consecutive gyro-bias segments seg_from .. seg_to."""
+    sigma = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
+    for j in range(seg_from, seg_to):
+        g.between_bias(j, j + 1, sigma)
+
+
 BIAS_PRIOR_FLOOR = 1e-4  # rad/s: below any MEMS gyro's bias stability over minutes
 
 
@@ -360,7 +367,8 @@ def bias_prior_std(p: SmootherParams, imu: ImuSeq, density) -> float:
 
 
 class _GraphBuilder:
-    """Builds the factors of one keyframe interval at a time (shared by batch and fixed-lag)."""
+    """The batch smoother's factors, one keyframe interval at a time (the fixed lag builds the same factors from
+    its buffered samples with the module's functions)."""
 
     def __init__(self, p: SmootherParams, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray,
                  default_scale_std: float = 0.02):
@@ -419,10 +427,6 @@ class _GraphBuilder:
             return
         g.attitude(i, self.mean_acc[i] / self.acc_norm[i], float(self.acc_sigma[i]), self.p.robust, self.p.robust_k)
 
-    def bias_links(self, g, seg_from: int, seg_to: int) -> None:
-        sigma = self.p.bias_rw_rad_s2_sqrt_hz * math.sqrt(self.p.bias_dt_s)
-        for j in range(seg_from, seg_to):
-            g.between_bias(j, j + 1, sigma)
 
 
 def _check(p: SmootherParams) -> None:
@@ -465,7 +469,7 @@ class Smoother(Estimator):
         L = gb.L
         nk = len(L.key_idx)
         gb.priors(g)
-        gb.bias_links(g, 0, L.n_seg - 1)
+        bias_links(g, p, 0, L.n_seg - 1)
         for j in range(L.n_seg):
             g.insert_bias(j, b0)
         for i in range(nk):
