@@ -208,6 +208,11 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                 extra.append(f"{first['scores']['n_matched']} samples matched")
             extra.append(f"clock offset {r['info']['clock_offset_s'] * 1e3:.1f} ms")
             extra.append(f"vicon NaN frames {vinfo.get('nan_frames', 0)}, stamp jitter {vinfo.get('stamp_jitter_ms', 0):.1f} ms")
+            if vinfo.get("glitch_frames"):
+                spans = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in vinfo["glitch_intervals_s"])
+                extra.append(f"vicon glitch frames dropped {vinfo['glitch_frames']} ({spans} of the Vicon clock)")
+            elif vinfo.get("jumps"):
+                extra.append(f"vicon jumps without a return {vinfo['jumps']} (kept; scores may be off)")
             offs = ", ".join(f"{e} {res['scores']['heading_offset_deg']:.1f}" for e, res in r["results"].items()
                              if res["scores"])
             extra.append(f"heading offsets deg: {offs}")

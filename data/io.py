@@ -284,11 +284,37 @@ def read_track(path) -> Track:
     return Track(t_s=t, quat_wxyz=q, name=path.stem)
 
 
-def vicon_track(vic: Vicon, regularise: bool = True) -> tuple[Track, dict]:
-    """Ground truth as a Track: NaN frames dropped, stamps optionally regularised to the frame clock.
+MAX_TRUTH_RATE_RAD_S = float(np.radians(1000.0))  # faster than a hand-held rig turns; ESE650 1-9 peak at 570 deg/s
+MAX_GLITCH_S = 1.0
+
+
+def truth_glitches(t_s: np.ndarray, quat_wxyz: np.ndarray, max_rate_rad_s: float = MAX_TRUTH_RATE_RAD_S,
+                   max_glitch_s: float = MAX_GLITCH_S) -> tuple[np.ndarray, np.ndarray]:
+    """Frames of a motion-capture track that sit on a displaced stretch (a marker swap: the track jumps away
+    and back). A jump is a frame step faster than max_rate_rad_s; the frames between two jumps at most
+    max_glitch_s apart are flagged. Returns (flagged mask per frame, jump indices i: step from frame i to i+1).
+    A jump with no return within max_glitch_s flags nothing: which side is right cannot be told."""
+    n = len(t_s)
+    bad = np.zeros(n, bool)
+    if n < 2:
+        return bad, np.zeros(0, int)
+    d = quat.mul(quat.conj(quat_wxyz[:-1]), quat_wxyz[1:])
+    ang = 2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0))
+    dt = np.maximum(np.diff(t_s), 1e-9)
+    jumps = np.flatnonzero(ang / dt > max_rate_rad_s)
+    for a, b in zip(jumps[:-1], jumps[1:]):
+        if t_s[b] - t_s[a + 1] <= max_glitch_s:
+            bad[a + 1:b + 1] = True
+    return bad, jumps
+
+
+def vicon_track(vic: Vicon, regularise: bool = True, max_rate_rad_s: float = MAX_TRUTH_RATE_RAD_S,
+                max_glitch_s: float = MAX_GLITCH_S) -> tuple[Track, dict]:
+    """Ground truth as a Track: NaN frames and displaced stretches (``truth_glitches``) dropped, stamps optionally
+    regularised to the frame clock.
 
     Vicon frames are regular while their stamps jitter by several ms; a robust linear fit of stamp against
-    frame index gives the frame times. Returns the track and info (period, jitter, NaN frames).
+    frame index gives the frame times. Returns the track and info (period, jitter, NaN frames, glitches).
     """
     t = vic.t_s
     k = np.arange(t.size, dtype=float)
@@ -305,5 +331,13 @@ def vicon_track(vic: Vicon, regularise: bool = True) -> tuple[Track, dict]:
         t = tr
     ok = np.isfinite(vic.R_wb).all(axis=(1, 2))
     info["nan_frames"] = int((~ok).sum())
+    t = t[ok]
     q = quat.make_continuous(quat.from_matrix(vic.R_wb[ok]))
-    return Track(t_s=t[ok], quat_wxyz=q, name=vic.name), info
+    bad, jumps = truth_glitches(t, q, max_rate_rad_s, max_glitch_s)
+    info["jumps"] = int(jumps.size)
+    info["glitch_frames"] = int(bad.sum())
+    if bad.any():
+        edges = np.diff(np.r_[0, bad.astype(int), 0])
+        info["glitch_intervals_s"] = [(round(float(t[a] - t[0]), 3), round(float(t[b - 1] - t[0]), 3))
+                                      for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+    return Track(t_s=t[~bad], quat_wxyz=q[~bad], name=vic.name), info

@@ -3,10 +3,11 @@ import numpy as np
 import pytest
 import scipy.io
 
+from benchmarks.metrics import score
 from data import quat
-from data.io import (DataRoot, read_cam, read_imu_csv, read_imu_raw, read_track, read_vicon, vicon_track, write_cam,
-                     write_imu_csv, write_track)
-from data.model import ImuSeq, InputError, Track
+from data.io import (DataRoot, read_cam, read_imu_csv, read_imu_raw, read_track, read_vicon, truth_glitches,
+                     vicon_track, write_cam, write_imu_csv, write_track)
+from data.model import ImuSeq, InputError, Track, Vicon
 
 
 def _track(n=50):
@@ -70,6 +71,44 @@ def test_vicon_stamp_regularisation_removes_jitter(sim_root):
     assert info["stamp_jitter_ms"] > 1.0
     k = np.round((gt.t_s - gt.t_s[0]) / info["period_s"])
     assert np.allclose(gt.t_s - gt.t_s[0], k * info["period_s"], atol=1e-6)
+
+
+def _fast_turn(n=400, rate_deg_s=900.0):
+    """Truth turning about a tilted axis at rate_deg_s (faster than any ESE650 motion), 100 Hz."""
+    t = 1.4e9 + np.arange(n) * 0.01
+    axis = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
+    return t, quat.exp(np.radians(rate_deg_s) * (t - t[0])[:, None] * axis)
+
+
+def test_truth_glitch_is_dropped_and_fast_motion_kept():
+    t, q = _fast_turn()
+    bad, jumps = truth_glitches(t, q)
+    assert not bad.any() and jumps.size == 0  # 9 deg per frame is motion, not a glitch
+    swap = quat.exp(np.radians([15.0, 3.0, -4.0]))  # a marker swap displaces the body frame
+    qg = q.copy()
+    qg[120:165] = quat.mul(q[120:165], swap)
+    bad, jumps = truth_glitches(t, qg)
+    assert list(jumps) == [119, 164] and np.array_equal(np.flatnonzero(bad), np.arange(120, 165))
+    gt, info = vicon_track(Vicon(t_s=t, R_wb=quat.to_matrix(qg), name="g"))
+    assert info["glitch_frames"] == 45 and info["jumps"] == 2 and len(gt) == len(t) - 45
+    assert info["glitch_intervals_s"] == [(1.2, 1.64)]
+    clean = Track(t_s=t, quat_wxyz=q, name="clean")
+    s_glitch = score(clean, vicon_track(Vicon(t_s=t, R_wb=quat.to_matrix(qg)), regularise=False)[0], skip_s=0.0)[0]
+    s_raw = score(clean, Track(t_s=t, quat_wxyz=qg), skip_s=0.0)[0]
+    assert s_glitch.total_rmse_deg < 1e-3 < 1.0 < s_raw.total_rmse_deg
+    assert s_glitch.n_matched < s_raw.n_matched  # the stretch is a truth gap, not scored
+
+
+def test_truth_jump_without_return_is_reported_not_dropped():
+    t, q = _fast_turn()
+    qg = q.copy()
+    qg[200:] = quat.mul(q[200:], quat.exp(np.radians([20.0, 0.0, 0.0])))
+    bad, jumps = truth_glitches(t, qg)
+    assert list(jumps) == [199] and not bad.any()
+    qg[320:] = q[320:]  # returns after 1.2 s: longer than max_glitch_s, so still kept
+    bad, jumps = truth_glitches(t, qg)
+    assert list(jumps) == [199, 319] and not bad.any()
+    assert truth_glitches(t, qg, max_glitch_s=1.5)[0].sum() == 120
 
 
 @pytest.mark.parametrize("content,match", [
