@@ -43,9 +43,11 @@ class FixedLagParams(SmootherParams):
     """The causal estimate corrects more often and with less weight per correction than the batch one. Its own
     leave-one-dataset-out choices: gyr_noise_scale (10, as the batch one) and key_dt_s
     (docs/tuning/smoother_fixed_lag.md), the tilt freed where the gyro carries no rate
-    (docs/tuning/smoother_fixed_lag_spell*.md), acc_sigma_rad (docs/tuning/smoother_fixed_lag_acc.md) and, with the
-    refined calibration, the scale uncertainty (docs/tuning/smoother_fixed_lag_loo_scale.md)."""
-    acc_sigma_rad: float = 0.25
+    (docs/tuning/smoother_fixed_lag_spell*.md) and, with the refined calibration, acc_sigma_rad, the bias random
+    walk and the scale uncertainty (docs/tuning/smoother_fixed_lag_joint.md; the batch smoother's tighter random
+    walk is not the causal one's choice)."""
+    acc_sigma_rad: float = 0.3
+    bias_rw_rad_s2_sqrt_hz: float = 0.0016
     key_dt_s: float = 0.05
     # without the future the tilt in a frozen-gyro spell can only come from the accelerometer: free it
     unknown_rate_rad_sqrt_s: float = 5.0

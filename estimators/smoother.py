@@ -41,13 +41,14 @@ SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier onc
 @dataclasses.dataclass(frozen=True)
 class SmootherParams:
     """Defaults of gyr_noise_scale, bias_rw, acc_sigma and acc_gate: leave-one-dataset-out tuning on ESE650 1-9
-    (docs/tuning/smoother.md); the rest are set a priori."""
+    (docs/tuning/smoother.md; gyr_noise_scale, bias_rw and the scale default re-chosen in
+    docs/tuning/smoother_joint.md / smoother_joint_edge.md); the rest are set a priori."""
     init_s: float = 1.0  # rest window at the start: tilt prior, bias prior, gyro noise, s
     key_dt_s: float = 0.1  # keyframe spacing, s
     bias_dt_s: float = 2.0  # gyro-bias segment length, s
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # used when no rest window is found
     gyr_noise_scale: float = 10.0  # multiplies the rest-window density (scale-factor error in motion)
-    bias_rw_rad_s2_sqrt_hz: float = 0.0016
+    bias_rw_rad_s2_sqrt_hz: float = 0.0004
     bias_prior_std_rad_s: float = 0.01  # the bias prior when the initial window is not at rest (or not from_rest)
     bias_prior_from_rest: bool = True  # at rest: the standard error of the window's mean rate instead
     acc_sigma_rad: float = 0.1  # gravity-direction sigma of one keyframe factor when at rest
@@ -447,7 +448,7 @@ class Smoother(Estimator):
     name = "smoother"
     Params = SmootherParams
     streaming = False
-    default_gyr_scale_std = 0.005  # leave-one-out tuned with the fitted calibration (docs/tuning/smoother_loo_scale.md)
+    default_gyr_scale_std = 0.01  # leave-one-out, fitted calibration (docs/tuning/smoother_joint.md, smoother_joint_edge.md)
 
     def _init_state(self, q0, b0):
         return {}

@@ -67,6 +67,7 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     batch = estimators.make("smoother").run(imu)
     like_batch = {"acc_sigma_rad": 0.1, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
+                  "bias_rw_rad_s2_sqrt_hz": estimators.make_params("smoother", {}).bias_rw_rad_s2_sqrt_hz,
                   "output": "lagged", "lag_s": 40.0}
     ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
     err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
@@ -102,7 +103,9 @@ def test_smoother_bias_converges_to_the_true_bias():
     rng = np.random.default_rng(0)
     imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=truth.gyr_rad_s + b_true + rng.normal(size=(n, 3)) * 0.01,
                  acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.05)
-    sm = estimators.make("smoother", {"gyr_scale_std": 0.0}).run(imu)  # the simulated gyro has exact scales
+    # the simulated gyro has exact scales; a bias ramping 14 mrad/s in 10 s needs a random walk that admits it
+    # (the ESE650 default, 0.0004, allows 1.3 mrad/s in 10 s: late error 0.46 / 0.32 / 0.30 deg/s there)
+    sm = estimators.make("smoother", {"gyr_scale_std": 0.0, "bias_rw_rad_s2_sqrt_hz": 0.0016}).run(imu)
     late = t_rel > 20.0
     err = np.degrees(np.abs(sm.bias_rad_s[late] - b_true[late])).mean(axis=0)
     assert np.all(err < 0.15), err
@@ -146,7 +149,9 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     """A z-gyro bias that changed after the initial window cannot be seen from the accelerometer while the rig is
     level, so the heading drifts. A later still window shows the rig not turning: its zero-rotation factors
     expose the bias, which corrects the heading (the fixed lag causally, from the rest seen so far) and holds it
-    (measured: heading error late in the rest 2.6 -> 1.1 deg batch, 3.2 -> 1.3 fixed lag)."""
+    (measured: heading error late in the rest 2.7 -> 1.2 deg batch, 3.2 -> 1.3 fixed lag). The bias random walk
+    is the fixed lag's 0.0016 for both: the batch default tuned on ESE650 (0.0004) allows 1.4 mrad/s between the
+    step and the rest, a third of the 5.2 mrad/s step (with it: 3.4 -> 2.2 deg)."""
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((18.0, 7.0),))
     truth = sim.simulate(spec, seed=6)[4]
     t_rel = truth.t_s - truth.t_s[0]
@@ -155,7 +160,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     late = (truth.t_s > b - 1.0) & (truth.t_s < b - 0.2)
     err, drift = {}, {}
     for on in (True, False):
-        tr = estimators.make(name, {"rest_factors": on}).run(imu)
+        tr = estimators.make(name, {"rest_factors": on, "bias_rw_rad_s2_sqrt_hz": 0.0016}).run(imu)
         yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
         yaw = np.degrees(np.unwrap(yaw))
         err[on] = abs(yaw[late].mean() - yaw[t_rel < 2.5].mean())  # the initial yaw gauge removed
