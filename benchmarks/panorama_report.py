@@ -3,7 +3,8 @@
     python -m benchmarks.panorama_report --data-root ../shared/data/ese650 --texture ../shared/data/textures/lab_pano_a.jpg \\
         --datasets 1-9 --estimators ukf,smoother --out docs/panorama.md --png-dir docs/img
 
-For every dataset: render cam/camN.mat from the texture along Vicon (into --cam-dir, rendered once), build
+For every dataset: render cam/camN.mat from the texture along Vicon (into --cam-dir; rendered again whenever the
+Vicon track, the texture or the frame rate differ from what camN.key records), build
 the Vicon panorama centred like the texture and compare it with the texture over their common coverage
 (the round-trip error), then build each estimator's panorama from the same frames (tracks from the
 leave-one-dataset-out calibration) and score it against the Vicon panorama (both centred on their own
@@ -12,6 +13,7 @@ initial heading). PNGs of the datasets named by --png-datasets are written at ha
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from pathlib import Path
 
@@ -32,6 +34,15 @@ def _texture_result(tex: np.ndarray) -> Result:
     cov = tex.max(axis=-1) > 8  # the lab textures are black where the camera never looked
     return Result(image=tex, coverage=cov, mean=tex.astype(np.float32), std=None, count=None, lon_c=0.0,
                   frames_used=0, frames_skipped=0)
+
+
+def render_key(gt, tex: np.ndarray, fps: float) -> str:
+    """What a rendered stream depends on: the trajectory (IMU clock), the texture and the frame rate."""
+    h = hashlib.sha256()
+    for arr in (gt.t_s, gt.quat_wxyz, tex):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    h.update(repr(float(fps)).encode())
+    return h.hexdigest()
 
 
 def main(argv=None) -> int:
@@ -61,10 +72,13 @@ def main(argv=None) -> int:
     Path(a.png_dir).mkdir(parents=True, exist_ok=True)
     rows_ref, rows_est = [], []
     for n in ds:
-        if not cams.cam_path(n).is_file():
-            render_dataset(None, root, n, a.cam_dir, a.fps, texture=tex)
-        frames, t_cam = load_frames(cams, n)
         gt = vicon_in_imu_clock(root, n)
+        key = render_key(gt, tex, a.fps)
+        key_path = Path(a.cam_dir) / "cam" / f"cam{n}.key"
+        if not (cams.cam_path(n).is_file() and key_path.is_file() and key_path.read_text() == key):
+            render_dataset(None, root, n, a.cam_dir, a.fps, texture=tex)
+            write_text(key_path, key)
+        frames, t_cam = load_frames(cams, n)
         ref_tex = build(frames, t_cam, gt, W, H, lon_c=0.0)
         rmse, common = quality.photometric_rmse(ref_tex, texr)
         med, p90, npat, _ = quality.patch_misalignment(ref_tex, texr)
