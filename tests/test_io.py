@@ -136,3 +136,17 @@ def test_missing_key_and_wrong_shape(tmp_path):
     scipy.io.savemat(p, {"vals": np.zeros((6, 10)), "ts": np.r_[0, 1, 1, 2, 3, 4, 5, 6, 7, 8.0][None]})
     with pytest.raises(InputError, match="duplicated"):
         read_imu_raw(p)
+
+
+def test_ese650_vicon_glitch_found_where_it_is(shared_root):
+    """ESE650 2's Vicon jumps 15.8 deg away and back (34.75-35.28 s of its clock, 54 frames); no other recording
+    with truth has a frame step near 1000 deg/s (their fastest is 570 deg/s)."""
+    root = DataRoot(shared_root)
+    for n in range(1, 10):
+        _, info = vicon_track(read_vicon(root.vicon_path(n)))
+        if n == 2:
+            assert info["jumps"] == 4 and info["glitch_frames"] == 54, info
+            (a, b), = info["glitch_intervals_s"]
+            assert abs(a - 34.75) < 0.02 and abs(b - 35.28) < 0.02
+        else:
+            assert info["jumps"] == 0 and info["glitch_frames"] == 0, (n, info)
