@@ -48,6 +48,8 @@ class FixedLagParams(SmootherParams):
     walk is not the causal one's choice)."""
     acc_sigma_rad: float = 0.3
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
+    acc_gate_m_s2: float = 1.6  # docs/tuning/smoother_fixed_lag_noise_gate.md (folds split; the batch one's 0.8 not taken)
+    robust_k: float = 2.0
     key_dt_s: float = 0.05
     # without the future the tilt in a frozen-gyro spell can only come from the accelerometer: free it
     unknown_rate_rad_sqrt_s: float = 5.0

@@ -42,7 +42,8 @@ SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier onc
 class SmootherParams:
     """Defaults of gyr_noise_scale, bias_rw, acc_sigma and acc_gate: leave-one-dataset-out tuning on ESE650 1-9
     (docs/tuning/smoother.md; gyr_noise_scale, bias_rw and the scale default re-chosen in
-    docs/tuning/smoother_joint.md / smoother_joint_edge.md); the rest are set a priori."""
+    docs/tuning/smoother_joint.md / smoother_joint_edge.md, acc_gate and robust_k in smoother_acc_gate*.md); the
+    rest are set a priori."""
     init_s: float = 1.0  # rest window at the start: tilt prior, bias prior, gyro noise, s
     key_dt_s: float = 0.1  # keyframe spacing, s
     bias_dt_s: float = 2.0  # gyro-bias segment length, s
@@ -52,9 +53,9 @@ class SmootherParams:
     bias_prior_std_rad_s: float = 0.01  # the bias prior when the initial window is not at rest (or not from_rest)
     bias_prior_from_rest: bool = True  # at rest: the standard error of the window's mean rate instead
     acc_sigma_rad: float = 0.1  # gravity-direction sigma of one keyframe factor when at rest
-    acc_gate_m_s2: float = 1.6  # sigma *= sqrt(1 + (d / gate)^2 + (spread / gate)^2)
+    acc_gate_m_s2: float = 0.8  # sigma *= sqrt(1 + (d / gate)^2 + (spread / gate)^2)
     robust: str = "cauchy"  # none | huber | cauchy | gm
-    robust_k: float = 2.0
+    robust_k: float = 4.0
     init_tilt_std_rad: float = 0.05
     init_yaw_std_rad: float = 1.0
     unknown_rate_rad_sqrt_s: float = 1.0

@@ -211,8 +211,8 @@ def test_sustained_translation_is_down_weighted():
     """A cart accelerating at 2 m/s^2 (held 2-5 s, 70% of the time) tilts apparent gravity by 11.5 deg.
 
     That is indistinguishable from tilt for a 6-axis IMU except through |acc| and the gyro; the weighted,
-    robust factors keep the smoother measurably closer than a naive one (measured: 3.9 vs 4.3 deg
-    inclination, 9.0 vs 10.7 deg total on this seed), and the limit is stated in docs/results.md.
+    robust factors keep the smoother measurably closer than a naive one (measured: 3.2 vs 3.5 deg
+    inclination, 3.2 vs 3.5 deg total on this seed), and the limit is stated in docs/results.md.
     """
     imu, gt, lin = _translating(0.3, 2.0)
     assert np.mean(lin > 1.5) > 0.3
