@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from data import quat
-from data.model import InputError, Track
+from data.model import InputError, Track, in_truth
 
 
 @dataclass(frozen=True)
@@ -54,10 +54,7 @@ def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.
     tg = gt.t_s - clock_offset_s
     t = est.t_s
     lo, hi = (t[0] + skip_s, np.inf) if window_s is None else window_s
-    m = (t >= max(tg[0], lo)) & (t <= min(tg[-1], hi))
-    i = np.clip(np.searchsorted(tg, t, side="right") - 1, 0, len(tg) - 2)
-    gap = tg[i + 1] - tg[i]
-    m &= gap <= max_gap_s
+    m = in_truth(tg, t, max_gap_s) & (t >= lo) & (t <= hi)
     idx = np.flatnonzero(m)
     if idx.size == 0:
         raise InputError(f"{est.name or 'estimate'} and {gt.name or 'ground truth'}: no overlapping time range "

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from data.model import intervals  # noqa: F401 (calibration.faults.intervals, as before)
+
 
 def _rolling_std(x: np.ndarray, w: int) -> np.ndarray:
     """Std over windows x[k:k+w] for k = 0..N-w, per column. x: (N, C)."""
@@ -35,15 +37,6 @@ def _spread(mask_windows: np.ndarray, w: int, n: int) -> np.ndarray:
     np.add.at(out, idx, 1)
     np.add.at(out, idx + w, -1)
     return np.cumsum(out)[:n] > 0
-
-
-def intervals(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
-    """Runs of True as (t_start, t_end)."""
-    if not mask.any():
-        return []
-    d = np.diff(np.r_[0, mask.astype(int), 0])
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
-    return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
 
 
 def _window_samples(t_s: np.ndarray, win_s: float) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 import scipy.io
 
 from . import quat
-from .model import ImuSeq, InputError, RawImu, Track, Vicon, check_times
+from .model import ImuSeq, InputError, RawImu, Track, Vicon, check_times, intervals
 
 IMU_CSV_HEADER = "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2"
 TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
@@ -298,8 +298,7 @@ def truth_glitches(t_s: np.ndarray, quat_wxyz: np.ndarray, max_rate_rad_s: float
     bad = np.zeros(n, bool)
     if n < 2:
         return bad, np.zeros(0, int)
-    d = quat.mul(quat.conj(quat_wxyz[:-1]), quat_wxyz[1:])
-    ang = 2.0 * np.arccos(np.clip(np.abs(d[:, 0]), 0.0, 1.0))
+    ang = quat.angle(quat.mul(quat.conj(quat_wxyz[:-1]), quat_wxyz[1:]))
     dt = np.maximum(np.diff(t_s), 1e-9)
     jumps = np.flatnonzero(ang / dt > max_rate_rad_s)
     for a, b in zip(jumps[:-1], jumps[1:]):
@@ -337,7 +336,5 @@ def vicon_track(vic: Vicon, regularise: bool = True, max_rate_rad_s: float = MAX
     info["jumps"] = int(jumps.size)
     info["glitch_frames"] = int(bad.sum())
     if bad.any():
-        edges = np.diff(np.r_[0, bad.astype(int), 0])
-        info["glitch_intervals_s"] = [(round(float(t[a] - t[0]), 3), round(float(t[b - 1] - t[0]), 3))
-                                      for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1))]
+        info["glitch_intervals_s"] = [(round(a, 3), round(b, 3)) for a, b in intervals(bad, t - t[0])]
     return Track(t_s=t[~bad], quat_wxyz=q[~bad], name=vic.name), info

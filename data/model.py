@@ -27,6 +27,22 @@ def check_times(t_s: np.ndarray, where: str) -> np.ndarray:
     return t
 
 
+def intervals(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
+    """Runs of True as (t_start, t_end)."""
+    if not mask.any():
+        return []
+    d = np.diff(np.r_[0, mask.astype(int), 0])
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+    return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
+
+
+def in_truth(t_truth: np.ndarray, t: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """Which stamps t lie within the truth stamps' span and not inside a gap between truth stamps longer than
+    max_gap_s (where interpolated truth would be made up)."""
+    i = np.clip(np.searchsorted(t_truth, t, side="right") - 1, 0, len(t_truth) - 2)
+    return (t >= t_truth[0]) & (t <= t_truth[-1]) & (t_truth[i + 1] - t_truth[i] <= max_gap_s)
+
+
 def _check_array(a, shape_tail: tuple, n: int, what: str, where: str) -> np.ndarray:
     a = np.asarray(a, dtype=float)
     if a.ndim != 1 + len(shape_tail) or a.shape[0] != n or a.shape[1:] != shape_tail:
