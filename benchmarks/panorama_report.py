@@ -76,7 +76,7 @@ def main(argv=None) -> int:
         key = render_key(gt, tex, a.fps)
         key_path = Path(a.cam_dir) / "cam" / f"cam{n}.key"
         if not (cams.cam_path(n).is_file() and key_path.is_file() and key_path.read_text() == key):
-            render_dataset(None, root, n, a.cam_dir, a.fps, texture=tex)
+            render_dataset(None, root, n, a.cam_dir, a.fps, texture=tex, track=gt)  # the track the key hashed
             write_text(key_path, key)
         frames, t_cam = load_frames(cams, n)
         ref_tex = build(frames, t_cam, gt, W, H, lon_c=0.0)

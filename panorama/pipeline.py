@@ -72,10 +72,12 @@ def trajectory(root: DataRoot, n: int, which: str, calibration: str = "rig", par
 
 
 def render_dataset(texture_path, root: DataRoot, n: int, out_root, fps: float = 15.0, trajectory_spec: str = "vicon",
-                   camera: Camera = Camera(), texture: np.ndarray | None = None, calibration: str = "rig") -> Path:
-    """Write out_root/cam/camN.mat rendered along the trajectory; returns its path."""
+                   camera: Camera = Camera(), texture: np.ndarray | None = None, calibration: str = "rig",
+                   track: Track | None = None) -> Path:
+    """Write out_root/cam/camN.mat rendered along the trajectory (``track`` if given, else trajectory_spec's,
+    IMU clock); returns its path."""
     tex = texture if texture is not None else read_texture(texture_path)
-    tr = trajectory(root, n, trajectory_spec, calibration)
+    tr = track if track is not None else trajectory(root, n, trajectory_spec, calibration)
     imu_t = read_imu_raw(root.imu_path(n)).t_s
     t0, t1 = max(tr.t_s[0], imu_t[0]), min(tr.t_s[-1], imu_t[-1])
     if t1 - t0 < 1.0 / fps:
