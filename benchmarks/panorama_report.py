@@ -24,6 +24,7 @@ from benchmarks.config import parse_datasets
 from calibration import pipeline as cpipe
 from calibration import select
 from data.io import DataRoot, read_imu_raw, write_text
+from data.model import InputError
 from panorama import quality
 from panorama.build import Result, build
 from panorama.pipeline import load_frames, render_dataset, vicon_in_imu_clock
@@ -46,9 +47,6 @@ def render_key(gt, tex: np.ndarray, fps: float) -> str:
 
 
 def main(argv=None) -> int:
-    import estimators
-    from calibration.clock import estimate_offset
-
     ap = argparse.ArgumentParser(prog="python -m benchmarks.panorama_report")
     ap.add_argument("--data-root", required=True)
     ap.add_argument("--texture", required=True)
@@ -60,15 +58,26 @@ def main(argv=None) -> int:
     ap.add_argument("--png-dir", default="results/panorama-png")
     ap.add_argument("--png-datasets", default="8")
     a = ap.parse_args(argv)
+    try:
+        return _report(a, argv)
+    except InputError as e:
+        print(f"panorama_report: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _report(a, argv) -> int:
+    import estimators
+    from calibration.clock import estimate_offset
+
     root = DataRoot(a.data_root)
-    ds = parse_datasets(a.datasets)
+    ds = parse_datasets(a.datasets, "--datasets") or [n for n in root.datasets() if root.has_vicon(n)]
+    png_ds = set(parse_datasets(a.png_datasets, "--png-datasets") or [])
     ests = [e for e in a.estimators.split(",") if e]
     tex = read_texture(a.texture)
     H, W = tex.shape[:2]
     texr = _texture_result(tex)
     cams = DataRoot(a.data_root, Path(a.cam_dir) / "cam")
     loo = select.provider("loo", root, ds)
-    png_ds = set(parse_datasets(a.png_datasets) or [])
     Path(a.png_dir).mkdir(parents=True, exist_ok=True)
     rows_ref, rows_est = [], []
     for n in ds:

@@ -1,6 +1,8 @@
 """Render the camera stream a rig would have seen: equirectangular texture + trajectory + camera stamps."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 
@@ -32,6 +34,9 @@ def procedural_texture(width: int = 1920, height: int = 960, seed: int = 0) -> n
 
 
 def read_texture(path) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB."""
+    if not Path(path).is_file():  # before OpenCV, which would also log a warning of its own
+        raise InputError(f"{path}: no such file")
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
         raise InputError(f"{path}: not a readable image")

@@ -1,6 +1,7 @@
 """Panorama: camera convention, equirectangular mapping, render -> stitch round trip, yaw errors, commands."""
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -162,3 +163,16 @@ def test_rendered_stream_cache_key_follows_its_inputs():
     others = {render_key(Track(t_s=t, quat_wxyz=q2), tex, 15.0), render_key(Track(t_s=t + 0.02, quat_wxyz=q), tex, 15.0),
               render_key(Track(t_s=t, quat_wxyz=q), tex2, 15.0), render_key(Track(t_s=t, quat_wxyz=q), tex, 10.0)}
     assert k not in others and len(others) == 4
+
+
+@pytest.mark.parametrize("args, msg", [(["--datasets", "0"], "--datasets"), (["--png-datasets", "x"], "--png-datasets"),
+                                       (["--texture", "nope.jpg"], "nope.jpg: no such file")])
+def test_panorama_report_bad_arguments_exit_2_one_line(sim_root, tmp_path, capsys, args, msg):
+    from benchmarks.panorama_report import main
+    tex = tmp_path / "t.png"
+    cv2.imwrite(str(tex), procedural_texture(64, 32))
+    rc = main(["--data-root", str(sim_root), "--texture", str(tex), "--out", str(tmp_path / "p.md"),
+               "--cam-dir", str(tmp_path / "cam"), *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and msg in err and err.count("\n") == 1, err
+    assert not (tmp_path / "p.md").exists()
