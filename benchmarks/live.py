@@ -33,7 +33,7 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
     (``t_s,qw,qx,qy,qz``, header first). Returns counts (samples, skipped rows)."""
     if not est.streaming:
-        raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its causal "
+        raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
     it = iter(lines)
     header = next(it, None)

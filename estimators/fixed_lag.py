@@ -1,4 +1,4 @@
-"""``smoother_fixed_lag``: the causal, streaming counterpart of the batch smoother (gtsam's iSAM2 fixed-lag
+"""``smoother_fixed_lag``: the online, streaming counterpart of the batch smoother (gtsam's iSAM2 fixed-lag
 smoother over the same factors).
 
 Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe is declared once
@@ -12,11 +12,15 @@ what has been seen). Between keyframes the output
 is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses only
 samples up to it.
 
-``output="lagged"`` takes each keyframe's estimate ``delay_s`` (default lag_s) after its stamp instead and blends
-between keyframes like the batch smoother. Streaming: ``update`` still returns the causal estimate and
-``lagged_rows()`` hands out the rows finished since its last call (a sample's row is finished between delay_s
-and delay_s + 2 key_dt_s after it; ``lagged_rows(finish=True)`` ends the stream); ``run`` is the same loop.
-``output_cov``: the world-frame marginal covariance of the latest keyframe, held until the next (filtered output).
+Two outputs of the same loop. ``output="lagged"`` (the default: the fixed-lag smoothed estimate) takes each
+keyframe's estimate ``delay_s`` (default 0.1 s; < 0: the whole lag_s) after its stamp and blends between keyframes
+like the batch smoother. ``output="filtered"`` is the zero-latency estimate above. Streaming: ``update`` always
+returns the zero-latency estimate and ``lagged_rows()`` hands out the lagged rows finished since its last call (a
+sample's row is finished between delay_s and delay_s + 2 key_dt_s after it; ``lagged_rows(finish=True)`` ends the
+stream); ``run`` is the same loop and returns the chosen output.
+``output_cov``: world-frame marginal covariances; filtered: the latest keyframe's, held until the next; lagged:
+the keyframe's marginal when its estimate is taken (delay_s after it), for the samples up to it from the
+previous keyframe (as the batch smoother).
 The saved state is the input log since initialisation (iSAM2 cannot be copied; 72 bytes a sample, off with
 ``keep_log=False``); ``set_state`` replays it, which reproduces the estimator exactly.
 """
@@ -26,6 +30,7 @@ import collections
 import dataclasses
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -60,8 +65,11 @@ class FixedLagParams(SmootherParams):
     lag_s: float = 3.0  # fixed-lag window, s
     relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
-    output: str = "filtered"  # "filtered" (causal, no latency) or "lagged" (rows delay_s to delay_s + 2 key_dt_s late)
-    delay_s: float = -1.0  # delay of the lagged output, s (<= lag_s; < 0: lag_s)
+    # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (zero latency). Both measured in
+    # docs/results.md (benchmarks/spells.py: where the gyro has no rate, a zero-latency estimate has only the
+    # accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes
+    output: str = "lagged"
+    delay_s: float = 0.1  # delay of the lagged output, s (<= lag_s; < 0: lag_s)
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
 
 
@@ -135,8 +143,9 @@ class _Engine:
         self.key_sample: dict[int, int] = {}  # lagged: sample index of each keyframe not yet written out
         self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
         self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
+        self.lag_c: dict[int, np.ndarray] = {}  # lagged, output_cov: keyframe j's world-frame marginal when taken
         self.hist: list[tuple] = []  # lagged: (t, gyr xyz, gyr_valid) from the oldest keyframe not yet written out
-        self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz) rows not yet taken
+        self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz, cov or None) rows not yet taken
         # rest factors: running sums of the newest rest blocks ([block, count, gyro xyz, acc xyz, any without rate]),
         # the recent keyframes (index, stamp) and the intervals already given a zero-rotation factor
         self.rest_on = p.rest_factors
@@ -292,12 +301,16 @@ class _Engine:
         j, _, seg = self.pending.pop(0)
         self.lag_q[j] = self.fl.rot(j)
         self.lag_b[j] = self.fl.bias(seg)
+        if self.p.output_cov:
+            R = quat.to_matrix(self.lag_q[j])
+            self.lag_c[j] = R @ self.fl.rot_cov(j) @ R.T
         if j > 0:
             self._write_interval(j - 1)
 
     def _write_interval(self, i: int) -> None:
         """Lagged rows of the samples from keyframe i up to (not including) keyframe i + 1: forward from i and
-        backward from i + 1 with that interval's bias, blended in time (as the batch smoother)."""
+        backward from i + 1 with that interval's bias, blended in time, and the covariance of the keyframe at or
+        after each sample (as the batch smoother)."""
         a, b = self.key_sample.pop(i), self.key_sample[i + 1]  # hist starts at sample a
         rows = np.array(self.hist[:b - a + 1], float)
         bias = self.lag_b[i + 1]
@@ -305,7 +318,8 @@ class _Engine:
         blend_between_keys(rows[:, 0], np.ascontiguousarray(rows[:, 1:4]), rows[:, 4] > 0,
                            np.array([0, b - a], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
                            bias[None, :].copy(), q)
-        self.out_rows.extend((rows[k, 0], q[k], bias) for k in range(b - a))
+        ci, cn = self.lag_c.pop(i, None), self.lag_c.get(i + 1)
+        self.out_rows.extend((rows[k, 0], q[k], bias, ci if k == 0 else cn) for k in range(b - a))
         del self.hist[:b - a]
         del self.lag_b[i]
 
@@ -320,7 +334,7 @@ class _Engine:
             self._capture_lagged()
         if self.lagged:
             j = self.nk - 1
-            self.out_rows.append((self.hist[-1][0], self.lag_q[j], self.lag_b[j]))
+            self.out_rows.append((self.hist[-1][0], self.lag_q[j], self.lag_b[j], self.lag_c.get(j)))
         self.finished = True
 
     def take(self) -> list:
@@ -329,8 +343,16 @@ class _Engine:
         return rows
 
 
+class LaggedRows(NamedTuple):
+    t_s: np.ndarray
+    quat_wxyz: np.ndarray
+    bias_rad_s: np.ndarray
+    cov_rad2: np.ndarray | None
+
+
 class FixedLagSmoother(Estimator):
-    """Causal fixed-lag smoother (iSAM2), streaming: each output uses only samples up to it."""
+    """Online fixed-lag smoother (iSAM2), streaming: update() returns the zero-latency estimate (samples up to it);
+    run() returns the lagged rows (default) or those."""
 
     name = "smoother_fixed_lag"
     Params = FixedLagParams
@@ -375,10 +397,11 @@ class FixedLagSmoother(Estimator):
         return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
                 "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density, "bias_prior_std_rad_s": self._engine.bias_std}
 
-    def lagged_rows(self, finish: bool = False):
-        """output="lagged": the rows finished since the last call as (t_s (k,), quat_wxyz (k, 4), bias_rad_s
-        (k, 3)), oldest first; a sample's row is finished between delay_s and delay_s + 2 key_dt_s after it.
-        Rows not taken accumulate. finish=True ends the stream (no more update()) and returns every remaining row."""
+    def lagged_rows(self, finish: bool = False) -> LaggedRows:
+        """output="lagged": the rows finished since the last call, oldest first, as LaggedRows (t_s (k,), quat_wxyz
+        (k, 4), bias_rad_s (k, 3), cov_rad2 (k, 3, 3) world frame, or None without output_cov); a sample's row is
+        finished between delay_s and delay_s + 2 key_dt_s after it. Rows not taken accumulate. finish=True ends
+        the stream (no more update()) and returns every remaining row."""
         if self.params.output != "lagged":
             raise InputError('smoother_fixed_lag: lagged_rows() needs output="lagged"')
         if not self.state:  # as update(): an estimator never initialised starts from identity
@@ -389,9 +412,11 @@ class FixedLagSmoother(Estimator):
             self.state["finished"] = True
         rows = e.take()
         self.state["lag_taken"] = self.state.get("lag_taken", 0) + len(rows)
+        cov = (np.array([r[3] for r in rows]).reshape(-1, 3, 3)) if self.params.output_cov else None
         if not rows:
-            return np.empty(0), np.empty((0, 4)), np.empty((0, 3))
-        return (np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), np.array([r[2] for r in rows]))
+            return LaggedRows(np.empty(0), np.empty((0, 4)), np.empty((0, 3)), cov)
+        return LaggedRows(np.array([r[0] for r in rows]), np.array([r[1] for r in rows]),
+                          np.array([r[2] for r in rows]), cov)
 
     def get_state(self) -> dict:
         if self.state and self.state["log"] is None:
@@ -442,9 +467,9 @@ class FixedLagSmoother(Estimator):
         info = track.info
         info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest)
         if self.params.output == "lagged":  # the same loop's lagged rows: what a live caller takes as it goes
-            t, q, b = self.lagged_rows(finish=True)
+            t, q, b, cov = self.lagged_rows(finish=True)
             if len(t) != len(imu) or not np.array_equal(t, imu.t_s):
                 raise AssertionError(f"smoother_fixed_lag: {len(t)} lagged rows for {len(imu)} samples")
-            track = Track(t_s=t, quat_wxyz=q, name=self.name, bias_rad_s=b, info=info)
+            track = Track(t_s=t, quat_wxyz=q, name=self.name, bias_rad_s=b, cov_rad2=cov, info=info)
         info["run_s"] = time.perf_counter() - t0
         return track

@@ -18,7 +18,7 @@ Output at every IMU stamp: forward integration from keyframe i and backward from
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
 
-``smoother_fixed_lag`` (estimators/fixed_lag.py) is the causal, streaming counterpart over the same factors.
+``smoother_fixed_lag`` (estimators/fixed_lag.py) is the online, streaming counterpart over the same factors.
 """
 from __future__ import annotations
 
@@ -455,7 +455,7 @@ class Smoother(Estimator):
         return {}
 
     def update(self, t_s, gyr_rad_s, acc_m_s2, gyr_valid=True, acc_valid=True):
-        raise InputError("smoother is a batch method: use run() (smoother_fixed_lag gives a causal output)")
+        raise InputError("smoother is a batch method: use run() (smoother_fixed_lag runs online)")
 
     def _prepare(self, imu: ImuSeq):
         """(start time, q0, b0, initial window at rest, graph builder)."""

@@ -93,10 +93,10 @@ def test_track_bad_input_exit_2_one_line(tmp_path):
     assert not (tmp_path / "o.tum").exists()
 
 
-@pytest.mark.parametrize("name", ["ukf_bias", "smoother_fixed_lag"])
-def test_track_live_streams_what_run_gives(sim_root, tmp_path, name):
+@pytest.mark.parametrize("name, sets", [("ukf_bias", []), ("smoother_fixed_lag", ['output="filtered"'])])
+def test_track_live_streams_what_run_gives(sim_root, tmp_path, name, sets):
     """track --live through a pipe: one output row per sample, the same orientations as the batch run (both
-    initialise on the first second), the stream consumed line by line."""
+    initialise on the first second), the stream consumed line by line (the fixed lag's zero-latency output)."""
     import estimators
     from calibration import model as cm, pipeline
     from data.io import read_imu_raw
@@ -106,26 +106,28 @@ def test_track_live_streams_what_run_gives(sim_root, tmp_path, name):
     lines = (tmp_path / "i.csv").read_text().splitlines(keepends=True)
     lines.insert(300, f"{imu.t_s[298] + 1e-4:.9f},nan,0,0,0,0,9.8\n")  # a NaN row between samples 298 and 299
     r = subprocess.run([sys.executable, "-c", "import sys; from benchmarks.cli import track_main; "
-                        "sys.exit(track_main(sys.argv[1:]))", "-", "--live", "--estimator", name, "--out", "-"],
+                        "sys.exit(track_main(sys.argv[1:]))", "-", "--live", "--estimator", name,
+                        *[x for s in sets for x in ("--set", s)], "--out", "-"],
                        input="".join(lines), capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert "1 NaN/inf rows skipped" in r.stderr and r.stderr.count("\n") == 1
     rows = r.stdout.splitlines()
     assert rows[0] == "t_s,qw,qx,qy,qz" and len(rows) == len(imu) + 1
     q_live = np.array([[float(v) for v in row.split(",")[1:]] for row in rows[1:]])
+    values = {"output": "filtered"} if sets else None
     head = imu.select(imu.t_s <= imu.t_s[0] + estimators.make_params(name).init_s)
-    est = estimators.make(name)
+    est = estimators.make(name, values)
     est.initialise(head)
     q_run = np.array([est.update(t, g, a) for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2)])
     assert np.allclose(np.abs(np.sum(q_live * q_run, axis=1)), 1.0, atol=1e-9)
-    batch = estimators.make(name).run(imu).quat_wxyz  # run() takes its noise statistics from the whole recording
+    batch = estimators.make(name, values).run(imu).quat_wxyz  # run() takes its noise statistics from the whole recording
     ang = np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(q_live * batch, axis=1)), 0, 1)))
     assert ang.max() < 0.05
 
 
 def test_track_live_lagged_fixed_lag_writes_every_row_once(sim_root, tmp_path):
-    """track --live with smoother_fixed_lag's lagged output: every sample's row once, in time order, the rows
-    of update() + lagged_rows() (the last ones at the end of the stream)."""
+    """track --live with smoother_fixed_lag's default (lagged) output: every sample's row once, in time order,
+    the rows of update() + lagged_rows() (the last ones at the end of the stream)."""
     import estimators
     from calibration import model as cm, pipeline
     from data.io import read_imu_raw
@@ -134,12 +136,12 @@ def test_track_live_lagged_fixed_lag_writes_every_row_once(sim_root, tmp_path):
     write_imu_csv(tmp_path / "i.csv", imu)
     r = subprocess.run([sys.executable, "-c", "import sys; from benchmarks.cli import track_main; "
                         "sys.exit(track_main(sys.argv[1:]))", str(tmp_path / "i.csv"), "--live", "--estimator",
-                        "smoother_fixed_lag", "--set", 'output="lagged"', "--set", "delay_s=0.5", "--out", "-"],
+                        "smoother_fixed_lag", "--out", "-"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     rows = np.array([[float(v) for v in row.split(",")] for row in r.stdout.splitlines()[1:]])
     assert np.allclose(rows[:, 0], imu.t_s, atol=1e-9, rtol=0)
-    est = estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 0.5})
+    est = estimators.make("smoother_fixed_lag")
     est.initialise(imu.select(imu.t_s <= imu.t_s[0] + est.params.init_s))
     q = []
     for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2):
@@ -189,3 +191,32 @@ def test_scale_observability_smoke(sim_root, capsys):
     assert len(rows) == 1 and rows[0].count("->") == 1
     assert scale_observability.main(["--data-root", str(sim_root), "--datasets", "x"]) == 2
     assert "--datasets" in capsys.readouterr().err
+
+
+def test_spells_diagnostic_smoke(tmp_path, capsys):
+    """The frozen-gyro diagnostic behind docs/results.md runs on simulated data with a spell: one row for it, the
+    acc-only window among those asked for; a bad window list is a one-line error, exit 2."""
+    import dataclasses
+    from benchmarks import spells
+    from conftest import SHORT
+    from data import sim
+    root = sim.generate(tmp_path / "sim", n_datasets=2, seed=3,
+                        spec=dataclasses.replace(SHORT, gyro_freeze=((8.0, 1.0),)))
+    assert spells.main(["--data-root", str(root), "--datasets", "1", "--windows", "0.05,0.2"]) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| 1 |")]
+    assert len(rows) == 1 and rows[0].count("%") == 4 and ("(w 0.05)" in rows[0] or "(w 0.2)" in rows[0]), rows
+    assert spells.main(["--data-root", str(root), "--windows", "0,1"]) == 2
+    assert "--windows" in capsys.readouterr().err
+
+
+def test_acc_only_tilt_is_the_trailing_mean_direction():
+    from benchmarks.spells import acc_only_tilt
+    from data import quat
+    rng = np.random.default_rng(2)
+    t = np.arange(40) * 0.01
+    acc = rng.normal(size=(40, 3)) + [0.0, 0.0, 9.8]
+    q = acc_only_tilt(t, acc, 0.025)  # the trailing 0.025 s holds this sample and the two before it
+    for k in (0, 1, 2, 17, 39):
+        m = acc[max(0, k - 2):k + 1].mean(axis=0)
+        up_b = quat.rotate(quat.conj(q[k]), np.array([0.0, 0.0, 1.0]))  # world up seen in the body frame
+        assert np.allclose(up_b, m / np.linalg.norm(m), atol=1e-12)

@@ -8,6 +8,9 @@ from data.model import InputError
 from calibration import model as cm, pipeline
 
 STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
+# update() returns the zero-latency estimate; the fixed lag's default run() output is its lagged one, whose
+# stream (update() + lagged_rows()) tests/test_smoother.py checks against run()
+PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
 
 
 @pytest.fixture(scope="module")
@@ -19,9 +22,9 @@ def imu(sim_root):
 def test_streaming_equals_batch(name, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
-    est = estimators.make(name)
+    est = estimators.make(name, PARAMS.get(name))
     batch = est.run(imu)
-    s = estimators.make(name)
+    s = estimators.make(name, PARAMS.get(name))
     s.initialise(imu)  # the initialisation run() does, then the streaming loop
     q = np.array([s.update(t, g, a) for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2)])
     assert np.allclose(np.abs(np.sum(q * batch.quat_wxyz, axis=1)), 1.0, atol=1e-12)
@@ -31,14 +34,14 @@ def test_streaming_equals_batch(name, imu):
 def test_state_save_restore_mid_sequence(name, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
-    full = estimators.make(name).run(imu).quat_wxyz
+    full = estimators.make(name, PARAMS.get(name)).run(imu).quat_wxyz
     half = len(imu) // 2
-    a = estimators.make(name)
+    a = estimators.make(name, PARAMS.get(name))
     a.initialise(imu)
     for k in range(half):
         a.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k])
     saved = a.get_state()
-    b = estimators.make(name)
+    b = estimators.make(name, PARAMS.get(name))
     b.set_state(saved)
     rest = np.array([b.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k]) for k in range(half, len(imu))])
     assert np.allclose(np.abs(np.sum(rest * full[half:], axis=1)), 1.0, atol=1e-12)
@@ -50,7 +53,7 @@ def test_streaming_rejects_bad_samples(name, imu):
     InputError naming the estimator, and the estimator keeps working with the next good sample."""
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
-    s = estimators.make(name)
+    s = estimators.make(name, PARAMS.get(name))
     s.initialise(imu)
     t, g, a = imu.t_s, imu.gyr_rad_s, imu.acc_m_s2
     for k in range(3):

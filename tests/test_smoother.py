@@ -28,17 +28,25 @@ def test_noiseless_ukf_and_smoother_agree_with_truth(exact_truth):
 
 
 def test_fixed_lag_is_causal(exact_truth):
-    """Changing the future must not change any earlier output of smoother_fixed_lag (the initial window aside)."""
+    """Changing the future must not change any earlier zero-latency output of smoother_fixed_lag, nor any lagged
+    row more than delay_s + 2 key_dt_s (+ one sample) before the change (the initial window aside)."""
     imu = imu_from_truth(exact_truth)
-    a = estimators.make("smoother_fixed_lag").run(imu)
+    a = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(imu)
     cut = len(imu) // 2
     acc = imu.acc_m_s2.copy()
     acc[cut:] += np.array([3.0, -2.0, 0.0])
     gyr = imu.gyr_rad_s.copy()
     gyr[cut:] += 0.3
-    b = estimators.make("smoother_fixed_lag").run(ImuSeq(t_s=imu.t_s, gyr_rad_s=gyr, acc_m_s2=acc))
+    changed = ImuSeq(t_s=imu.t_s, gyr_rad_s=gyr, acc_m_s2=acc)
+    b = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(changed)
     assert np.array_equal(a.quat_wxyz[:cut], b.quat_wxyz[:cut])
     assert max_err_deg(a.quat_wxyz[cut + 1:], b.quat_wxyz[cut + 1:]) > 1.0  # and the change is seen after it
+    p = estimators.make_params("smoother_fixed_lag")
+    assert p.output == "lagged"  # the default
+    la, lb = (estimators.make("smoother_fixed_lag").run(x) for x in (imu, changed))
+    early = imu.t_s < imu.t_s[cut] - p.delay_s - 2 * p.key_dt_s - 0.011
+    assert np.array_equal(la.quat_wxyz[early], lb.quat_wxyz[early])
+    assert not np.array_equal(la.quat_wxyz[:cut], lb.quat_wxyz[:cut])  # rows within the delay see the change
 
 
 def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
@@ -46,8 +54,8 @@ def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
     causal output is the noisier of the two but still follows truth."""
     imu = imu_from_truth(exact_truth)
     batch = estimators.make("smoother").run(imu)
-    lagged = estimators.make("smoother_fixed_lag", {"output": "lagged"}).run(imu)
-    causal = estimators.make("smoother_fixed_lag").run(imu)
+    lagged = estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": -1.0}).run(imu)  # delay lag_s
+    causal = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(imu)
     assert max_err_deg(lagged.quat_wxyz, batch.quat_wxyz) < 0.2
     assert max_err_deg(causal.quat_wxyz, _aligned_truth(causal, exact_truth)) < 0.5
     with pytest.raises(InputError, match="delay_s"):
@@ -68,7 +76,7 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     like_batch = {"acc_sigma_rad": 0.1, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
                   "bias_rw_rad_s2_sqrt_hz": estimators.make_params("smoother", {}).bias_rw_rad_s2_sqrt_hz,
-                  "output": "lagged", "lag_s": 40.0}
+                  "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
     ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
     err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
     assert np.degrees(err["total"].max()) < 0.2, np.degrees(err["total"].max())
@@ -224,12 +232,14 @@ def test_sustained_translation_is_down_weighted():
     assert robust.inclination_rmse_deg < naive.inclination_rmse_deg
 
 
-@pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
-def test_output_covariance_from_marginals(exact_truth, name):
+@pytest.mark.parametrize("name, output", [("smoother", None), ("smoother_fixed_lag", "lagged"),
+                                          ("smoother_fixed_lag", "filtered")])
+def test_output_covariance_from_marginals(exact_truth, name, output):
     """World-frame marginals: positive definite, and yaw (world z, seen by no accelerometer) the least certain.
     The batch smoother's yaw is weakly anchored, so it is uncertain throughout; the fixed-lag smoother's yaw is
     fixed at the start (the gauge), so its uncertainty grows from there while the tilt stays bounded."""
-    tr = estimators.make(name, {"output_cov": True}).run(imu_from_truth(exact_truth))
+    tr = estimators.make(name, {"output_cov": True, **({"output": output} if output else {})}).run(
+        imu_from_truth(exact_truth))
     ev = np.linalg.eigvalsh(tr.cov_rad2)
     assert tr.cov_rad2.shape == (len(tr), 3, 3) and np.all(ev > 0)
     c = tr.cov_rad2
@@ -267,7 +277,7 @@ def test_real_data_ukf_and_smoother_agree_and_beat_gyro(shared_root, n):
     assert np.degrees(np.sqrt(np.mean(incl ** 2))) < 2.5
 
 
-@pytest.mark.parametrize("extra", [{}, {"output": "lagged", "delay_s": 0.5}])
+@pytest.mark.parametrize("extra", [{"output": "filtered"}, {"output": "lagged", "delay_s": 0.5}])
 def test_fixed_lag_live_memory_is_bounded_without_the_log(extra):
     """Streaming with keep_log=False keeps only the window: the Python memory held after 60 s of data is what
     it was after 15 s (within 20 kB; the log alone would add 72 bytes a sample, 330 kB here), and saving the
@@ -279,7 +289,7 @@ def test_fixed_lag_live_memory_is_bounded_without_the_log(extra):
     est.initialise(imu)
     rows = list(zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2))
     n15 = int(np.searchsorted(imu.t_s, imu.t_s[0] + 15.0))
-    lagged = bool(extra)
+    lagged = extra["output"] == "lagged"
 
     def feed(part):
         for r in part:
@@ -300,13 +310,14 @@ def test_fixed_lag_live_memory_is_bounded_without_the_log(extra):
 
 
 @pytest.mark.parametrize("rate", [50.0, 100.0, 1000.0])
-def test_fixed_lag_keeps_the_exact_gyro_heading(rate):
+@pytest.mark.parametrize("output", ["lagged", "filtered"])
+def test_fixed_lag_keeps_the_exact_gyro_heading(rate, output):
     """Exact gyro, accelerometer with 0.3 m/s^2 linear acceleration: the accelerometer can only pull tilt, so
-    the causal output's yaw must stay with the gyro's (which is exact here)."""
+    both outputs' yaw must stay with the gyro's (which is exact here)."""
     spec = dataclasses.replace(SHORT, rate_hz=rate, duration_s=15.0, rest_windows=())
     truth = sim.simulate(dataclasses.replace(spec.clean(), lin_acc_m_s2=0.3), seed=4)[4]
     imu = ImuSeq(t_s=truth.t_s, gyr_rad_s=truth.gyr_rad_s, acc_m_s2=truth.acc_m_s2)
-    tr = estimators.make("smoother_fixed_lag").run(imu)
+    tr = estimators.make("smoother_fixed_lag", {"output": output}).run(imu)
     yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
     yaw = np.degrees(np.unwrap(yaw))
     assert np.abs(yaw - yaw[0]).max() < 0.3, np.abs(yaw - yaw[0]).max()
@@ -318,7 +329,7 @@ def _lag_stream(est, imu, start=0, stop=None):
     out_t, out_q, when = [], [], []
     for k in range(start, len(imu) if stop is None else stop):
         est.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k])
-        t, q, _ = est.lagged_rows()
+        t, q, _, _ = est.lagged_rows()
         out_t += list(t)
         out_q += list(q)
         when += [imu.t_s[k]] * len(t)
@@ -334,12 +345,12 @@ def test_fixed_lag_lagged_output_streams_as_run_gives_it():
     p = {"output": "lagged", "delay_s": 0.3}
     assert len(estimators.make("smoother_fixed_lag", p).lagged_rows()[0]) == 0  # nothing fed yet: no rows
     with pytest.raises(InputError, match="needs output"):
-        estimators.make("smoother_fixed_lag").lagged_rows()
+        estimators.make("smoother_fixed_lag", {"output": "filtered"}).lagged_rows()
     ref = estimators.make("smoother_fixed_lag", p).run(imu)
     est = estimators.make("smoother_fixed_lag", p)
     est.initialise(imu)
     t, q, when = _lag_stream(est, imu)
-    t_end, q_end, _ = est.lagged_rows(finish=True)
+    t_end, q_end, _, _ = est.lagged_rows(finish=True)
     assert len(t) > 0.9 * len(imu)
     latency = np.array(when) - np.array(t)
     assert latency.max() <= 0.3 + 2 * 0.05 + 0.011 and latency.min() >= 0.3 - 0.011, (latency.min(), latency.max())
@@ -356,9 +367,9 @@ def test_fixed_lag_lagged_output_streams_as_run_gives_it():
         a.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k])
     b = estimators.make("smoother_fixed_lag", p)
     b.set_state(a.get_state())
-    t2, q2, _ = b.lagged_rows()
+    t2, q2, _, _ = b.lagged_rows()
     assert len(t2) > 0
     t3, q3, _ = _lag_stream(b, imu, half + 6)
-    t4, q4, _ = b.lagged_rows(finish=True)
+    t4, q4, _, _ = b.lagged_rows(finish=True)
     assert np.array_equal(np.r_[t1, t2, t3, t4], imu.t_s)
     assert np.allclose(np.vstack([x for x in (q1, q2, q3, q4) if len(x)]), ref.quat_wxyz, atol=1e-12, rtol=0)
