@@ -285,6 +285,7 @@ def test_fixed_lag_live_memory_is_bounded_without_the_log(extra):
     import tracemalloc
     spec = dataclasses.replace(SHORT, duration_s=62.0, rest_windows=())
     imu = imu_from_truth(sim.simulate(spec, seed=5)[4])
+    estimators.make("smoother_fixed_lag", {"keep_log": False, **extra}).run(imu)  # compile and import lazily first
     est = estimators.make("smoother_fixed_lag", {"keep_log": False, **extra})
     est.initialise(imu)
     rows = list(zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2))
