@@ -1,6 +1,7 @@
 """Throughput (IMU samples per second, single thread) and peak memory of the estimators, ratios in one run.
 
     python -m benchmarks.speed [--duration-s 600] [--rate-hz 300] [--repeat 3] [--out docs/speed.md]
+        [--estimators gyro,ukf,"smoother_fixed_lag[output=filtered]"]
 
 A simulated SI sequence is generated once; every estimator runs on it ``repeat`` times after a warm-up
 (compiled kernels built), the best wall time counts. Peak memory of each estimator is measured in a fresh
@@ -21,7 +22,7 @@ import numpy as np
 
 import estimators
 from data import sim
-from data.model import ImuSeq
+from data.model import ImuSeq, InputError
 
 
 def make_seq(duration_s: float, rate_hz: float, seed: int = 0) -> ImuSeq:
@@ -33,9 +34,30 @@ def make_seq(duration_s: float, rate_hz: float, seed: int = 0) -> ImuSeq:
                   acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.004 * np.sqrt(rate_hz), name="speed")
 
 
-def time_one(name: str, imu: ImuSeq, repeat: int) -> float:
+def parse_entry(entry: str) -> tuple[str, dict]:
+    """'name' or 'name[key=value;key=value]' (values as TOML, else strings) -> (name, parameter values)."""
+    import tomllib
+    name, _, rest = entry.partition("[")
+    values = {}
+    if rest:
+        if not rest.endswith("]"):
+            raise InputError(f"--estimators: {entry!r} must end with ']'")
+        for kv in filter(None, rest[:-1].split(";")):
+            k, eq, v = kv.partition("=")
+            if not eq:
+                raise InputError(f"--estimators: {entry!r}: expected key=value, got {kv!r}")
+            try:
+                values[k.strip()] = tomllib.loads(f"v = {v.strip()}")["v"]
+            except tomllib.TOMLDecodeError:
+                values[k.strip()] = v.strip()
+    estimators.make_params(name, values, f"--estimators {entry}")  # unknown names and keys fail here
+    return name, values
+
+
+def time_one(entry: str, imu: ImuSeq, repeat: int) -> float:
+    name, values = parse_entry(entry)
     est_cls = estimators.estimator_class(name)
-    p = estimators.make_params(name)
+    p = estimators.make_params(name, values)
     est_cls(p).run(imu.select(np.arange(len(imu)) < 500))  # warm-up
     best = np.inf
     for _ in range(repeat):
@@ -43,6 +65,21 @@ def time_one(name: str, imu: ImuSeq, repeat: int) -> float:
         est_cls(p).run(imu)
         best = min(best, time.perf_counter() - t0)
     return len(imu) / best
+
+
+def _split(spec: str) -> list[str]:
+    """Comma-separated entries; commas inside [...] belong to the entry."""
+    out, depth, cur = [], 0, ""
+    for ch in spec:
+        depth += ch == "["
+        depth -= ch == "]"
+        if ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    out.append(cur)
+    return [e.strip() for e in out if e.strip()]
 
 
 def _rss_kib() -> float:
@@ -54,8 +91,9 @@ def _memory_child(name: str, seq_file: str) -> None:
     import threading
     d = np.load(seq_file)
     imu = ImuSeq(t_s=d["t_s"], gyr_rad_s=d["gyr_rad_s"], acc_m_s2=d["acc_m_s2"])
+    name, values = parse_entry(name)
     est = estimators.estimator_class(name)
-    est(estimators.make_params(name)).run(imu.select(np.arange(len(imu)) < 500))  # imports and compiled kernels
+    est(estimators.make_params(name, values)).run(imu.select(np.arange(len(imu)) < 500))  # imports and kernels
     base = _rss_kib()
     peak = [base]
     done = threading.Event()
@@ -67,7 +105,7 @@ def _memory_child(name: str, seq_file: str) -> None:
 
     th = threading.Thread(target=poll, daemon=True)
     th.start()
-    track = estimators.make(name).run(imu)
+    track = estimators.make(name, values).run(imu)
     peak[0] = max(peak[0], _rss_kib())
     done.set()
     th.join()
@@ -97,7 +135,11 @@ def main(argv=None) -> int:
     if a.memory_child:
         _memory_child(a.memory_child, a.seq_file)
         return 0
-    names = [n for n in a.estimators.split(",") if n in estimators.available()]
+    try:
+        names = [n for n in _split(a.estimators) if parse_entry(n)[0] in estimators.available()]
+    except InputError as e:
+        print(f"speed: error: {e}", file=sys.stderr)
+        return 2
     imu = make_seq(a.duration_s, a.rate_hz)
     import tempfile
     seq_file = os.path.join(tempfile.mkdtemp(prefix="speed-"), "seq.npz")

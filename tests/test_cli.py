@@ -220,3 +220,19 @@ def test_acc_only_tilt_is_the_trailing_mean_direction():
         m = acc[max(0, k - 2):k + 1].mean(axis=0)
         up_b = quat.rotate(quat.conj(q[k]), np.array([0.0, 0.0, 1.0]))  # world up seen in the body frame
         assert np.allclose(up_b, m / np.linalg.norm(m), atol=1e-12)
+
+
+def test_speed_smoke_with_parameter_variants(capsys):
+    """benchmarks.speed times one estimator in two settings side by side ('name[key=value;...]', values as TOML or
+    plain strings); an unknown parameter is a one-line error, exit 2."""
+    from benchmarks import speed
+    assert speed._split('gyro,a[x=1,2;y="b"],c') == ["gyro", 'a[x=1,2;y="b"]', "c"]
+    assert speed.parse_entry('smoother_fixed_lag[output=filtered;delay_s=0.5]') == (
+        "smoother_fixed_lag", {"output": "filtered", "delay_s": 0.5})
+    assert speed.main(["--duration-s", "3", "--repeat", "1", "--no-memory",
+                       "--estimators", 'gyro,ukf,ukf[acc_gate_m_s2=1.6]']) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| ukf")]
+    assert [r.split(" | ")[0] for r in rows] == ["| ukf", "| ukf[acc_gate_m_s2=1.6]"]
+    assert speed.main(["--estimators", "ukf[bogus=1]"]) == 2
+    err = capsys.readouterr().err
+    assert "bogus" in err and err.count("\n") == 1
