@@ -5,7 +5,7 @@ import copy
 import tomllib
 from pathlib import Path
 
-from data.model import InputError
+from data.model import TRUTH_MAX_GAP_S, InputError
 
 DEFAULTS = {
     "bench": {
@@ -18,7 +18,7 @@ DEFAULTS = {
         "repair": True,  # handle frozen gyro, gaps, NaN samples and saturation (calibration/pipeline.py)
         "refresh_bias": False,  # re-measure the gyro bias in every detected rest interval (interpolated between)
         "skip_s": 2.0,  # seconds skipped at the start of each recording when scoring
-        "max_gap_s": 0.05,  # truth gaps longer than this are not scored
+        "max_gap_s": TRUTH_MAX_GAP_S,  # truth gaps longer than this are not scored
         "jobs": 1,
         "plots": True,
         "sim_datasets": 4,

@@ -9,7 +9,7 @@ import numpy as np
 
 import estimators
 from data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
-from data.model import ImuSeq, Track
+from data.model import TRUTH_MAX_GAP_S, ImuSeq, Track
 from .metrics import Scores, score
 
 
@@ -67,7 +67,7 @@ def warm_up(est_name: str, params, imu: ImuSeq) -> None:
 
 
 def evaluate(est_name: str, imu: ImuSeq, gt: Track | None, params=None, skip_s: float = 2.0,
-             clock_offset_s: float = 0.0, max_gap_s: float = 0.05, dataset: int = 0, warm: bool = True) -> Result:
+             clock_offset_s: float = 0.0, max_gap_s: float = TRUTH_MAX_GAP_S, dataset: int = 0, warm: bool = True) -> Result:
     """Run estimator ``est_name`` on ``imu`` and score it against ``gt`` (if given)."""
     if params is None:
         params = estimators.make_params(est_name)

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from data import quat
-from data.model import InputError, Track, in_truth
+from data.model import TRUTH_MAX_GAP_S, InputError, Track, in_truth
 
 
 @dataclass(frozen=True)
@@ -42,7 +42,7 @@ class Matched:
     index: np.ndarray  # indices into the estimate track
 
 
-def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.0, max_gap_s: float = 0.05,
+def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.0, max_gap_s: float = TRUTH_MAX_GAP_S,
           window_s: tuple | None = None) -> Matched:
     """Ground truth slerped to the estimate's times, never extrapolated, never across dropouts.
 

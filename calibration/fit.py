@@ -20,7 +20,7 @@ import numpy as np
 
 from data import quat
 from data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
-from data.model import InputError, in_truth
+from data.model import TRUTH_MAX_GAP_S, InputError, in_truth
 from . import model
 from .clock import estimate_offset
 from .pipeline import calibrate_raw
@@ -60,7 +60,7 @@ def _samples(root: DataRoot, n: int, base: model.RigCalibration):
     off = estimate_offset(imu, gt)
     tg = gt.t_s - off
     m = (raw.t_s > tg[0] + 0.5) & (raw.t_s < tg[-1] - 0.5)
-    m &= in_truth(tg, raw.t_s, 0.05)  # not across a truth dropout or a dropped glitch
+    m &= in_truth(tg, raw.t_s)  # not across a truth dropout or a dropped glitch
     q = quat.slerp(tg, gt.quat_wxyz, raw.t_s[m])
     up_b = quat.rotate(quat.conj(q), [0.0, 0.0, 1.0])
     acc_raw = raw.vals[list(base.acc_rows)][:, m].T
@@ -99,7 +99,7 @@ def _rotation_windows(imu, gt, off: float, window_s: float):
     if imu.saturated is not None:
         bad = bad | imu.saturated
     bad_cum = np.r_[0, np.cumsum(bad)]
-    big_gap = np.diff(tv) > 0.05
+    big_gap = np.diff(tv) > TRUTH_MAX_GAP_S
     rows = []
     for a in range(0, len(t) - k, k):
         b = a + k

@@ -36,7 +36,10 @@ def intervals(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
     return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
 
 
-def in_truth(t_truth: np.ndarray, t: np.ndarray, max_gap_s: float) -> np.ndarray:
+TRUTH_MAX_GAP_S = 0.05  # truth stamps further apart than this are a dropout: nothing is interpolated across it
+
+
+def in_truth(t_truth: np.ndarray, t: np.ndarray, max_gap_s: float = TRUTH_MAX_GAP_S) -> np.ndarray:
     """Which stamps t lie within the truth stamps' span and not inside a gap between truth stamps longer than
     max_gap_s (where interpolated truth would be made up)."""
     i = np.clip(np.searchsorted(t_truth, t, side="right") - 1, 0, len(t_truth) - 2)
