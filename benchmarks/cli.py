@@ -18,11 +18,15 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def guarded(fn):
-    """Map InputError to exit 2 and anything unexpected to exit 1, each with one line on stderr."""
+def guarded(fn=None, *, prog: str | None = None):
+    """Map InputError to exit 2 and anything unexpected to exit 1, each with one line on stderr (prefixed by prog,
+    default the function's name without _main). ``@guarded`` or ``@guarded(prog="spells")``."""
+    if fn is None:
+        return functools.partial(guarded, prog=prog)
+    prog = prog or fn.__name__.replace("_main", "")
+
     @functools.wraps(fn)
     def wrapper(argv=None):
-        prog = fn.__name__.replace("_main", "")
         try:
             return fn(argv) or 0
         except InputError as e:

@@ -20,11 +20,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from benchmarks.cli import guarded
 from benchmarks.config import parse_datasets
 from calibration import pipeline as cpipe
 from calibration import select
 from data.io import DataRoot, read_imu_raw, write_text
-from data.model import InputError
 from panorama import quality
 from panorama.build import Result, build
 from panorama.pipeline import load_frames, render_dataset, vicon_in_imu_clock
@@ -46,6 +46,7 @@ def render_key(gt, tex: np.ndarray, fps: float) -> str:
     return h.hexdigest()
 
 
+@guarded(prog="panorama_report")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.panorama_report")
     ap.add_argument("--data-root", required=True)
@@ -58,11 +59,7 @@ def main(argv=None) -> int:
     ap.add_argument("--png-dir", default="results/panorama-png")
     ap.add_argument("--png-datasets", default="8")
     a = ap.parse_args(argv)
-    try:
-        return _report(a, argv)
-    except InputError as e:
-        print(f"panorama_report: error: {e}", file=sys.stderr)
-        return 2
+    return _report(a, argv)
 
 
 def _report(a, argv) -> int:

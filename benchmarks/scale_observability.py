@@ -25,6 +25,7 @@ from data import quat
 from data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
 from data.model import InputError
 from estimators.smoother import SmootherParams, _layout, dead_reckon
+from .cli import guarded
 from .config import parse_datasets
 from .metrics import score
 
@@ -56,6 +57,7 @@ def _fmt(s) -> str:
     return f"{s.inclination_rmse_deg:.2f} / {s.heading_rmse_deg:.2f} / {s.total_rmse_deg:.2f}"
 
 
+@guarded(prog="scale_observability")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.scale_observability", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -63,40 +65,36 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", default="1-9")
     ap.add_argument("--passes", type=int, default=5)
     a = ap.parse_args(argv)
-    try:
-        root = DataRoot(a.data_root)
-        train = [n for n in range(1, 10) if root.has_vicon(n)]
-        ns = parse_datasets(a.datasets, "--datasets") or train
-        print("| dataset | z-gyro gain, own fit vs loo | smoother (loo) | smoother (own fit) | self-estimated "
-              "scale % (x, y, z) | total per pass |")
-        print("|---|---|---|---|---|---|")
-        for n in ns:
-            loo = cfit.fit(root, [k for k in train if k != n])
-            raw = read_imu_raw(root.imu_path(n))
-            gt, _ = vicon_track(read_vicon(root.vicon_path(n)))
-            imu = calibrate_raw(raw, loo)
-            off = estimate_offset(imu, gt)
-            s_loo = score(estimators.make("smoother").run(imu), gt, clock_offset_s=off)[0]
-            try:
-                own = cfit.fit(root, [n])
-                s_own = _fmt(score(estimators.make("smoother").run(calibrate_raw(raw, own)), gt,
-                                   clock_offset_s=off)[0])
-                dz = f"{(_gain_zz(own) / _gain_zz(loo) - 1.0) * 100:+.2f} %"
-            except InputError as e:  # e.g. no rest window to take the gyro offset from
-                s_own = dz = f"n/a ({str(e).split(':')[-1].strip()[:40]})"
-            scale, totals = np.ones(3), []
-            p = SmootherParams()
-            key_idx = _layout(imu.t_s, p.key_dt_s, p.bias_dt_s).key_idx  # the smoother's keyframes
-            for _ in range(a.passes):
-                x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
-                tr = estimators.make("smoother").run(x)
-                totals.append(score(tr, gt, clock_offset_s=off)[0].total_rmse_deg)
-                scale = scale * (1.0 + self_scale_step(x, tr, key_idx))
-            print(f"| {n} | {dz} | {_fmt(s_loo)} | {s_own} | "
-                  f"{', '.join(f'{(v - 1) * 100:+.2f}' for v in scale)} | {' -> '.join(f'{t:.2f}' for t in totals)} |")
-    except InputError as e:
-        print(f"scale_observability: error: {e}", file=sys.stderr)
-        return 2
+    root = DataRoot(a.data_root)
+    train = [n for n in range(1, 10) if root.has_vicon(n)]
+    ns = parse_datasets(a.datasets, "--datasets") or train
+    print("| dataset | z-gyro gain, own fit vs loo | smoother (loo) | smoother (own fit) | self-estimated "
+          "scale % (x, y, z) | total per pass |")
+    print("|---|---|---|---|---|---|")
+    for n in ns:
+        loo = cfit.fit(root, [k for k in train if k != n])
+        raw = read_imu_raw(root.imu_path(n))
+        gt, _ = vicon_track(read_vicon(root.vicon_path(n)))
+        imu = calibrate_raw(raw, loo)
+        off = estimate_offset(imu, gt)
+        s_loo = score(estimators.make("smoother").run(imu), gt, clock_offset_s=off)[0]
+        try:
+            own = cfit.fit(root, [n])
+            s_own = _fmt(score(estimators.make("smoother").run(calibrate_raw(raw, own)), gt,
+                               clock_offset_s=off)[0])
+            dz = f"{(_gain_zz(own) / _gain_zz(loo) - 1.0) * 100:+.2f} %"
+        except InputError as e:  # e.g. no rest window to take the gyro offset from
+            s_own = dz = f"n/a ({str(e).split(':')[-1].strip()[:40]})"
+        scale, totals = np.ones(3), []
+        p = SmootherParams()
+        key_idx = _layout(imu.t_s, p.key_dt_s, p.bias_dt_s).key_idx  # the smoother's keyframes
+        for _ in range(a.passes):
+            x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
+            tr = estimators.make("smoother").run(x)
+            totals.append(score(tr, gt, clock_offset_s=off)[0].total_rmse_deg)
+            scale = scale * (1.0 + self_scale_step(x, tr, key_idx))
+        print(f"| {n} | {dz} | {_fmt(s_loo)} | {s_own} | "
+              f"{', '.join(f'{(v - 1) * 100:+.2f}' for v in scale)} | {' -> '.join(f'{t:.2f}' for t in totals)} |")
     return 0
 
 

@@ -23,6 +23,7 @@ import numpy as np
 import estimators
 from data import sim
 from data.model import ImuSeq, InputError
+from .cli import guarded
 
 
 def make_seq(duration_s: float, rate_hz: float, seed: int = 0) -> ImuSeq:
@@ -121,6 +122,7 @@ def memory_mib(name: str, seq_file: str) -> tuple[float, float]:
     return d["peak_kib"] / 1024, (d["peak_kib"] - d["baseline_kib"]) / 1024
 
 
+@guarded(prog="speed")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.speed")
     ap.add_argument("--duration-s", type=float, default=600.0)
@@ -135,11 +137,7 @@ def main(argv=None) -> int:
     if a.memory_child:
         _memory_child(a.memory_child, a.seq_file)
         return 0
-    try:
-        names = [n for n in _split(a.estimators) if parse_entry(n)[0] in estimators.available()]
-    except InputError as e:
-        print(f"speed: error: {e}", file=sys.stderr)
-        return 2
+    names = [n for n in _split(a.estimators) if parse_entry(n)[0] in estimators.available()]
     imu = make_seq(a.duration_s, a.rate_hz)
     import tempfile
     seq_file = os.path.join(tempfile.mkdtemp(prefix="speed-"), "seq.npz")

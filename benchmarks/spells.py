@@ -21,6 +21,7 @@ import numpy as np
 from data import quat
 from data.io import DataRoot
 from data.model import InputError, Track, intervals
+from .cli import guarded
 from .config import parse_datasets
 from .evaluate import evaluate, load_dataset
 from .metrics import score
@@ -41,6 +42,7 @@ def _ms(x: np.ndarray, m: np.ndarray) -> float:
     return float(np.mean(np.square(x[m]))) if m.any() else float("nan")
 
 
+@guarded(prog="spells")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.spells", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -49,68 +51,67 @@ def main(argv=None) -> int:
     ap.add_argument("--delay", type=float, default=0.1, help="delay_s of the lagged fixed-lag output, s")
     ap.add_argument("--windows", default="0.02,0.05,0.1,0.2,0.4", help="acc-only averaging windows, s")
     a = ap.parse_args(argv)
+    from calibration import select
     try:
-        from calibration import select
         windows = [float(w) for w in a.windows.split(",")]
-        if not windows or min(windows) <= 0:
-            raise InputError(f"--windows: positive seconds separated by commas, got {a.windows!r}")
-        root = DataRoot(a.data_root)
-        ns = parse_datasets(a.datasets, "--datasets") or [n for n in range(1, 10) if root.has_vicon(n)]
-        calib_for, clock_for = select.provider("loo", root, ns)
-        runs = [("smoother", {}), ("smoother_fixed_lag", {"output": "filtered"}),
-                ("smoother_fixed_lag", {"output": "lagged", "delay_s": a.delay}), ("ukf", {})]
-        labels = ["smoother", "fixed lag, no latency", f"fixed lag, lagged {a.delay:g} s", "ukf"]
-        print(f"Inclination RMS in the spells / in the {AFTER_S:g} s after (deg), and the share of the whole "
-              "recording's inclination mean square in those spans")
-        print("| dataset | spells (start s, length s) | " + " | ".join(labels) + " | acc only (best w) |")
-        print("|---|---|" + "---|" * (len(labels) + 1))
-        import estimators
-        sums = np.zeros((len(runs) + 1, 2))
-        count = 0
-        for n in ns:
-            if not root.has_vicon(n):
-                raise InputError(f"dataset {n}: no Vicon file, nothing to score against")
-            ds = load_dataset(root, n, calib_for)
-            spells = intervals(~ds.imu.gyr_valid_or_all(), ds.imu.t_s)
-            if not spells:
-                print(f"| {n} | none | " + " | ".join("-" for _ in range(len(labels) + 1)) + " |")
-                continue
-            off = clock_for(n, ds)
-            cells = []
-            for k, (name, extra) in enumerate(runs):
-                r = evaluate(name, ds.imu, ds.gt, estimators.make_params(name, extra), clock_offset_s=off, warm=False)
-                t, inc = r.errors["t_s"], r.errors["inclination"]
-                inside = np.zeros(len(t), bool)
-                after = np.zeros(len(t), bool)
-                for lo, hi in spells:
-                    inside |= (t >= lo) & (t <= hi)
-                    after |= (t > hi) & (t <= hi + AFTER_S)
-                share = (np.sum(inc[inside] ** 2) + np.sum(inc[after & ~inside] ** 2)) / np.sum(inc ** 2)
-                rin, raft = np.degrees(np.sqrt(_ms(inc, inside))), np.degrees(np.sqrt(_ms(inc, after & ~inside)))
-                sums[k] += (rin, raft)
-                cells.append(f"{rin:.2f} / {raft:.2f} ({share * 100:.0f} %)")
-            best = None
-            for w in windows:
-                tr = Track(t_s=ds.imu.t_s, quat_wxyz=acc_only_tilt(ds.imu.t_s, ds.imu.acc_m_s2, w), name="acc only")
-                s, e = score(tr, ds.gt, clock_offset_s=off)
-                tin = np.zeros(len(e["t_s"]), bool)
-                for lo, hi in spells:
-                    tin |= (e["t_s"] >= lo) & (e["t_s"] <= hi)
-                rin = np.degrees(np.sqrt(_ms(e["inclination"], tin)))
-                if best is None or rin < best[0]:
-                    best = (rin, w)
-            sums[-1, 0] += best[0]
-            count += 1
-            t0 = ds.imu.t_s[0]
-            where = ", ".join(f"{lo - t0:.1f}, {hi - lo:.2f}" for lo, hi in spells)
-            print(f"| {n} | {where} | " + " | ".join(cells) + f" | {best[0]:.2f} (w {best[1]:g}) |")
-        if count:
-            m = sums / count
-            print(f"| mean over {count} | | " + " | ".join(f"{x:.2f} / {y:.2f}" for x, y in m[:-1])
-                  + f" | {m[-1, 0]:.2f} |")
-    except InputError as e:
-        print(f"spells: error: {e}", file=sys.stderr)
-        return 2
+    except ValueError:
+        windows = []
+    if not windows or min(windows) <= 0:
+        raise InputError(f"--windows: positive seconds separated by commas, got {a.windows!r}")
+    root = DataRoot(a.data_root)
+    ns = parse_datasets(a.datasets, "--datasets") or [n for n in range(1, 10) if root.has_vicon(n)]
+    calib_for, clock_for = select.provider("loo", root, ns)
+    runs = [("smoother", {}), ("smoother_fixed_lag", {"output": "filtered"}),
+            ("smoother_fixed_lag", {"output": "lagged", "delay_s": a.delay}), ("ukf", {})]
+    labels = ["smoother", "fixed lag, no latency", f"fixed lag, lagged {a.delay:g} s", "ukf"]
+    print(f"Inclination RMS in the spells / in the {AFTER_S:g} s after (deg), and the share of the whole "
+          "recording's inclination mean square in those spans")
+    print("| dataset | spells (start s, length s) | " + " | ".join(labels) + " | acc only (best w) |")
+    print("|---|---|" + "---|" * (len(labels) + 1))
+    import estimators
+    sums = np.zeros((len(runs) + 1, 2))
+    count = 0
+    for n in ns:
+        if not root.has_vicon(n):
+            raise InputError(f"dataset {n}: no Vicon file, nothing to score against")
+        ds = load_dataset(root, n, calib_for)
+        spells = intervals(~ds.imu.gyr_valid_or_all(), ds.imu.t_s)
+        if not spells:
+            print(f"| {n} | none | " + " | ".join("-" for _ in range(len(labels) + 1)) + " |")
+            continue
+        off = clock_for(n, ds)
+        cells = []
+        for k, (name, extra) in enumerate(runs):
+            r = evaluate(name, ds.imu, ds.gt, estimators.make_params(name, extra), clock_offset_s=off, warm=False)
+            t, inc = r.errors["t_s"], r.errors["inclination"]
+            inside = np.zeros(len(t), bool)
+            after = np.zeros(len(t), bool)
+            for lo, hi in spells:
+                inside |= (t >= lo) & (t <= hi)
+                after |= (t > hi) & (t <= hi + AFTER_S)
+            share = (np.sum(inc[inside] ** 2) + np.sum(inc[after & ~inside] ** 2)) / np.sum(inc ** 2)
+            rin, raft = np.degrees(np.sqrt(_ms(inc, inside))), np.degrees(np.sqrt(_ms(inc, after & ~inside)))
+            sums[k] += (rin, raft)
+            cells.append(f"{rin:.2f} / {raft:.2f} ({share * 100:.0f} %)")
+        best = None
+        for w in windows:
+            tr = Track(t_s=ds.imu.t_s, quat_wxyz=acc_only_tilt(ds.imu.t_s, ds.imu.acc_m_s2, w), name="acc only")
+            s, e = score(tr, ds.gt, clock_offset_s=off)
+            tin = np.zeros(len(e["t_s"]), bool)
+            for lo, hi in spells:
+                tin |= (e["t_s"] >= lo) & (e["t_s"] <= hi)
+            rin = np.degrees(np.sqrt(_ms(e["inclination"], tin)))
+            if best is None or rin < best[0]:
+                best = (rin, w)
+        sums[-1, 0] += best[0]
+        count += 1
+        t0 = ds.imu.t_s[0]
+        where = ", ".join(f"{lo - t0:.1f}, {hi - lo:.2f}" for lo, hi in spells)
+        print(f"| {n} | {where} | " + " | ".join(cells) + f" | {best[0]:.2f} (w {best[1]:g}) |")
+    if count:
+        m = sums / count
+        print(f"| mean over {count} | | " + " | ".join(f"{x:.2f} / {y:.2f}" for x, y in m[:-1])
+              + f" | {m[-1, 0]:.2f} |")
     return 0
 
 

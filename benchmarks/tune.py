@@ -28,6 +28,7 @@ from calibration.clock import estimate_offset
 from calibration.pipeline import calibrate_raw
 from data.io import DataRoot, read_imu_raw, read_vicon, vicon_track, write_text
 from data.model import InputError
+from .cli import guarded
 from .metrics import score
 
 
@@ -112,6 +113,7 @@ def report_md(res: dict, command: str) -> str:
     return "\n".join(lines)
 
 
+@guarded(prog="tune")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.tune")
     ap.add_argument("--data-root", required=True)
@@ -124,15 +126,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", help="markdown report path (a .json beside it)")
     a = ap.parse_args(argv)
     from .config import parse_datasets
-    try:
-        root = DataRoot(a.data_root)
-        grid = _parse_grid(a.grid)
-        fixed = {k: v[0] for k, v in _parse_grid(a.fixed).items()}
-        res = tune(root, a.estimator, grid, parse_datasets(a.datasets), jobs=a.jobs, fixed=fixed,
-                   calibration=a.calibration)
-    except InputError as e:
-        print(f"tune: error: {e}", file=sys.stderr)
-        return 2
+    root = DataRoot(a.data_root)
+    grid = _parse_grid(a.grid)
+    fixed = {k: v[0] for k, v in _parse_grid(a.fixed).items()}
+    res = tune(root, a.estimator, grid, parse_datasets(a.datasets), jobs=a.jobs, fixed=fixed,
+               calibration=a.calibration)
     md = report_md(res, "python -m benchmarks.tune " + " ".join(argv if argv is not None else sys.argv[1:]))
     print(md)
     if a.out:
