@@ -50,7 +50,8 @@ class FixedLagParams(SmootherParams):
     (docs/tuning/smoother_fixed_lag.md), the tilt freed where the gyro carries no rate
     (docs/tuning/smoother_fixed_lag_spell*.md) and, with the refined calibration, acc_sigma_rad, the bias random
     walk and the scale uncertainty (docs/tuning/smoother_fixed_lag_joint.md; the batch smoother's tighter random
-    walk is not the causal one's choice)."""
+    walk is not the causal one's choice). Those were tuned on the zero-latency output; a grid on the default lagged
+    output keeps acc_sigma_rad, the random walk and the scale (docs/tuning/smoother_fixed_lag_lagged.md)."""
     acc_sigma_rad: float = 0.3
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
     acc_gate_m_s2: float = 1.6  # docs/tuning/smoother_fixed_lag_noise_gate.md (folds split; the batch one's 0.8 not taken)
