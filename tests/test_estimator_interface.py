@@ -8,8 +8,8 @@ from data.model import InputError
 from calibration import model as cm, pipeline
 
 STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
-# update() returns the zero-latency estimate; the fixed lag's default run() output is its lagged one, whose
-# stream (update() + lagged_rows()) tests/test_smoother.py checks against run()
+# update() returns the zero-latency estimate; the fixed lag's default run() output is its lagged one, streamed as
+# update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
 
 
@@ -18,15 +18,23 @@ def imu(sim_root):
     return pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
 
 
-@pytest.mark.parametrize("name", STREAMING)
-def test_streaming_equals_batch(name, imu):
+@pytest.mark.parametrize("name, values",
+                         [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"])])
+def test_streaming_equals_batch(name, values, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
-    est = estimators.make(name, PARAMS.get(name))
-    batch = est.run(imu)
-    s = estimators.make(name, PARAMS.get(name))
+    batch = estimators.make(name, values).run(imu)
+    s = estimators.make(name, values)
     s.initialise(imu)  # the initialisation run() does, then the streaming loop
-    q = np.array([s.update(t, g, a) for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2)])
+    lagged = getattr(s.params, "output", None) == "lagged"
+    q = []
+    for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2):
+        qu = s.update(t, g, a)
+        q += list(s.lagged_rows().quat_wxyz) if lagged else [qu]
+    if lagged:
+        q += list(s.lagged_rows(finish=True).quat_wxyz)
+    q = np.array(q)
+    assert q.shape == batch.quat_wxyz.shape
     assert np.allclose(np.abs(np.sum(q * batch.quat_wxyz, axis=1)), 1.0, atol=1e-12)
 
 
