@@ -168,7 +168,8 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     late = (truth.t_s > b - 1.0) & (truth.t_s < b - 0.2)
     err, drift = {}, {}
     for on in (True, False):
-        tr = estimators.make(name, {"rest_factors": on, "bias_rw_rad_s2_sqrt_hz": 0.0016}).run(imu)
+        causal = {"output": "filtered"} if name == "smoother_fixed_lag" else {}  # the rest seen so far only
+        tr = estimators.make(name, {"rest_factors": on, "bias_rw_rad_s2_sqrt_hz": 0.0016, **causal}).run(imu)
         yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
         yaw = np.degrees(np.unwrap(yaw))
         err[on] = abs(yaw[late].mean() - yaw[t_rel < 2.5].mean())  # the initial yaw gauge removed
