@@ -359,6 +359,7 @@ class FixedLagSmoother(Estimator):
     Params = FixedLagParams
     streaming = True
     default_gyr_scale_std = 0.02  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_loo_scale.md)
+    _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
     def _check(self) -> None:
         _check(self.params)
@@ -445,11 +446,14 @@ class FixedLagSmoother(Estimator):
         out_c = np.empty((n, 3, 3)) if self.params.output_cov else None
         e = self._engine
         push = e.push
+        collect = self._collect
         for k, r in enumerate(rows):
             out_q[k] = push(*r)
             out_b[k] = e.b
             if out_c is not None:
                 out_c[k] = e.cov_key
+            if collect is not None and k % 4096 == 4095:  # run(): lagged rows into arrays as they finish
+                collect.append(self.lagged_rows())
         if self.state["log"] is not None:
             self.state["log"].extend(rows)
         return out_q, out_b, out_c
@@ -463,12 +467,19 @@ class FixedLagSmoother(Estimator):
 
     def run(self, imu: ImuSeq) -> Track:
         t0 = time.perf_counter()
-        track = super().run(imu)
+        lagged = self.params.output == "lagged"
+        self._collect = [] if lagged else None
+        try:
+            track = super().run(imu)
+        finally:
+            parts, self._collect = self._collect, None
         e = self._engine
         info = track.info
         info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest)
-        if self.params.output == "lagged":  # the same loop's lagged rows: what a live caller takes as it goes
-            t, q, b, cov = self.lagged_rows(finish=True)
+        if lagged:  # the same loop's lagged rows, taken as it goes as a live caller would
+            parts.append(self.lagged_rows(finish=True))
+            t, q, b = (np.concatenate([getattr(x, f) for x in parts]) for f in ("t_s", "quat_wxyz", "bias_rad_s"))
+            cov = np.concatenate([x.cov_rad2 for x in parts]) if self.params.output_cov else None
             if len(t) != len(imu) or not np.array_equal(t, imu.t_s):
                 raise AssertionError(f"smoother_fixed_lag: {len(t)} lagged rows for {len(imu)} samples")
             track = Track(t_s=t, quat_wxyz=q, name=self.name, bias_rad_s=b, cov_rad2=cov, info=info)
