@@ -111,6 +111,14 @@ def load(path: str | None, overrides: dict | None = None) -> dict:
     return cfg
 
 
+def toml_value(text: str):
+    """A command-line value: as TOML (0.3, true, "x", [1, 2]) where it parses, else the text itself."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
 def parse_set(items: list[str]) -> dict:
     """``--set ukf.acc_noise=0.3`` or ``--set bench.skip_s=3`` -> override layers (values parsed as TOML)."""
     out: dict = {}
@@ -119,10 +127,7 @@ def parse_set(items: list[str]) -> dict:
         if not eq or "." not in key:
             raise InputError(f"--set {it}: expected SECTION.KEY=VALUE, e.g. ukf.acc_noise_m_s2=0.5")
         section, _, k = key.partition(".")
-        try:
-            v = tomllib.loads(f"v = {val}")["v"]
-        except tomllib.TOMLDecodeError:
-            v = val
+        v = toml_value(val)
         if section == "bench":
             out.setdefault("bench", {})[k] = v
         else:

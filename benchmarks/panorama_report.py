@@ -59,10 +59,6 @@ def main(argv=None) -> int:
     ap.add_argument("--png-dir", default="results/panorama-png")
     ap.add_argument("--png-datasets", default="8")
     a = ap.parse_args(argv)
-    return _report(a, argv)
-
-
-def _report(a, argv) -> int:
     import estimators
     from calibration.clock import estimate_offset
 

@@ -37,7 +37,7 @@ def make_seq(duration_s: float, rate_hz: float, seed: int = 0) -> ImuSeq:
 
 def parse_entry(entry: str) -> tuple[str, dict]:
     """'name' or 'name[key=value;key=value]' (values as TOML, else strings) -> (name, parameter values)."""
-    import tomllib
+    from .config import toml_value
     name, _, rest = entry.partition("[")
     values = {}
     if rest:
@@ -47,10 +47,7 @@ def parse_entry(entry: str) -> tuple[str, dict]:
             k, eq, v = kv.partition("=")
             if not eq:
                 raise InputError(f"--estimators: {entry!r}: expected key=value, got {kv!r}")
-            try:
-                values[k.strip()] = tomllib.loads(f"v = {v.strip()}")["v"]
-            except tomllib.TOMLDecodeError:
-                values[k.strip()] = v.strip()
+            values[k.strip()] = toml_value(v.strip())
     estimators.make_params(name, values, f"--estimators {entry}")  # unknown names and keys fail here
     return name, values
 

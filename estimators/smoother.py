@@ -430,7 +430,6 @@ class _GraphBuilder:
         g.attitude(i, self.mean_acc[i] / self.acc_norm[i], float(self.acc_sigma[i]), self.p.robust, self.p.robust_k)
 
 
-
 def _check(p: SmootherParams) -> None:
     if p.robust not in ("none", "huber", "cauchy", "gm"):
         raise InputError(f"smoother: robust must be none, huber, cauchy or gm, got {p.robust!r}")
