@@ -217,7 +217,8 @@ def fit(root: DataRoot, datasets: list[int], base: model.RigCalibration = model.
         gyr_sens, gyr_M = to_model(A, base.gyr_signs)
         return replace(base, name=f"fit-{'-'.join(map(str, datasets))}", acc_counts_per_g=acc_sens,
                        gyr_counts_per_rad_s=gyr_sens, acc_offset_counts=tuple(float(x) for x in off_a),
-                       acc_misalignment=acc_M, gyr_misalignment=gyr_M, gyr_bias_from_rest=True, gyr_scale_std=0.0)
+                       acc_misalignment=acc_M, gyr_misalignment=gyr_M, gyr_bias_from_rest=True, gyr_scale_std=0.0,
+                       acc_scale_std=0.0)
 
     source = {"method": "robust least squares against Vicon (calibration/fit.py)",
               "datasets": ",".join(map(str, datasets)),

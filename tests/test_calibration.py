@@ -37,6 +37,9 @@ def test_fit_recovers_known_scales_offsets_and_misalignment(fit_root):
     # and it beats the datasheet: calibrated specific force at rest is 1 g on every axis orientation
     imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(root).imu_path(2)), calib)
     assert abs(np.linalg.norm(imu.acc_m_s2[imu.rest], axis=1).mean() - 9.80665) < 0.05
+    # a fitted rig's scales are learned: it states none of the datasheet seed's scale tolerances
+    assert calib.gyr_scale_std == 0.0 and calib.acc_scale_std == 0.0
+    assert imu.gyr_scale_std == 0.0 and imu.acc_scale_std == 0.0
 
 
 def test_gyro_gains_survive_noisy_truth(tmp_path):
