@@ -30,6 +30,7 @@ hold at 50-1000 Hz; the gyro white noise comes from the rest window when there i
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -464,14 +465,109 @@ def _world_cov(q, P, out):
             out[i, j] = s
 
 
+# the work arrays of one UKF run, allocated once (not per step); m is the measurement's dimension
+UkfWork = collections.namedtuple("UkfWork", (
+    "A",  # (6, 6) P + Q dt, the covariance the sigma points are drawn from
+    "L",  # (6, 6) its Cholesky factor
+    "Xq",  # (12, 4) sigma-point attitudes before the step
+    "Yq",  # (12, 4) sigma-point attitudes after the step
+    "Yx",  # (12, 3) sigma-point vector states (omega or the gyro bias), rad/s
+    "rate",  # (12, 3) each sigma point's rate over the step, rad/s
+    "Wp",  # (12, 6) sigma-point errors about the predicted mean
+    "Z",  # (12, m) predicted measurements
+    "E",  # (12, 3) attitude errors about the quaternion mean, rad
+    "qbar",  # (4,) predicted mean attitude
+    "q0",  # (4,) the previous mean propagated (start of the quaternion mean)
+    "dq",  # (4,) a quaternion increment
+    "g",  # (3,) world up in one sigma point's body frame
+    "zm",  # (m,) the measurement
+    "zbar",  # (m,) its predicted mean
+    "Pzz",  # (m, m) innovation covariance
+    "Pxz",  # (6, m) state-measurement cross covariance
+    "Kg",  # (6, m) gain
+    "Lv",  # (m, m) Cholesky factor of Pzz
+    "innov",  # (m,) innovation
+    "dx",  # (6,) correction
+    "xbar",  # (3,) predicted mean vector state
+    "R_lp",  # (3, 3) rotation of the specific-force low-pass
+    "acc_w",  # (3,) specific force in the estimated world frame
+    "acc_use",  # (3,) the specific force whose direction is measured (low-passed or as sampled), body frame
+))
+
+
 @jit
 def work_buffers(m):
-    """Per-run work arrays of the UKF kernels for an m-dimensional measurement (allocated once, not per step)."""
-    return (np.empty((N_ERR, N_ERR)), np.empty((N_ERR, N_ERR)), np.empty((N_SIG, 4)), np.empty((N_SIG, 4)),
-            np.empty((N_SIG, 3)), np.empty((N_SIG, N_ERR)), np.empty((N_SIG, m)), np.empty((N_SIG, 3)),
-            np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(m), np.empty(m), np.empty((m, m)),
-            np.empty((N_ERR, m)), np.empty((N_ERR, m)), np.empty((m, m)), np.empty(m), np.empty(N_ERR),
-            np.empty(3))
+    """UkfWork for an m-dimensional measurement."""
+    return UkfWork(np.empty((N_ERR, N_ERR)), np.empty((N_ERR, N_ERR)), np.empty((N_SIG, 4)), np.empty((N_SIG, 4)),
+                   np.empty((N_SIG, 3)), np.empty((N_SIG, 3)), np.empty((N_SIG, N_ERR)), np.empty((N_SIG, m)),
+                   np.empty((N_SIG, 3)), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(m),
+                   np.empty(m), np.empty((m, m)), np.empty((N_ERR, m)), np.empty((N_ERR, m)), np.empty((m, m)),
+                   np.empty(m), np.empty(N_ERR), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(3))
+
+
+@jit
+def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown2, A):
+    """A = P + Q dt. Q: attitude noise q_proc2 (rad^2/s), gyro-scale noise kappa2 w2 (w2 = |omega|^2) about
+    world-horizontal axes, the tilt random walk unknown2 (rad^2/s) over a step without rate, vector-state noise
+    x_proc2 ((rad/s)^2/s). Yaw gets no scale or unknown-rate noise: nothing observes it."""
+    for i in range(N_ERR):
+        for j in range(N_ERR):
+            A[i, j] = P[i, j]
+    if kappa2 > 0.0:
+        _add_horizontal_noise(A, q, kappa2 * w2 * dt)
+    for i in range(3):
+        A[i, i] += q_proc2 * dt
+        A[3 + i, 3 + i] += x_proc2 * dt
+    if not rate_known:
+        _add_horizontal_noise(A, q, unknown2 * dt)
+
+
+@jit
+def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, P):
+    """Sigma points of wk.A about (q, x) through q * exp(rate dt); predicted mean wk.qbar, wk.xbar, covariance P.
+
+    control: x is the gyro bias and rate = gyr - x (gyr, rad/s, the rate over the step); else x is omega and
+    rate = x. False if wk.A is not positive-definite."""
+    if not chol(wk.A, wk.L):
+        return False
+    sigma_points(q, x, wk.L, scale, wk.Xq, wk.Yx)
+    for s in range(N_SIG):
+        for i in range(3):
+            wk.rate[s, i] = gyr[i] - wk.Yx[s, i] if control else wk.Yx[s, i]
+        K.qexp(wk.rate[s, 0] * dt, wk.rate[s, 1] * dt, wk.rate[s, 2] * dt, wk.dq)
+        K.qmul(wk.Xq[s], wk.dq, wk.Yq[s])
+    if control:
+        K.qexp((gyr[0] - x[0]) * dt, (gyr[1] - x[1]) * dt, (gyr[2] - x[2]) * dt, wk.dq)
+    else:
+        K.qexp(x[0] * dt, x[1] * dt, x[2] * dt, wk.dq)
+    K.qmul(q, wk.dq, wk.q0)
+    predicted_moments(wk.Yq, wk.Yx, wk.q0, use_eigen, iters, tol, wk.qbar, wk.E, wk.xbar, wk.Wp, P)
+    return True
+
+
+@jit
+def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, wk):
+    """The measured gravity direction into wk.zm[0:3] (returns its variance) and each sigma point's predicted one
+    into wk.Z[:, 0:3].
+
+    The specific force acc (m/s^2, body) is low-passed in the estimated world frame with tau_acc (s; lp holds the
+    world-frame state, restarted after a step without rate, when the frame the filter holds is not quasi-inertial);
+    tau_acc <= 0 measures each sample's own direction. An invalid (saturated) accelerometer sample measures nothing."""
+    for i in range(3):
+        wk.acc_use[i] = acc[i]
+    if tau_acc > 0.0 and not rate_known:
+        lp[0] = np.nan
+    elif tau_acc > 0.0:
+        _lowpass_in_world(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
+    r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
+    if not acc_valid:
+        r_a = 1e8
+    up = np.array([0.0, 0.0, 1.0])
+    for s in range(N_SIG):
+        K.rotate_inv(wk.Yq[s], up, wk.g)
+        for i in range(3):
+            wk.Z[s, i] = wk.g[i]
+    return r_a
 
 
 @jit
@@ -481,8 +577,9 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     cfg: the vector pack(KRAFT_SLOTS, ...) builds (one named slot each; w_before: omega's noise before the sigma
     points, Kraft's literal order, else after the step).
 
-    State arrays q (4), w (3), P (6, 6) and tprev (1) are updated in place.
-    Returns -1 on success or the index of the sample where P + Q lost positive-definiteness.
+    State arrays q (4), w (3), P (6, 6) and tprev = [t_prev, gyr_prev_valid, low-passed specific force (3, world
+    frame)] are updated in place. Returns -1 on success or the index of the sample where P + Q lost
+    positive-definiteness.
     """
     n = t.shape[0]
     qproc2, wproc2, r_gyr, r_acc = cfg[KR_Q_PROC2], cfg[KR_W_PROC2], cfg[KR_R_GYR], cfg[KR_R_ACC]
@@ -497,11 +594,7 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     kappa2 = cfg[KR_KAPPA2]
     heading_cap2 = cfg[KR_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[KR_TAU_ACC]  # > 0: specific force low-passed in the estimated world frame (tprev[2:5]); 0: Kraft
-    R_lp = np.empty((3, 3))
-    acc_w = np.empty(3)
-    acc_use = np.empty(3)
-    A, L, Xq, Yq, Yw, Wp, Z, E, qbar, q0, dq, g, zm, zbar, Pzz, Pxz, Kg, Lv, innov, dx, wbar = work_buffers(6)
-    up = np.array([0.0, 0.0, 1.0])
+    wk = work_buffers(6)
     for k in range(n):
         dt = 0.0 if math.isnan(tprev[0]) else t[k] - tprev[0]
         tprev[0] = t[k]
@@ -517,62 +610,36 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
                     P[j, 3 + i] = 0.0
                 P[3 + i, 3 + i] = 1e-6
         # --- sigma points of P + Q dt, propagated through q * exp(w dt)
-        for i in range(N_ERR):
-            for j in range(N_ERR):
-                A[i, j] = P[i, j]
         w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-        if kappa2 > 0.0:  # gyro scale uncertainty, about world-horizontal axes (yaw stays unobservable)
-            _add_horizontal_noise(A, q, kappa2 * w2 * dt)
-        for i in range(3):
-            A[i, i] += qproc2 * dt
-            if w_before and step_valid:
-                A[3 + i, 3 + i] += wproc2 * dt
-        if not step_valid:
-            _add_horizontal_noise(A, q, unknown2 * dt)
-        if not chol(A, L):
+        process_covariance(P, q, dt, qproc2, wproc2 if w_before and step_valid else 0.0, kappa2, w2, step_valid,
+                           unknown2, wk.A)
+        if not unscented_predict(q, w, dt, False, w, scale, use_eigen, iters, tol, wk, P):
             return k
-        sigma_points(q, w, L, scale, Xq, Yw)
-        for s in range(N_SIG):
-            K.qexp(Yw[s, 0] * dt, Yw[s, 1] * dt, Yw[s, 2] * dt, dq)
-            K.qmul(Xq[s], dq, Yq[s])
-        K.qexp(w[0] * dt, w[1] * dt, w[2] * dt, dq)
-        K.qmul(q, dq, q0)
-        predicted_moments(Yq, Yw, q0, use_eigen, iters, tol, qbar, E, wbar, Wp, P)
         wq = wproc2 * dt if step_valid else 0.0
         if not w_before:
             for i in range(3):
                 P[3 + i, 3 + i] += wq
         if heading_cap2 > 0.0:
-            cap_heading_variance(qbar, P, heading_cap2)
+            cap_heading_variance(wk.qbar, P, heading_cap2)
         # --- measurement: gravity direction in the body frame, and omega
+        r_a = gravity_measurement(acc[k], av[k], dt, step_valid, tau_acc, tprev[2:5], g_rest, r_acc, gate, wk)
         for i in range(3):
-            acc_use[i] = acc[k, i]
-        if tau_acc > 0.0 and not step_valid:
-            tprev[2] = np.nan
-        elif tau_acc > 0.0:
-            _lowpass_in_world(qbar, acc[k], dt, tau_acc, tprev[2:5], R_lp, acc_w, acc_use)
-        r_a = _acc_meas(acc_use, g_rest, r_acc, gate, zm)
-        if not av[k]:
-            r_a = 1e8  # saturated accelerometer: no gravity direction from this sample
-        for i in range(3):
-            zm[3 + i] = gyr[k, i]
+            wk.zm[3 + i] = gyr[k, i]
         for s in range(N_SIG):
-            K.rotate_inv(Yq[s], up, g)
             for i in range(3):
-                Z[s, i] = g[i]
-                Z[s, 3 + i] = Yw[s, i]
-        measurement_moments(Z, Wp, zbar, Pzz, Pxz)
+                wk.Z[s, 3 + i] = wk.Yx[s, i]
+        measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
         for i in range(3):
-            Pzz[i, i] += r_a
-            Pzz[3 + i, 3 + i] += r_gyr if gv[k] else 1e8  # an invalid gyro sample is no measurement
+            wk.Pzz[i, i] += r_a
+            wk.Pzz[3 + i, 3 + i] += r_gyr if gv[k] else 1e8  # an invalid gyro sample is no measurement
             if not w_before:  # the noise added after the step is seen by the (linear) gyro measurement
-                Pzz[3 + i, 3 + i] += wq
-                Pxz[3 + i, 3 + i] += wq
+                wk.Pzz[3 + i, 3 + i] += wq
+                wk.Pxz[3 + i, 3 + i] += wq
         for i in range(6):
-            innov[i] = zm[i] - zbar[i]
-        if not kalman_update(Pxz, Pzz, innov, P, dx, Lv, Kg):
+            wk.innov[i] = wk.zm[i] - wk.zbar[i]
+        if not kalman_update(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg):
             return k
-        _correct(qbar, wbar, dx, dq, q, w)
+        _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, w)
         out_q[k] = q
         out_w[k] = w
         if want_cov:
@@ -605,77 +672,45 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     heading_cap2 = cfg[BI_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[BI_TAU_ACC]  # > 0: the specific force is low-passed with this time constant (s) in the estimated world
     # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:8] holds it
-    R_lp = np.empty((3, 3))
-    acc_w = np.empty(3)
-    acc_use = np.empty(3)
-    A, L, Xq, Yq, Yb, Wp, Z, E, qbar, q0, dq, g, zm, zbar, Pzz, Pxz, Kg, Lv, innov, dx, bbar = work_buffers(3)
-    up = np.array([0.0, 0.0, 1.0])
+    wk = work_buffers(3)
     for k in range(n):
         if end:
             K.hold_rate(tw, gyr, gv, k)
         if not math.isnan(tw[0]):
             dt = t[k] - tw[0]
-            for i in range(N_ERR):
-                for j in range(N_ERR):
-                    A[i, j] = P[i, j]
             valid = tw[4] > 0.5
             w2 = (tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2
-            if kappa2 > 0.0:  # gyro scale uncertainty, about world-horizontal axes (yaw stays unobservable)
-                _add_horizontal_noise(A, q, kappa2 * w2 * dt)
-            for i in range(3):
-                A[i, i] += qproc2 * dt
-                A[3 + i, 3 + i] += bproc2 * dt
-            if not valid:
-                _add_horizontal_noise(A, q, unknown2 * dt)
-            if not chol(A, L):
-                return k
+            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown2, wk.A)
             if not valid:  # rate unknown: rotate by nothing (sigma points still carry the bias)
                 tw[1] = b[0]
                 tw[2] = b[1]
                 tw[3] = b[2]
-            sigma_points(q, b, L, scale, Xq, Yb)
-            for s in range(N_SIG):
-                K.qexp((tw[1] - Yb[s, 0]) * dt, (tw[2] - Yb[s, 1]) * dt, (tw[3] - Yb[s, 2]) * dt, dq)
-                K.qmul(Xq[s], dq, Yq[s])
-            K.qexp((tw[1] - b[0]) * dt, (tw[2] - b[1]) * dt, (tw[3] - b[2]) * dt, dq)
-            K.qmul(q, dq, q0)
-            predicted_moments(Yq, Yb, q0, use_eigen, iters, tol, qbar, E, bbar, Wp, P)
+            if not unscented_predict(q, b, dt, True, tw[1:4], scale, use_eigen, iters, tol, wk, P):
+                return k
             if heading_cap2 > 0.0:
-                cap_heading_variance(qbar, P, heading_cap2)
+                cap_heading_variance(wk.qbar, P, heading_cap2)
             # --- accelerometer update with the transformed sigma points
+            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:8], g_rest, r_acc, gate, wk)
+            measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
             for i in range(3):
-                acc_use[i] = acc[k, i]
-            if tau_acc > 0.0 and not valid:  # no rate: the frame the filter holds is not quasi-inertial
-                tw[5] = np.nan  # restart the low-pass after the spell; this sample's own direction is used
-            elif tau_acc > 0.0:
-                _lowpass_in_world(qbar, acc[k], dt, tau_acc, tw[5:8], R_lp, acc_w, acc_use)
-            r_a = _acc_meas(acc_use, g_rest, r_acc, gate, zm)
-            if not av[k]:
-                r_a = 1e8
-            for s in range(N_SIG):
-                K.rotate_inv(Yq[s], up, g)
-                for i in range(3):
-                    Z[s, i] = g[i]
-            measurement_moments(Z, Wp, zbar, Pzz, Pxz)
+                wk.Pzz[i, i] += r_a
             for i in range(3):
-                Pzz[i, i] += r_a
-            for i in range(3):
-                innov[i] = zm[i] - zbar[i]
+                wk.innov[i] = wk.zm[i] - wk.zbar[i]
             if maha2 > 0.0:
-                d2 = mahalanobis2(innov, Pzz, Lv)
+                d2 = mahalanobis2(wk.innov, wk.Pzz, wk.Lv)
                 if d2 > maha2:  # an outlying direction (linear acceleration): trust it less, never drop it
                     extra = r_a * (d2 / maha2 - 1.0) if d2 < 1e12 else 1e8
                     for i in range(3):
-                        Pzz[i, i] += extra
+                        wk.Pzz[i, i] += extra
             n_free = N_ERR
             if learn_gyr > 0.0:
                 wb = math.sqrt((tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2)
                 na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
                 if not (wb < learn_gyr and abs(na - g_rest) < learn_acc):
                     n_free = 3  # the bias is not observable enough here: keep it, correct the attitude only
-            if not kalman_update_partial(Pxz, Pzz, innov, P, dx, Lv, Kg, n_free):
+            if not kalman_update_partial(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg, n_free):
                 return k
-            _correct(qbar, bbar, dx, dq, q, b)
+            _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, b)
         tw[0] = t[k]
         K.hold_rate(tw, gyr, gv, k)
         out_q[k] = q
@@ -735,6 +770,21 @@ class _UkfBase(Estimator):
 
     _input_kappa = None
 
+    def _run_kernel(self, kernel, vec_key, work_key, t_s, gyr, acc, gyr_valid, acc_valid):
+        """(quat (n, 4), the vector state (n, 3), world-frame attitude covariance (n, 3, 3) or None) from one kernel
+        call over the samples, the state dict updated in place."""
+        s = self.state
+        n = len(t_s)
+        out_q = np.empty((n, 4))
+        out_x = np.empty((n, 3))
+        out_cov = np.zeros((n, 3, 3)) if self.params.output_cov else np.zeros((1, 3, 3))
+        av = np.ones(n, np.bool_) if acc_valid is None else np.ascontiguousarray(acc_valid, dtype=np.bool_)
+        k = kernel(np.ascontiguousarray(t_s, dtype=float), np.ascontiguousarray(gyr), np.ascontiguousarray(acc),
+                   np.ascontiguousarray(gyr_valid, dtype=np.bool_), av, s["q"], s[vec_key], s["P"], s[work_key],
+                   s["noise"], out_q, out_x, out_cov)
+        self._check_fail(k, t_s)
+        return out_q, out_x, (out_cov if self.params.output_cov else None)
+
     def _acc_var(self, rate_hz: float) -> float:
         # direction noise (dimensionless) per sample, with a 100 Hz reference
         return (self.params.acc_noise_m_s2 / G) ** 2 * (rate_hz / 100.0)
@@ -768,20 +818,11 @@ class Ukf(_UkfBase):
                 "b0": b0.copy(), "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
-        s = self.state
-        n = len(t_s)
-        out_q = np.empty((n, 4))
-        out_w = np.empty((n, 3))
-        out_cov = np.zeros((n, 3, 3)) if self.params.output_cov else np.zeros((1, 3, 3))
+        b0 = self.state["b0"]
         # Kraft's state has no bias: the rest-window bias (if any) is removed from the measurement
-        g = np.ascontiguousarray(gyr - s["b0"])
-        av = np.ones(n, np.bool_) if acc_valid is None else np.ascontiguousarray(acc_valid, dtype=np.bool_)
-        k = ukf_kraft(np.ascontiguousarray(t_s, dtype=float), g, np.ascontiguousarray(acc),
-                      np.ascontiguousarray(gyr_valid, dtype=np.bool_), av, s["q"], s["w"], s["P"],
-                      s["tprev"], s["noise"], out_q, out_w, out_cov)
-        self._check_fail(k, t_s)
-        self.rate_rad_s = out_w  # the filtered body rate of the last call (Kraft's omega state)
-        return out_q, np.broadcast_to(s["b0"], (n, 3)).copy(), (out_cov if self.params.output_cov else None)
+        q, w, cov = self._run_kernel(ukf_kraft, "w", "tprev", t_s, gyr - b0, acc, gyr_valid, acc_valid)
+        self.rate_rad_s = w  # the filtered body rate of the last call (Kraft's omega state)
+        return q, np.broadcast_to(b0, (len(t_s), 3)).copy(), cov
 
 
 class UkfBias(_UkfBase):
@@ -811,16 +852,5 @@ class UkfBias(_UkfBase):
                 "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan]),
                 "noise": self._noise(100.0, None, G)}
 
-
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
-        s = self.state
-        n = len(t_s)
-        out_q = np.empty((n, 4))
-        out_b = np.empty((n, 3))
-        out_cov = np.zeros((n, 3, 3)) if self.params.output_cov else np.zeros((1, 3, 3))
-        av = np.ones(n, np.bool_) if acc_valid is None else np.ascontiguousarray(acc_valid, dtype=np.bool_)
-        k = ukf_bias(np.ascontiguousarray(t_s, dtype=float), np.ascontiguousarray(gyr), np.ascontiguousarray(acc),
-                     np.ascontiguousarray(gyr_valid, dtype=np.bool_), av, s["q"], s["b"], s["P"], s["tw"], s["noise"],
-                     out_q, out_b, out_cov)
-        self._check_fail(k, t_s)
-        return out_q, out_b, (out_cov if self.params.output_cov else None)
+        return self._run_kernel(ukf_bias, "b", "tw", t_s, gyr, acc, gyr_valid, acc_valid)
