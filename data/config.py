@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from pathlib import Path
 
@@ -29,6 +30,22 @@ DEFAULTS = {
     "estimators": {},  # [estimators.NAME] tables of parameters, checked against each Params dataclass
     "panorama": {},  # see panorama.config
 }
+
+
+def check_type(v, want: type, where: str, optional: bool = False):
+    """v as a value of type ``want`` (bool, int, float, str or list; an int serves as a float, which must be finite),
+    else an InputError naming ``where``. optional: None (or the text "none", as TOML has no null) is accepted too."""
+    if optional and (v is None or isinstance(v, str) and v.lower() == "none"):
+        return None
+    if want is float and isinstance(v, (int, float)) and not isinstance(v, bool):
+        if not math.isfinite(v):
+            raise InputError(f"{where}: must be a finite number, got {v!r}")
+        return float(v)
+    if isinstance(v, want) and not (want is int and isinstance(v, bool)):
+        return v
+    name = {float: "a number", int: "an integer", bool: "true or false", str: "a string", list: "a list"}.get(
+        want, want.__name__)
+    raise InputError(f"{where}: must be {name}{' or none' if optional else ''}, got {v!r}")
 
 
 def parse_datasets(spec, where: str = "datasets") -> list[int] | None:
@@ -92,11 +109,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                 _check_keys(values, DEFAULTS["bench"], f"{where} [bench]")
                 for k, v in values.items():
                     want = type(DEFAULTS["bench"][k])
-                    if want in (int, float) and isinstance(v, bool) or \
-                            want is float and not isinstance(v, (int, float)) or \
-                            want is int and not isinstance(v, int) or want is bool and not isinstance(v, bool):
-                        raise InputError(f"{where} [bench]: '{k}' must be {want.__name__}, got {v!r}")
-                    cfg["bench"][k] = v
+                    # datasets and estimators take several forms, checked by what reads them
+                    cfg["bench"][k] = check_type(v, want, f"{where} [bench] {k}") if want in (int, float, bool) else v
             elif section == "estimators":
                 if make_params is None:
                     raise ValueError("config.load: [estimators] tables need make_params to be checked")

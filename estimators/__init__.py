@@ -49,34 +49,16 @@ def estimator_class(name: str):
 
 
 def make_params(name: str, values: dict | None = None, where: str = "config"):
-    """The estimator's frozen params with ``values`` applied; unknown keys and bad types are InputError."""
+    """The estimator's frozen params with ``values`` applied; unknown keys and bad values are InputError."""
     cls = estimator_class(name).Params
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    kw = {}
-    for k, v in (values or {}).items():
+    fields = [f.name for f in dataclasses.fields(cls)]
+    for k in values or {}:
         if k not in fields:
             raise InputError(f"{where}: unknown parameter '{k}' for estimator '{name}' (known: {', '.join(fields)})")
-        default = getattr(cls(), k)
-        try:
-            if isinstance(default, bool):
-                if isinstance(v, str):
-                    if v.lower() not in ("true", "false", "1", "0"):
-                        raise ValueError(v)
-                    v = v.lower() in ("true", "1")
-                v = bool(v)
-            elif isinstance(default, int):
-                v = int(v)
-            elif isinstance(default, float):
-                v = float(v)
-            elif isinstance(default, str):
-                v = str(v)
-        except (TypeError, ValueError):
-            raise InputError(f"{where}: parameter '{k}' of '{name}' must be {type(default).__name__}, got {v!r}") from None
-        kw[k] = v
     try:
-        return cls(**kw)
-    except (TypeError, ValueError) as e:
-        raise InputError(f"{where}: bad parameters for '{name}': {e}") from None
+        return cls(**(values or {}))
+    except InputError as e:  # the dataclass checks types and ranges and names the field
+        raise InputError(f"{where}: bad parameter for '{name}': {e}") from None
 
 
 def make(name: str, values: dict | None = None, where: str = "config"):

@@ -10,16 +10,56 @@ from __future__ import annotations
 import copy
 import dataclasses
 import time
+import types
+import typing
 
 import numpy as np
 
 from orientrack.data import quat
+from orientrack.data.config import check_type
 from orientrack.data.model import ImuSeq, InputError, Track
 
 
+class Params:
+    """Base of the frozen params dataclasses: every value is checked when the dataclass is made.
+
+    A field's type comes from its annotation (``float | None``: None is a mode the field's comment names); class
+    attributes POSITIVE (> 0 where not None), NONNEGATIVE (>= 0) and CHOICES ({field: allowed values}) state the
+    ranges, and ``check`` the rules between fields. A bad value is an InputError that names the field."""
+
+    POSITIVE: typing.ClassVar[tuple] = ()
+    NONNEGATIVE: typing.ClassVar[tuple] = ()
+    CHOICES: typing.ClassVar[dict] = {}
+
+    def __post_init__(self):
+        hints = typing.get_type_hints(type(self))
+        what = type(self).__name__
+        for f in dataclasses.fields(self):
+            want, optional = hints[f.name], False
+            if isinstance(want, types.UnionType):
+                args = [a for a in typing.get_args(want) if a is not type(None)]
+                want, optional = args[0], len(args) < len(typing.get_args(want))
+            v = check_type(getattr(self, f.name), want, f"{what}.{f.name}", optional)
+            object.__setattr__(self, f.name, v)
+            if v is None:
+                continue
+            if f.name in self.POSITIVE and not v > 0:
+                raise InputError(f"{what}.{f.name}: must be > 0, got {v!r}")
+            if f.name in self.NONNEGATIVE and not v >= 0:
+                raise InputError(f"{what}.{f.name}: must be >= 0, got {v!r}")
+            if f.name in self.CHOICES and v not in self.CHOICES[f.name]:
+                raise InputError(f"{what}.{f.name}: must be one of {', '.join(map(str, self.CHOICES[f.name]))}, "
+                                 f"got {v!r}")
+        self.check()
+
+    def check(self) -> None:
+        """Rules between fields (InputError); the ranges of single fields are POSITIVE, NONNEGATIVE, CHOICES."""
+
+
 @dataclasses.dataclass(frozen=True)
-class InitParams:
+class InitParams(Params):
     init_s: float = 1.0  # initial window used for tilt (and gyro bias when at rest), s
+    POSITIVE = ("init_s",)
 
 
 def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):

@@ -13,7 +13,7 @@ is the latest keyframe estimate carried forward by bias-corrected gyro integrati
 samples up to it.
 
 Two outputs of the same loop. ``output="lagged"`` (the default: the fixed-lag smoothed estimate) takes each
-keyframe's estimate ``delay_s`` (default 0.1 s; < 0: the whole lag_s) after its stamp and blends between keyframes
+keyframe's estimate ``delay_s`` (default 0.1 s; None: the whole lag_s) after its stamp and blends between keyframes
 like the batch smoother. ``output="filtered"`` is the zero-latency estimate above. Streaming: ``update`` always
 returns the zero-latency estimate and ``lagged_rows()`` hands out the lagged rows finished since its last call (a
 sample's row is finished between delay_s and delay_s + 2 key_dt_s after it; ``lagged_rows(finish=True)`` ends the
@@ -37,14 +37,14 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import G, ImuSeq, InputError, Track
 from .base import Estimator, held_over_step, initial_window
-from .smoother import (SMOOTHER_GYR_FLOOR, SmootherParams, acc_sigmas, bias_links, check_params, bias_prior_std,
+from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
 from .ukf import resolve_scale_std, rest_statistics
 
 
 @dataclasses.dataclass(frozen=True)
-class FixedLagParams(SmootherParams):
+class FixedLagParams(GraphParams):
     """The causal estimate corrects more often and with less weight per correction than the batch one. Its own
     leave-one-dataset-out choices on ESE650: gyr_noise_scale (10, as the batch one; docs/tuning/smoother_fixed_lag.md),
     key_dt_s (smoother_fixed_lag_key_dt.md), the tilt freed where the gyro carries no rate
@@ -54,7 +54,6 @@ class FixedLagParams(SmootherParams):
     ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora*.md; the second grid's cost prefers acc_sigma_rad 0.3,
     0.991 vs 1.029, but with it the fixed lag falls below the gyro-only floor on simulated violent motion, 2.10 vs
     2.04 deg, tests/test_timing.py, so 1.0, the first grid's choice)."""
-    motion_model: str = "attitude"  # the only model the fixed lag implements (gravity-direction factors)
     acc_sigma_rad: float = 1.0
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
     acc_gate_m_s2: float = 1.6  # docs/tuning/smoother_fixed_lag_noise_gate.md (folds split; the batch one's 0.8 not taken)
@@ -69,15 +68,26 @@ class FixedLagParams(SmootherParams):
     lag_s: float = 3.0  # fixed-lag window, s
     relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
-    # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (zero latency). Both measured in
-    # docs/results.md (benchmarks/spells.py: where the gyro has no rate, a zero-latency estimate has only the
-    # accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes
+    # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (each sample's estimate from the samples up
+    # to it: zero latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
+    # filtered estimate has only the accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes
     output: str = "lagged"
-    delay_s: float = 0.1  # delay of the lagged output, s (<= lag_s; < 0: lag_s)
-    # > 0: each keyframe's gravity direction is the specific force low-passed with this time constant (s) in the
-    # estimated world frame (linear acceleration averages out, gravity does not); 0: the mean since the last keyframe
-    tau_acc_s: float = 1.0
+    delay_s: float | None = 0.1  # delay of the lagged output, s (<= lag_s); None: the whole lag_s
+    # each keyframe's gravity direction is the specific force low-passed with this time constant (s) in the
+    # estimated world frame (linear acceleration averages out, gravity does not); None: the mean since the last keyframe
+    tau_acc_s: float | None = 1.0
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
+    POSITIVE = GraphParams.POSITIVE + ("lag_s", "relin_threshold_rad", "relin_skip", "tau_acc_s")
+    NONNEGATIVE = GraphParams.NONNEGATIVE + ("delay_s",)
+    CHOICES = {**GraphParams.CHOICES, "output": ("lagged", "filtered")}
+
+    def check(self):
+        super().check()
+        if self.rest_factors and self.rest_min_s + 2 * self.rest_block_s + self.key_dt_s >= self.lag_s:
+            raise InputError(f"FixedLagParams: a still window (rest_min_s {self.rest_min_s} + 2 rest_block_s + "
+                             f"key_dt_s) must fit inside lag_s ({self.lag_s}), or set rest_factors=false")
+        if self.delay_s is not None and self.delay_s > self.lag_s:
+            raise InputError(f"FixedLagParams: delay_s ({self.delay_s}) must not exceed lag_s ({self.lag_s})")
 
 
 def _rotate(q, v0, v1, v2):
@@ -153,7 +163,7 @@ class _Engine:
         self.cov_key = None  # its world-frame 3x3 marginal (output_cov)
         self.seg = 0
         self.lagged = p.output == "lagged"
-        self.delay = p.lag_s if p.delay_s < 0 else p.delay_s
+        self.delay = p.lag_s if p.delay_s is None else p.delay_s
         self.pending: list[tuple[int, float, int]] = []  # lagged: (keyframe, stamp, bias segment) not yet taken
         self.key_sample: dict[int, int] = {}  # lagged: sample index of each keyframe not yet written out
         self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
@@ -174,7 +184,7 @@ class _Engine:
         self.n = 0
         self.q = tuple(self.q0)
         self.b = self.b0.copy()
-        self.lp = None  # tau_acc_s > 0: the specific force low-passed in the estimated world frame
+        self.lp = None  # tau_acc_s set: the specific force low-passed in the estimated world frame
 
     # --- per sample
     def push(self, t, g0, g1, g2, a0, a1, a2, gv, av) -> tuple:
@@ -196,7 +206,7 @@ class _Engine:
             dt = t - tp
             if pv:  # the step's rate; a sample without rate holds the orientation
                 self.q = _propagate(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
-            if self.p.tau_acc_s > 0:
+            if self.p.tau_acc_s is not None:
                 if not pv:  # the held frame is not quasi-inertial: restart after the spell
                     self.lp = None
                 else:
@@ -245,7 +255,7 @@ class _Engine:
         rotated into keyframe i's frame; none if a sample is saturated."""
         if not arr[:, 8].all():
             return
-        if self.p.tau_acc_s > 0 and self.lp is not None:  # the low-passed specific force in this keyframe's frame
+        if self.p.tau_acc_s is not None and self.lp is not None:  # the low-passed specific force in this keyframe's frame
             w, x, y, z = self.q
             mean = np.array(_rotate((w, -x, -y, -z), *self.lp))
             na = float(np.linalg.norm(mean))
@@ -403,27 +413,7 @@ class FixedLagSmoother(Estimator):
     default_gyr_scale_std = 0.02  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_loo_scale.md)
     _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
-    def _check(self) -> None:
-        check_params(self.params)
-        if self.params.motion_model != "attitude":
-            raise InputError("smoother_fixed_lag: motion_model must be attitude (the velocity model is the batch "
-                             "smoother's)")
-        if self.params.output not in ("filtered", "lagged"):
-            raise InputError(f"smoother_fixed_lag: output must be filtered or lagged, got {self.params.output!r}")
-        if not self.params.lag_s > 0:
-            raise InputError("smoother_fixed_lag: lag_s must be > 0")
-        if not (self.params.relin_threshold_rad > 0 and self.params.relin_skip >= 1):
-            raise InputError("smoother_fixed_lag: relin_threshold_rad must be > 0 and relin_skip >= 1")
-        p = self.params
-        if p.rest_factors and p.rest_min_s + 2 * p.rest_block_s + p.key_dt_s >= p.lag_s:
-            raise InputError(f"smoother_fixed_lag: a still window (rest_min_s {p.rest_min_s} + 2 rest_block_s + "
-                             f"key_dt_s) must fit inside lag_s ({p.lag_s}), or set rest_factors=false")
-        if self.params.delay_s > self.params.lag_s:
-            raise InputError(f"smoother_fixed_lag: delay_s ({self.params.delay_s}) must not exceed lag_s "
-                             f"({self.params.lag_s})")
-
     def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True):
-        self._check()
         p = self.params
         dens = density * p.gyr_noise_scale if density is not None else p.gyr_noise_rad_s_sqrt_hz
         kappa = resolve_scale_std(p.gyr_scale_std, kappa_stated, self.default_gyr_scale_std)

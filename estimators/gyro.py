@@ -6,13 +6,14 @@ import dataclasses
 import numpy as np
 
 from . import kernels as K
-from .base import Estimator
+from .base import Estimator, Params
 
 
 @dataclasses.dataclass(frozen=True)
-class GyroParams:
+class GyroParams(Params):
     init_s: float = 1.0  # initial window: tilt from the mean specific force, bias from the mean rate at rest, s
-    use_rest_bias: bool = True
+    use_rest_bias: bool = True  # subtract the initial window's mean rate when it is at rest
+    POSITIVE = ("init_s",)
 
 
 class GyroIntegrator(Estimator):

@@ -10,7 +10,7 @@ import dataclasses
 import numpy as np
 
 from orientrack.data.model import G, ImuSeq, InputError, Track
-from .base import Estimator
+from .base import Estimator, Params
 
 
 def _require(module: str):
@@ -25,9 +25,10 @@ def _uniform_period(imu: ImuSeq) -> float:
 
 
 @dataclasses.dataclass(frozen=True)
-class VqfParams:
-    init_s: float = 1.0
-    tau_acc_s: float = 3.0  # VQF's default
+class VqfParams(Params):
+    init_s: float = 1.0  # the head of a stream that initialise() is given (VQF takes its mean period from it), s
+    tau_acc_s: float = 3.0  # VQF's accelerometer low-pass time constant (its default), s
+    POSITIVE = ("init_s", "tau_acc_s")
 
 
 class Vqf(Estimator):
@@ -82,8 +83,9 @@ class Vqf(Estimator):
 
 
 @dataclasses.dataclass(frozen=True)
-class VqfOfflineParams:
-    init_s: float = 1.0
+class VqfOfflineParams(Params):
+    init_s: float = 1.0  # the common interface's initial window; offline VQF reads the whole recording, s
+    POSITIVE = ("init_s",)
 
 
 class VqfOffline(Estimator):
@@ -111,11 +113,12 @@ class VqfOffline(Estimator):
 
 
 @dataclasses.dataclass(frozen=True)
-class FusionParams:
-    init_s: float = 1.0
-    gain: float = 0.5
-    acceleration_rejection_deg: float = 10.0
-    rejection_timeout_s: float = 5.0
+class FusionParams(Params):
+    init_s: float = 1.0  # the head of a stream that initialise() is given, s
+    gain: float = 0.5  # imufusion's AHRS gain
+    acceleration_rejection_deg: float = 10.0  # accelerometer ignored beyond this disagreement, deg
+    rejection_timeout_samples: int = 5  # imufusion re-initialises after rejecting this many samples (its own unit)
+    POSITIVE = ("init_s", "gain", "acceleration_rejection_deg", "rejection_timeout_samples")
 
 
 class Fusion(Estimator):
@@ -133,7 +136,7 @@ class Fusion(Estimator):
         s.acceleration_rejection = self.params.acceleration_rejection_deg
         s.gyroscope_range = 2000.0
         s.sample_rate = 100.0
-        s.rejection_timeout = self.params.rejection_timeout_s
+        s.rejection_timeout = self.params.rejection_timeout_samples
         a.set_settings(s)
         return {"ahrs": a, "t_prev": None}
 

@@ -31,7 +31,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, Track
 from . import kernels as K
-from .base import Estimator, held_over_step, initial_window
+from .base import Estimator, Params, held_over_step, initial_window
 from .ukf import resolve_scale_std, rest_statistics
 
 jit = K.jit
@@ -39,27 +39,26 @@ SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier onc
 
 
 @dataclasses.dataclass(frozen=True)
-class SmootherParams:
-    """The velocity model's weights (gyr_noise_scale, acc_noise_scale, pos/vel priors, velocity_acc_sigma_scale,
-    bias_rw): leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_corpora*.md); acc_sigma,
-    acc_gate and robust_k (the gravity-direction factors): leave-one-dataset-out on ESE650 (docs/tuning/smoother*.md);
-    the rest a priori."""
+class GraphParams(Params):
+    """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors.
+    acc_sigma, acc_gate and robust_k (the gravity-direction factors): leave-one-dataset-out on ESE650
+    (docs/tuning/README.md); the rest a priori unless a subclass says otherwise."""
     init_s: float = 1.0  # rest window at the start: tilt prior, bias prior, gyro noise, s
     key_dt_s: float = 0.1  # keyframe spacing, s
     bias_dt_s: float = 2.0  # gyro-bias segment length, s
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # used when no rest window is found
     gyr_noise_scale: float = 10.0  # multiplies the rest-window density (scale-factor error in motion)
-    bias_rw_rad_s2_sqrt_hz: float = 0.00001
+    bias_rw_rad_s2_sqrt_hz: float = 0.00001  # gyro bias random walk between segments
     bias_prior_std_rad_s: float = 0.01  # the bias prior when the initial window is not at rest (or not from_rest)
     bias_prior_from_rest: bool = True  # at rest: the standard error of the window's mean rate instead
-    acc_sigma_rad: float = 0.1  # gravity-direction sigma of one keyframe factor when at rest
+    acc_sigma_rad: float = 0.1  # gravity-direction sigma of one keyframe factor when at rest, rad
     acc_gate_m_s2: float = 0.8  # sigma *= sqrt(1 + (d / gate)^2 + (spread / gate)^2)
-    robust: str = "cauchy"  # none | huber | cauchy | gm
-    robust_k: float = 4.0
-    init_tilt_std_rad: float = 0.05
-    init_yaw_std_rad: float = 1.0
-    unknown_rate_rad_sqrt_s: float = 1.0
-    gyr_scale_std: float = -1.0  # relative gyro scale uncertainty; < 0: the calibration's, else a tuned default
+    robust: str = "cauchy"  # robust loss of the gravity-direction factors: none | huber | cauchy | gm
+    robust_k: float = 4.0  # the loss's threshold, in sigmas
+    init_tilt_std_rad: float = 0.05  # prior on the initial tilt, rad
+    init_yaw_std_rad: float = 1.0  # prior on the initial heading (the world yaw's gauge), rad
+    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over a keyframe interval without gyro rate
+    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
     # rest: where the gyro and the specific force stay still for rest_min_s, the rig does not turn: those
     # keyframe intervals get a zero-rotation factor. Thresholds a priori (VQF-like), on rest_block_s block means
     # so that they do not depend on the sample rate
@@ -70,20 +69,42 @@ class SmootherParams:
     rest_gyr_mean_rad_s: float = 0.01  # the window's mean rate within this of the initial bias
     rest_acc_dev_m_s2: float = 0.2  # block means of the specific force within this of the window's mean
     rest_rate_std_rad_s: float = 1e-3  # rotation rate left at rest (vibration): the zero-rotation sigma per second
-    max_iter: int = 50
+    output_cov: bool = False  # output the world-frame attitude covariance, rad^2
+    POSITIVE = ("init_s", "key_dt_s", "bias_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale",
+                "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
+                "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "rest_min_s", "rest_block_s",
+                "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2", "rest_rate_std_rad_s")
+    NONNEGATIVE = ("gyr_scale_std",)
+    CHOICES = {"robust": ("none", "huber", "cauchy", "gm")}
+
+    def check(self):
+        if self.rest_min_s < 3 * self.rest_block_s:
+            raise InputError(f"{type(self).__name__}: rest_min_s ({self.rest_min_s}) must span at least 3 "
+                             f"rest_block_s ({self.rest_block_s})")
+
+
+@dataclasses.dataclass(frozen=True)
+class SmootherParams(GraphParams):
+    """The velocity model's weights (gyr_noise_scale, acc_noise_scale, pos/vel priors, velocity_acc_sigma_scale,
+    bias_rw): leave-one-recording-out across ESE650 and BROAD (docs/tuning/README.md)."""
+    max_iter: int = 50  # Levenberg-Marquardt iterations at most
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
-    output_cov: bool = False
     # motion model: "velocity" (keyframe velocity and position, preintegrated IMU factors: estimators/velocity.py)
     # or "attitude" (gravity-direction factors on the averaged specific force, gated by |a| - g)
     motion_model: str = "velocity"
-    velocity_acc_sigma_scale: float = 0.3  # > 0: the velocity model keeps the gravity-direction factors, sigma times this
+    # the velocity model keeps the gravity-direction factors with their sigma times this; None: drops them
+    velocity_acc_sigma_scale: float | None = 0.3
     acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
     acc_noise_scale: float = 10.0  # multiplies the rest-window density (lever arm, vibration, scale error)
     pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started
     vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this
     rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest
-    acc_bias_prior_std_m_s2: float = 0.1
-    acc_bias_rw_m_s3_sqrt_hz: float = 0.001
+    acc_bias_prior_std_m_s2: float = 0.1  # prior on the accelerometer bias
+    acc_bias_rw_m_s3_sqrt_hz: float = 0.001  # accelerometer bias random walk
+    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz",
+                                       "acc_noise_scale", "pos_prior_std_m", "vel_prior_std_m_s", "rest_vel_std_m_s",
+                                       "acc_bias_prior_std_m_s2", "acc_bias_rw_m_s3_sqrt_hz")
+    CHOICES = {**GraphParams.CHOICES, "motion_model": ("attitude", "velocity")}
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -468,20 +489,6 @@ class _GraphBuilder:
             g.attitude(i, m[0], m[1], self.p.robust, self.p.robust_k)
 
 
-def check_params(p: SmootherParams) -> None:
-    if p.motion_model not in ("attitude", "velocity"):
-        raise InputError(f"smoother: motion_model must be attitude or velocity, got {p.motion_model!r}")
-    if p.robust not in ("none", "huber", "cauchy", "gm"):
-        raise InputError(f"smoother: robust must be none, huber, cauchy or gm, got {p.robust!r}")
-    for name in ("key_dt_s", "bias_dt_s", "acc_sigma_rad", "acc_gate_m_s2", "bias_rw_rad_s2_sqrt_hz", "rest_min_s",
-                 "rest_block_s", "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2",
-                 "rest_rate_std_rad_s"):
-        if not getattr(p, name) > 0:
-            raise InputError(f"smoother: {name} must be > 0")
-    if p.rest_min_s < 3 * p.rest_block_s:
-        raise InputError(f"smoother: rest_min_s ({p.rest_min_s}) must span at least 3 rest_block_s ({p.rest_block_s})")
-
-
 class Smoother(Estimator):
     """Batch factor-graph smoother over the whole recording (acausal)."""
 
@@ -498,7 +505,6 @@ class Smoother(Estimator):
 
     def _prepare(self, imu: ImuSeq):
         """(start time, q0, b0, initial window at rest, graph builder)."""
-        check_params(self.params)
         t0 = time.perf_counter()
         q0, b0, at_rest = initial_window(imu, self.params.init_s)
         return t0, q0, b0, at_rest, _GraphBuilder(self.params, imu, q0, b0, self.default_gyr_scale_std)

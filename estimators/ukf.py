@@ -38,7 +38,7 @@ import numpy as np
 
 from orientrack.data.model import G
 from . import kernels as K
-from .base import Estimator, initial_window
+from .base import Estimator, Params, initial_window
 
 jit = K.jit
 N_ERR = 6
@@ -46,10 +46,10 @@ N_SIG = 2 * N_ERR
 GYR_DENSITY_FLOOR = 1e-5  # rad/s/sqrt(Hz)
 
 
-def resolve_scale_std(param: float, stated: float | None, default: float) -> float:
-    """Relative gyro scale uncertainty: the parameter if >= 0, else what the calibration states (if > 0),
+def resolve_scale_std(param: float | None, stated: float | None, default: float) -> float:
+    """Relative gyro scale uncertainty: the parameter if given, else what the calibration states (if > 0),
     else the estimator's default (leave-one-out tuned with the fitted rig calibration, docs/tuning/README.md)."""
-    if param >= 0:
+    if param is not None:
         return float(param)
     if stated is not None and stated > 0:
         return float(stated)
@@ -61,7 +61,7 @@ class NumericalError(RuntimeError):
 
 
 @dataclasses.dataclass(frozen=True)
-class UkfParams:
+class UkfParams(Params):
     """omega_process and the scale uncertainty: leave-one-dataset-out tuning on ESE650 1-9 with the refined rig fit
     (docs/tuning/ukf_joint_edge.md); acc_noise, acc_gate, tau_acc_s and heading_std_cap_rad: leave-one-recording-out
     across ESE650 and BROAD (docs/tuning/ukf_corpora*.md)."""
@@ -72,52 +72,63 @@ class UkfParams:
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
     acc_noise_m_s2: float = 4.8  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
-    acc_gate_m_s2: float = 0.0  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; <= 0 disables
-    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid
-    init_att_std_rad: float = 0.02
-    init_rate_std_rad_s: float = 0.05
-    mean: str = "gradient"  # "gradient" (Kraft) or "eigen" (principal eigenvector)
-    mean_iter: int = 20
-    mean_tol_rad: float = 1e-9
-    gyr_scale_std: float = -1.0  # relative gyro scale uncertainty; < 0: the calibration's, else a tuned default
-    output_cov: bool = True
-    # around Kraft's filter: the heading error's std is kept at most heading_std_cap_rad (<= 0: unbounded) and the
-    # specific force is low-passed in the estimated world frame with tau_acc_s (0: per sample); plain=True is the
-    # paper's filter exactly (both off), for the cross-check tests
-    heading_std_cap_rad: float = 0.2
-    tau_acc_s: float = 1.0
+    acc_gate_m_s2: float | None = None  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; None: no gate
+    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid, rad/sqrt(s)
+    init_att_std_rad: float = 0.02  # initial attitude error std, rad
+    init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
+    mean: str = "gradient"  # quaternion mean: "gradient" (Kraft) or "eigen" (principal eigenvector)
+    mean_iter: int = 20  # at most this many gradient steps of the quaternion mean
+    mean_tol_rad: float = 1e-9  # the gradient mean stops when its step is below this, rad
+    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
+    output_cov: bool = True  # output the world-frame attitude covariance, rad^2
+    # around Kraft's filter: the heading error's std is kept at most heading_std_cap_rad (None: unbounded) and the
+    # specific force is low-passed in the estimated world frame with tau_acc_s (None: each sample's own); plain=True
+    # is the paper's filter exactly (both off), for the cross-check tests
+    heading_std_cap_rad: float | None = 0.2  # rad
+    tau_acc_s: float | None = 1.0  # s
     plain: bool = False
+    POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "acc_gate_m_s2", "mean_iter", "mean_tol_rad",
+                "heading_std_cap_rad", "tau_acc_s")
+    NONNEGATIVE = ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz", "unknown_rate_rad_sqrt_s",
+                   "init_att_std_rad", "init_rate_std_rad_s", "gyr_scale_std")
+    CHOICES = {"sigma_scale": ("n", "kraft"), "omega_noise": ("after", "before"), "mean": ("gradient", "eigen")}
 
 
 @dataclasses.dataclass(frozen=True)
-class UkfBiasParams:
+class UkfBiasParams(Params):
     """bias_rw and the scale uncertainty: leave-one-dataset-out tuning with the refined rig fit
     (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s
     and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD (docs/tuning/ukf_bias_corpora*.md)."""
-    init_s: float = 1.0
+    init_s: float = 1.0  # initial window: tilt from mean specific force, gyro noise and bias from rest, s
     sigma_scale: str = "n"  # "n": sqrt(n) (reproduces P + Q); "kraft": the paper's literal sqrt(2n)
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # attitude process noise from gyro white noise (rest window if found)
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
-    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid
+    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid, rad/sqrt(s)
     acc_noise_m_s2: float = 19.2  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
-    acc_gate_m_s2: float = 0.0  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; <= 0 disables
+    acc_gate_m_s2: float | None = None  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; None: no gate
     # squared Mahalanobis distance of the accelerometer innovation beyond which its noise is inflated in proportion
-    # (11.34: 99 % for 3 degrees of freedom); <= 0: off
-    innovation_gate: float = 0.0
+    # (11.34: 99 % for 3 degrees of freedom); None: off
+    innovation_gate: float | None = None
     # the bias is learned only where it is observable: |gyr - b| below this (rad/s) and ||acc| - g| below
-    # bias_learn_acc_m_s2; elsewhere only the attitude is corrected (the bias is a considered state); <= 0: always
-    bias_learn_gyr_rad_s: float = 0.2
+    # bias_learn_acc_m_s2; elsewhere only the attitude is corrected (the bias is a considered state); None: always
+    bias_learn_gyr_rad_s: float | None = 0.2
     bias_learn_acc_m_s2: float = 0.5
-    heading_std_cap_rad: float = 0.05  # the heading error's std is kept at most this; <= 0: unbounded
-    tau_acc_s: float = 1.0  # > 0: low-pass the specific force in the estimated world frame with this time constant
-    init_att_std_rad: float = 0.02
-    init_bias_std_rad_s: float = 0.01
-    mean: str = "gradient"
-    mean_iter: int = 20
-    mean_tol_rad: float = 1e-9
-    gyr_scale_std: float = -1.0  # relative gyro scale uncertainty; < 0: the calibration's, else a tuned default
-    output_cov: bool = True
+    heading_std_cap_rad: float | None = 0.05  # the heading error's std is kept at most this, rad; None: unbounded
+    tau_acc_s: float | None = 1.0  # low-pass of the specific force in the estimated world frame, s; None: per sample
+    init_att_std_rad: float = 0.02  # initial attitude error std, rad
+    init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
+    mean: str = "gradient"  # quaternion mean: "gradient" (Kraft) or "eigen" (principal eigenvector)
+    mean_iter: int = 20  # at most this many gradient steps of the quaternion mean
+    mean_tol_rad: float = 1e-9  # the gradient mean stops when its step is below this, rad
+    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
+    output_cov: bool = True  # output the world-frame attitude covariance, rad^2
+    POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale", "acc_noise_m_s2", "acc_gate_m_s2",
+                "innovation_gate", "bias_learn_gyr_rad_s", "bias_learn_acc_m_s2", "heading_std_cap_rad", "tau_acc_s",
+                "mean_iter", "mean_tol_rad")
+    NONNEGATIVE = ("bias_rw_rad_s2_sqrt_hz", "unknown_rate_rad_sqrt_s", "init_att_std_rad", "init_bias_std_rad_s",
+                   "gyr_scale_std")
+    CHOICES = {"sigma_scale": ("n", "kraft"), "mean": ("gradient", "eigen")}
 
 
 # ------------------------------------------------------------------ kernel configuration: one named slot each
@@ -757,12 +768,6 @@ class _UkfBase(Estimator):
         return info
 
     def _scale(self) -> float:
-        if self.params.sigma_scale not in ("n", "kraft"):
-            from orientrack.data.model import InputError
-            raise InputError(f"{self.name}: sigma_scale must be 'n' or 'kraft', got {self.params.sigma_scale!r}")
-        if self.params.mean not in ("gradient", "eigen"):
-            from orientrack.data.model import InputError
-            raise InputError(f"{self.name}: mean must be 'gradient' or 'eigen', got {self.params.mean!r}")
         return math.sqrt(N_ERR if self.params.sigma_scale == "n" else 2.0 * N_ERR)
 
     def _kappa(self) -> float:
@@ -801,18 +806,15 @@ class Ukf(_UkfBase):
         p = self.params
         d = dens if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         return pack(KRAFT_SLOTS, q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=p.omega_process_rad_s2_sqrt_hz ** 2,
-                    r_gyr=d * d * rate_hz, r_acc=self._acc_var(rate_hz), gate=p.acc_gate_m_s2, g_rest=g,
-                    eigen=p.mean == "eigen", mean_iter=p.mean_iter, mean_tol=p.mean_tol_rad, want_cov=p.output_cov,
+                    r_gyr=d * d * rate_hz, r_acc=self._acc_var(rate_hz), gate=p.acc_gate_m_s2 or 0.0,
+                    g_rest=g, eigen=p.mean == "eigen", mean_iter=p.mean_iter, mean_tol=p.mean_tol_rad, want_cov=p.output_cov,
                     sigma_scale=self._scale(), w_before=p.omega_noise == "before",
                     unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
-                    heading_cap2=0.0 if p.plain or p.heading_std_cap_rad <= 0 else p.heading_std_cap_rad ** 2,
-                    tau_acc=0.0 if p.plain else p.tau_acc_s)
+                    heading_cap2=0.0 if p.plain or p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
+                    tau_acc=0.0 if p.plain or p.tau_acc_s is None else p.tau_acc_s)
 
     def _init_state(self, q0, b0):
         p = self.params
-        if p.omega_noise not in ("before", "after"):
-            from orientrack.data.model import InputError
-            raise InputError(f"ukf: omega_noise must be 'before' or 'after', got {p.omega_noise!r}")
         P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_rate_std_rad_s ** 2] * 3)
         return {"q": q0.copy(), "w": np.zeros(3), "P": P, "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan]),
                 "b0": b0.copy(), "noise": self._noise(100.0, None, G)}
@@ -837,13 +839,13 @@ class UkfBias(_UkfBase):
         p = self.params
         d = dens * p.gyr_noise_scale if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         return pack(BIAS_SLOTS, q_proc2=d * d, b_proc2=p.bias_rw_rad_s2_sqrt_hz ** 2, r_acc=self._acc_var(rate_hz),
-                    gate=p.acc_gate_m_s2, g_rest=g, eigen=p.mean == "eigen", mean_iter=p.mean_iter,
+                    gate=p.acc_gate_m_s2 or 0.0, g_rest=g, eigen=p.mean == "eigen", mean_iter=p.mean_iter,
                     mean_tol=p.mean_tol_rad, want_cov=p.output_cov, sigma_scale=self._scale(),
                     unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
-                    end_timed=getattr(self, "_end_timed", True), maha2=p.innovation_gate,
-                    learn_gyr=p.bias_learn_gyr_rad_s, learn_acc=p.bias_learn_acc_m_s2,
-                    heading_cap2=p.heading_std_cap_rad ** 2 if p.heading_std_cap_rad > 0 else 0.0,
-                    tau_acc=p.tau_acc_s)
+                    end_timed=getattr(self, "_end_timed", True), maha2=p.innovation_gate or 0.0,
+                    learn_gyr=p.bias_learn_gyr_rad_s or 0.0, learn_acc=p.bias_learn_acc_m_s2,
+                    heading_cap2=0.0 if p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
+                    tau_acc=p.tau_acc_s or 0.0)
 
     def _init_state(self, q0, b0):
         p = self.params

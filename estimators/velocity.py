@@ -81,7 +81,7 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
         if i > 0:
             g.prior_position(i, zero3, p.pos_prior_std_m)
             g.prior_velocity(i, zero3, p.vel_prior_std_m_s)
-        m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale > 0 else None
+        m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
         if m is not None:
             g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
     bias_hat = ga.imu_bias(zero3, b0)

@@ -1,4 +1,6 @@
 """The estimator interface: batch equals streaming, state save/restore, registry and params."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -87,8 +89,40 @@ def test_registry_errors():
         estimators.make("nope")
     with pytest.raises(InputError, match="unknown parameter 'bogus'"):
         estimators.make("gyro", {"bogus": 1})
-    with pytest.raises(InputError, match="must be float"):
+    with pytest.raises(InputError, match="must be a number"):
         estimators.make("gyro", {"init_s": "abc"})
+
+
+@pytest.mark.parametrize("cls,values,msg", [
+    ("UkfParams", {"acc_noise_m_s2": -1.0}, r"UkfParams.acc_noise_m_s2: must be > 0, got -1.0"),
+    ("UkfParams", {"mean": "median"}, r"UkfParams.mean: must be one of gradient, eigen"),
+    ("UkfParams", {"plain": 1}, r"UkfParams.plain: must be true or false"),
+    ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
+    ("UkfBiasParams", {"mean_iter": 2.5}, r"mean_iter: must be an integer"),
+    ("SmootherParams", {"robust": "l1"}, r"SmootherParams.robust: must be one of none, huber"),
+    ("SmootherParams", {"rest_min_s": 0.2}, r"rest_min_s \(0.2\) must span at least 3 rest_block_s"),
+    ("FixedLagParams", {"delay_s": 5.0}, r"delay_s \(5.0\) must not exceed lag_s"),
+    ("FixedLagParams", {"output": "causal"}, r"FixedLagParams.output: must be one of lagged, filtered"),
+])
+def test_params_are_checked_where_they_are_made(cls, values, msg):
+    """Every params dataclass checks its own values (types, ranges, modes), made directly or from a config."""
+    from orientrack.estimators import fixed_lag, smoother, ukf
+    Cls = {"UkfParams": ukf.UkfParams, "UkfBiasParams": ukf.UkfBiasParams, "SmootherParams": smoother.SmootherParams,
+           "FixedLagParams": fixed_lag.FixedLagParams}[cls]
+    with pytest.raises(InputError, match=msg):
+        Cls(**values)
+
+
+def test_optional_params_take_none_from_a_config():
+    """None selects a field's named mode; TOML has no null, so the text "none" does too; an int serves as a float."""
+    p = estimators.make_params("ukf_bias", {"tau_acc_s": "none", "innovation_gate": None, "acc_gate_m_s2": 2})
+    assert p.tau_acc_s is None and p.innovation_gate is None and p.acc_gate_m_s2 == 2.0
+    assert isinstance(p.acc_gate_m_s2, float)
+    with pytest.raises(InputError, match="acc_noise_m_s2: must be a number, got None"):
+        estimators.make_params("ukf_bias", {"acc_noise_m_s2": None})
+    # the fixed lag has only the fields it reads (the batch smoother's solver and velocity model are not among them)
+    fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}
+    assert not fl & {"max_iter", "rel_tol", "motion_model", "pos_prior_std_m", "vel_prior_std_m_s"}
 
 
 def test_params_are_frozen():

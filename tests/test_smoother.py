@@ -55,7 +55,7 @@ def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
     causal output is the noisier of the two but still follows truth."""
     imu = imu_from_truth(exact_truth)
     batch = estimators.make("smoother").run(imu)
-    lagged = estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": -1.0}).run(imu)  # delay lag_s
+    lagged = estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": None}).run(imu)  # delay lag_s
     causal = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(imu)
     assert max_err_deg(lagged.quat_wxyz, batch.quat_wxyz) < 0.2
     assert max_err_deg(causal.quat_wxyz, _aligned_truth(causal, exact_truth)) < 0.5
@@ -74,7 +74,7 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     gyr = truth.gyr_rad_s * [1.01, 0.99, 1.015] + np.radians([0.5, -0.3, 0.4]) + rng.normal(size=(n, 3)) * 0.01
     imu = ImuSeq(t_s=truth.t_s, sample_timing="start", gyr_rad_s=gyr, acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.1)
     batch = estimators.make("smoother", {"motion_model": "attitude"}).run(imu)  # the fixed lag's model
-    like_batch = {"acc_sigma_rad": 0.1, "tau_acc_s": 0.0, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
+    like_batch = {"acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
                   "bias_rw_rad_s2_sqrt_hz": estimators.make_params("smoother", {}).bias_rw_rad_s2_sqrt_hz,
                   "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
@@ -218,7 +218,7 @@ def test_hand_held_translation_keeps_the_error_small():
 
 
 ATTITUDE = {"motion_model": "attitude", "bias_rw_rad_s2_sqrt_hz": 0.0004, "acc_noise_scale": 10.0}
-CART = {"velocity_acc_sigma_scale": 0.0, "vel_prior_std_m_s": 30.0, "pos_prior_std_m": 1000.0, "gyr_noise_scale": 1.0}
+CART = {"velocity_acc_sigma_scale": None, "vel_prior_std_m_s": 30.0, "pos_prior_std_m": 1000.0, "gyr_noise_scale": 1.0}
 
 
 def test_sustained_translation_is_down_weighted():

@@ -54,9 +54,9 @@ def test_bias_ukf_nees_is_consistent():
     imu, truth, nz = _noisy_si()
     rate = imu.rate_hz
     p = {"gyr_noise_scale": 1.0, "bias_rw_rad_s2_sqrt_hz": nz["rw"], "acc_noise_m_s2": nz["sa"] * np.sqrt(100 / rate),
-         "acc_gate_m_s2": -1.0, "init_bias_std_rad_s": 0.01,
+         "acc_gate_m_s2": None, "init_bias_std_rad_s": 0.01,
          # the filter's own model: the heading cap, the low-pass and the bias-learning gate each depart from it
-         "heading_std_cap_rad": 0.0, "tau_acc_s": 0.0, "bias_learn_gyr_rad_s": 0.0}
+         "heading_std_cap_rad": None, "tau_acc_s": None, "bias_learn_gyr_rad_s": None}
     tr = estimators.make("ukf_bias", p).run(imu)
     gt = _aligned_truth(tr, truth)
     e = quat.log(quat.mul(tr.quat_wxyz, quat.conj(gt)))  # world-frame error rotation vector
