@@ -94,19 +94,21 @@ def _panorama_job(root: DataRoot, n: int, ds, out: dict, offset: float, pano: di
     from orientrack.panorama.build import build
     if not root.cam_path(n).is_file():
         return {"status": f"no camera file {root.cam_path(n)}"}
+    from orientrack.panorama.camera import Camera
     frames, t_cam = pipeline.load_frames(root, n)
-    pick = pano["pick"]
+    pick = pano["estimator"]
     scored = {e: r["scores"]["total_rmse_deg"] for e, r in out["results"].items() if r["scores"]}
     if pick == "best":
-        pick = min(scored, key=scored.get) if scored else pano["default"]
+        pick = min(scored, key=scored.get) if scored else pano["unscored"]
     if pick not in out["tracks"]:
         return {"status": f"estimator {pick} was not run"}
-    W, H = pano["width"], pano["height"]
-    res = build(frames, t_cam, out["tracks"][pick], W, H)
+    W, H, off_cam = pano["width"], pano["height"], pano["clock_offset_s"]
+    cam = Camera(width=frames.shape[2], height=frames.shape[1], hfov_deg=pano["hfov_deg"], vfov_deg=pano["vfov_deg"])
+    res = build(frames, t_cam, out["tracks"][pick], W, H, cam, off_cam)
     ref = None
-    if ds.gt is not None:
+    if ds.gt is not None and pano["reference"]:
         gt = Track(t_s=ds.gt.t_s - offset, quat_wxyz=ds.gt.quat_wxyz, name="vicon")
-        ref = build(frames, t_cam, gt, W, H)
+        ref = build(frames, t_cam, gt, W, H, cam, off_cam)
     entry = {"status": "ok", "picked": pick, "scores": quality.scores(res, ref),
              "images": {pick: res.image, **({"vicon": ref.image} if ref is not None else {})}}
     if ref is not None:
@@ -156,10 +158,12 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     Executor = cf.ProcessPoolExecutor if jobs > 1 else cf.ThreadPoolExecutor
     rows = {}
     with Executor(max_workers=jobs) as ex:
-        pano = {"pick": b["pick"], "default": "smoother" if "smoother" in est_names else est_names[0],
-                "width": 1920, "height": 960} if b["panorama"] else None
-        if pano and b["pick"] != "best" and b["pick"] not in est_names:
-            raise InputError(f"--pick {b['pick']}: not among the estimators of this run ({', '.join(est_names)})")
+        # a dataset without truth has no best: it takes the smoother, else the first estimator
+        pano = {**cfg["panorama"], "unscored": "smoother" if "smoother" in est_names else est_names[0]} \
+            if b["panorama"] else None
+        if pano and pano["estimator"] != "best" and pano["estimator"] not in est_names:
+            raise InputError(f"[panorama] estimator {pano['estimator']}: not among the estimators of this run "
+                             f"({', '.join(est_names)}); add it or --set panorama.estimator=best")
         futs = {ex.submit(run_dataset, str(root.root), str(root.cam_dir), n, est_names, cfg["estimators"],
                           b["calibration"], calib_args, b["skip_s"], b["max_gap_s"], b["plots"], pano, b["repair"],
                           b["refresh_bias"]): n

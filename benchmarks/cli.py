@@ -45,8 +45,8 @@ def bench_main(argv=None):
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--no-plots", action="store_true")
     ap.add_argument("--no-repair", action="store_true", help="score raw faults (frozen gyro, gaps) as they are")
-    ap.add_argument("--panorama", action="store_true", help="also build each dataset's panorama")
-    ap.add_argument("--pick", help="panorama trajectory: best or an estimator name")
+    ap.add_argument("--panorama", action="store_true",
+                    help="also build each dataset's panorama ([panorama] estimator: a name or best; default smoother)")
     a = ap.parse_args(argv)
     over = config.parse_set(a.set)
     bo = over.setdefault("bench", {})
@@ -68,8 +68,6 @@ def bench_main(argv=None):
         bo["repair"] = False
     if a.panorama:
         bo["panorama"] = True
-    if a.pick:
-        bo["pick"] = a.pick
     cfg = estimators.load_config(a.config, over)
     bench(cfg, a.out, force=a.force, progress=_progress_bar())
     return 0

@@ -24,11 +24,25 @@ DEFAULTS = {
         "plots": True,
         "sim_datasets": 4,
         "sim_seed": 0,
-        "panorama": False,
-        "pick": "best",
+        "panorama": False,  # also build each dataset's panorama with [panorama]'s estimator and settings
     },
     "estimators": {},  # [estimators.NAME] tables of parameters, checked against each Params dataclass
-    "panorama": {},  # see panorama.config
+    "panorama": {  # panorama build; bench --panorama reads estimator, width, height, clock_offset_s, the fovs, reference
+        "data_root": "",
+        "cam_dir": "",  # camera folder when it is not <data_root>/cam
+        "dataset": 1,
+        # the trajectory: a registry name, "vicon" or a .tum / .csv track file; in bench also "best" (the estimator
+        # with the lowest total RMSE on that dataset)
+        "estimator": "smoother",
+        "calibration": "rig",  # seed | rig (raw .mat files)
+        "width": 1920,  # panorama size, pixels
+        "height": 960,
+        "clock_offset_s": 0.0,  # camera clock minus IMU clock, s (as the truth's offset: docs/conventions.md)
+        "reference": True,  # also build the Vicon panorama from the same frames and score against it
+        "out": "",
+        "hfov_deg": 60.0,  # camera field of view, deg
+        "vfov_deg": 45.0,
+    },
 }
 
 
@@ -111,6 +125,10 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     want = type(DEFAULTS["bench"][k])
                     # datasets and estimators take several forms, checked by what reads them
                     cfg["bench"][k] = check_type(v, want, f"{where} [bench] {k}") if want in (int, float, bool) else v
+            elif section == "panorama":
+                _check_keys(values, DEFAULTS["panorama"], f"{where} [panorama]")
+                for k, v in values.items():
+                    cfg["panorama"][k] = check_type(v, type(DEFAULTS["panorama"][k]), f"{where} [panorama] {k}")
             elif section == "estimators":
                 if make_params is None:
                     raise ValueError("config.load: [estimators] tables need make_params to be checked")
@@ -121,10 +139,10 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     merged = {**cfg["estimators"].get(name, {}), **params}
                     make_params(name, merged, f"{where} [estimators.{name}]")
                     cfg["estimators"][name] = merged
-            else:
-                cfg[section] = {**cfg[section], **values}
     if cfg["bench"]["calibration"] not in ("seed", "rig", "loo"):
         raise InputError(f"calibration must be seed, rig or loo, got {cfg['bench']['calibration']!r}")
+    if cfg["panorama"]["calibration"] not in ("seed", "rig"):
+        raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])
     return cfg
 
@@ -138,7 +156,8 @@ def toml_value(text: str):
 
 
 def parse_set(items: list[str]) -> dict:
-    """``--set ukf.acc_noise=0.3`` or ``--set bench.skip_s=3`` -> override layers (values parsed as TOML)."""
+    """``--set ukf.acc_noise=0.3``, ``--set bench.skip_s=3`` or ``--set panorama.width=960`` -> override layers
+    (values parsed as TOML)."""
     out: dict = {}
     for it in items or []:
         key, eq, val = it.partition("=")
@@ -146,8 +165,8 @@ def parse_set(items: list[str]) -> dict:
             raise InputError(f"--set {it}: expected SECTION.KEY=VALUE, e.g. ukf.acc_noise_m_s2=0.5")
         section, _, k = key.partition(".")
         v = toml_value(val)
-        if section == "bench":
-            out.setdefault("bench", {})[k] = v
+        if section in ("bench", "panorama"):
+            out.setdefault(section, {})[k] = v
         else:
             out.setdefault("estimators", {}).setdefault(section, {})[k] = v
     return out
@@ -167,6 +186,5 @@ def to_toml(cfg: dict) -> str:
     lines = ["[bench]"] + [f"{k} = {fmt(v)}" for k, v in cfg["bench"].items()]
     for name, params in cfg["estimators"].items():
         lines += ["", f"[estimators.{name}]"] + [f"{k} = {fmt(v)}" for k, v in params.items()]
-    if cfg.get("panorama"):
-        lines += ["", "[panorama]"] + [f"{k} = {fmt(v)}" for k, v in cfg["panorama"].items()]
+    lines += ["", "[panorama]"] + [f"{k} = {fmt(v)}" for k, v in cfg["panorama"].items()]
     return "\n".join(lines) + "\n"

@@ -135,9 +135,10 @@ class Builder:
                       lon_c=self.lon_c, frames_used=self.frames, frames_skipped=skipped)
 
 
-def orientations_at(track: Track, t_cam: np.ndarray, time_offset_s: float = 0.0):
-    """Body orientations at camera stamps (camera clock + offset = track clock); frames outside are dropped."""
-    t = t_cam + time_offset_s
+def orientations_at(track: Track, t_cam: np.ndarray, clock_offset_s: float = 0.0):
+    """Body orientations at camera stamps t_cam; clock_offset_s = camera clock minus the track's clock (s). Frames
+    outside the track are dropped."""
+    t = t_cam - clock_offset_s
     ok = (t >= track.t_s[0]) & (t <= track.t_s[-1])
     q = np.full((len(t), 4), np.nan)
     if ok.any():
@@ -146,12 +147,12 @@ def orientations_at(track: Track, t_cam: np.ndarray, time_offset_s: float = 0.0)
 
 
 def build(frames: np.ndarray, t_cam: np.ndarray, track: Track, width: int = 1920, height: int = 960,
-          camera: Camera = Camera(), time_offset_s: float = 0.0, lon_c: float | None = None) -> Result:
+          camera: Camera = Camera(), clock_offset_s: float = 0.0, lon_c: float | None = None) -> Result:
     """Panorama of ``frames`` (K, H, W, 3) uint8 at stamps t_cam oriented by ``track``.
 
     lon_c: longitude of the centre column; default the optical axis heading of the first used frame.
     """
-    q, ok = orientations_at(track, t_cam, time_offset_s)
+    q, ok = orientations_at(track, t_cam, clock_offset_s)
     if not ok.any():
         raise InputError(f"{track.name or 'track'}: no camera frame lies inside the trajectory's time range")
     first = int(np.flatnonzero(ok)[0])

@@ -34,7 +34,7 @@ def panorama_main(argv=None):
     b.add_argument("--estimator", help="registry name, vicon, or a track file")
     b.add_argument("--width", type=int)
     b.add_argument("--height", type=int)
-    b.add_argument("--time-offset-s", type=float)
+    b.add_argument("--clock-offset-s", type=float, help="camera clock minus IMU clock, s")
     b.add_argument("--calibration", choices=["seed", "rig"])
     b.add_argument("--set", action="append", default=[], metavar="NAME.KEY=VALUE")
     b.add_argument("--out", help="output folder (panorama.png, coverage.png, metrics.json)")
@@ -54,12 +54,15 @@ def panorama_main(argv=None):
         print(f"panorama render: wrote {p}")
         return 0
     cfg = estimators.load_config(a.config, bconfig.parse_set(a.set))
-    pc = pipeline.check_config(cfg.get("panorama", {}), a.config or "config")
-    for k in ("data_root", "cam_dir", "dataset", "estimator", "width", "height", "time_offset_s", "calibration",
+    pc = dict(cfg["panorama"])
+    for k in ("data_root", "cam_dir", "dataset", "estimator", "width", "height", "clock_offset_s", "calibration",
               "out"):
         v = getattr(a, k)
         if v is not None:
             pc[k] = v
+    if pc["estimator"] == "best":
+        raise InputError("panorama build: estimator 'best' picks among a bench run's scored estimators; name a "
+                         "registry estimator, vicon or a track file")
     if not pc["data_root"]:
         raise InputError("panorama build: no data root (give --data-root or [panorama] data_root)")
     if not pc["out"]:

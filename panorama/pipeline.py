@@ -14,36 +14,6 @@ from .build import Result, build
 from .camera import Camera
 from .render import camera_stamps, read_texture, render_frames
 
-DEFAULTS = {
-    "data_root": "",
-    "cam_dir": "",
-    "dataset": 1,
-    "estimator": "smoother",  # a registry name, "vicon", or a .tum / .csv track file
-    "calibration": "rig",  # seed | rig (raw .mat files)
-    "width": 1920,
-    "height": 960,
-    "time_offset_s": 0.0,  # camera clock + offset = IMU clock
-    "reference": True,  # also build the Vicon panorama from the same frames and score against it
-    "out": "",
-    "hfov_deg": 60.0,
-    "vfov_deg": 45.0,
-}
-
-
-def check_config(section: dict, where: str) -> dict:
-    out = dict(DEFAULTS)
-    for k, v in section.items():
-        if k not in DEFAULTS:
-            raise InputError(f"{where} [panorama]: unknown key '{k}' (known: {', '.join(DEFAULTS)})")
-        want = type(DEFAULTS[k])
-        if want is float and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        if not isinstance(v, want) or (want is int and isinstance(v, bool)):
-            raise InputError(f"{where} [panorama]: '{k}' must be {want.__name__}, got {v!r}")
-        out[k] = v
-    return out
-
-
 def _calibrated_imu(root: DataRoot, n: int, calibration: str):
     from orientrack.calibration import pipeline, select
     return pipeline.calibrate_raw(read_imu_raw(root.imu_path(n)), select.named(calibration))
@@ -98,17 +68,18 @@ def load_frames(root: DataRoot, n: int):
 
 def build_for(root: DataRoot, n: int, which: str, cfg: dict, params: dict | None = None, frames=None,
               reference: Result | None = None):
-    """(panorama Result, scores dict, reference Result or None) for dataset n and trajectory ``which``."""
+    """(panorama Result, scores dict, reference Result or None) for dataset n and trajectory ``which``; cfg is the
+    run configuration's [panorama] table."""
     cam = Camera(hfov_deg=cfg["hfov_deg"], vfov_deg=cfg["vfov_deg"])
     fr, t_cam = frames if frames is not None else load_frames(root, n)
     if fr.shape[1:3] != (cam.height, cam.width):
         cam = Camera(width=fr.shape[2], height=fr.shape[1], hfov_deg=cfg["hfov_deg"], vfov_deg=cfg["vfov_deg"])
     tr = trajectory(root, n, which, cfg["calibration"], params)
-    res = build(fr, t_cam, tr, cfg["width"], cfg["height"], cam, cfg["time_offset_s"])
+    res = build(fr, t_cam, tr, cfg["width"], cfg["height"], cam, cfg["clock_offset_s"])
     ref = reference
     if ref is None and cfg["reference"] and which != "vicon" and root.has_vicon(n):
         gt = vicon_in_imu_clock(root, n, cfg["calibration"])
-        ref = build(fr, t_cam, gt, cfg["width"], cfg["height"], cam, cfg["time_offset_s"])
+        ref = build(fr, t_cam, gt, cfg["width"], cfg["height"], cam, cfg["clock_offset_s"])
     return res, quality.scores(res, ref), ref
 
 

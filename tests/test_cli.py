@@ -2,6 +2,7 @@
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,40 @@ def test_config_unknown_keys_are_named(tmp_path):
     p.write_text("[benchx]\n")
     with pytest.raises(InputError, match="unknown key 'benchx'"):
         estimators.load_config(str(p))
+    p.write_text("[panorama]\nwidht = 480\n")
+    with pytest.raises(InputError, match=r"\[panorama\]: unknown key 'widht'"):
+        estimators.load_config(str(p))
+    p.write_text("[panorama]\nwidth = 480.5\n")
+    with pytest.raises(InputError, match=r"\[panorama\] width: must be an integer, got 480.5"):
+        estimators.load_config(str(p))
+    with pytest.raises(InputError, match=r"\[panorama\]: unknown key 'hieght'"):
+        estimators.load_config(None, config.parse_set(["panorama.hieght=3"]))
+    assert estimators.load_config(None, config.parse_set(["panorama.width=960"]))["panorama"]["width"] == 960
+
+
+def test_example_config_runs_end_to_end(tmp_path, monkeypatch, capsys):
+    """The shipped example has every table; bench runs it as written (simulated data, panoramas from its
+    [panorama] table, its estimator parameters) and panorama build takes the same file."""
+    from orientrack.panorama.cli import panorama_main
+    example = REPO / "data" / "configs" / "example.toml"
+    cfg = estimators.load_config(str(example))
+    assert set(cfg) == set(config.DEFAULTS)
+    for section in ("bench", "panorama"):  # every key written out, so the file documents the whole schema
+        assert set(tomllib.loads(example.read_text())[section]) == set(config.DEFAULTS[section])
+    monkeypatch.chdir(tmp_path)
+    assert bench_main(["--config", str(example), "--set", "bench.sim_datasets=1", "--out", "run"]) == 0
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    pano = s["panorama"]["1"]
+    assert pano["status"] == "ok" and pano["picked"] in cfg["bench"]["estimators"]
+    assert (tmp_path / "run" / "config.toml").read_text().count("[estimators.") == 3
+    sim = tmp_path / "results" / ".sim" / "seed0-n1"
+    capsys.readouterr()
+    assert panorama_main(["build", "--config", str(example), "--data-root", str(sim), "--calibration", "seed",
+                          "--out", "pano"]) == 2  # estimator "best" belongs to bench
+    assert "estimator 'best' picks among a bench run's" in capsys.readouterr().err
+    assert panorama_main(["build", "--config", str(example), "--data-root", str(sim), "--calibration", "seed",
+                          "--estimator", "ukf", "--out", "pano"]) == 0
+    assert json.loads((tmp_path / "pano" / "metrics.json").read_text())["config"]["width"] == 960
 
 
 def test_flags_override_file(tmp_path):

@@ -64,6 +64,17 @@ def test_round_trip_reproduces_the_texture(stream):
     assert n > 10 and med < 0.1 and p90 < 0.3, (med, p90, n)
 
 
+def test_camera_clock_offset_has_the_truth_offsets_sign(stream):
+    """clock_offset_s = camera clock minus IMU clock (docs/conventions.md): frames stamped 0.3 s late in the camera
+    clock, with that offset, give the orientations of the IMU-clock stamps."""
+    from orientrack.panorama.build import orientations_at
+    _, track, t, _ = stream
+    t = t[(t > track.t_s[0] + 0.5) & (t < track.t_s[-1] - 0.5)]
+    q_imu, _ = orientations_at(track, t)
+    q_cam, ok = orientations_at(track, t + 0.3, clock_offset_s=0.3)
+    assert ok.all() and np.allclose(q_cam, q_imu, atol=1e-12)
+
+
 @pytest.mark.parametrize("yaw_deg", [2.0, 5.0])
 def test_known_yaw_error_shows_as_that_misalignment(stream, yaw_deg):
     tex, track, t, frames = stream
@@ -138,11 +149,11 @@ def test_bench_builds_panoramas(sim_root, cam_root, tmp_path, capsys):
     shutil.copytree(cam_root / "cam", root / "cam")
     out = tmp_path / "run"
     assert bench_main(["--dataset", "1", "--data-root", str(root), "--estimators", "gyro,ukf", "--panorama",
-                       "--no-plots", "--out", str(out)]) == 0
+                       "--set", "panorama.estimator=best", "--no-plots", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     s = json.loads((out / "summary.json").read_text())
     totals = {e: r["scores"]["total_rmse_deg"] for e, r in s["rows"][0]["results"].items()}
-    best = min(totals, key=totals.get)  # --pick best: the lowest total RMSE on that dataset
+    best = min(totals, key=totals.get)  # best: the lowest total RMSE on that dataset
     assert "panoramas" in text and f"| 1 | {best} |" in text
     assert s["panorama"]["1"]["picked"] == best
     assert (out / "panorama" / f"dataset1_{best}.png").is_file() and (out / "panorama" / "dataset1_vicon.png").is_file()
