@@ -3,7 +3,7 @@
 
 For each dataset with frozen-gyro spells (leave-one-out calibration and clock offset, as `bench --calibration
 loo`), the inclination RMS (deg) inside the spells and in the second after each, for the batch smoother, the
-fixed-lag smoother's zero-latency output (output="filtered") and its lagged output (output="lagged",
+fixed-lag smoother's filtered output (output="filtered") and its lagged output (output="lagged",
 --delay), and the UKF. "acc only" is the tilt of the trailing mean of the specific-force direction over w
 seconds, scored the same way, with the w in --windows that does best on that spell (chosen against the truth:
 a bound for an estimate that has only the accelerometer there, not a method). Also: which share of each output's

@@ -14,8 +14,8 @@ samples up to it.
 
 Two outputs of the same loop. ``output="lagged"`` (the default: the fixed-lag smoothed estimate) takes each
 keyframe's estimate ``delay_s`` (default 0.1 s; None: the whole lag_s) after its stamp and blends between keyframes
-like the batch smoother. ``output="filtered"`` is the zero-latency estimate above. Streaming: ``update`` always
-returns the zero-latency estimate and ``lagged_rows()`` hands out the lagged rows finished since its last call (a
+like the batch smoother. ``output="filtered"`` is the filtered estimate above (each sample's, from the samples up to it: no latency).
+Streaming: ``update`` always returns the filtered estimate and ``lagged_rows()`` hands out the lagged rows finished since its last call (a
 sample's row is finished between delay_s and delay_s + 2 key_dt_s after it; ``lagged_rows(finish=True)`` ends the
 stream); ``run`` is the same loop and returns the chosen output.
 ``output_cov``: world-frame marginal covariances; filtered: the latest keyframe's, held until the next; lagged:
@@ -45,7 +45,7 @@ from .ukf import resolve_scale_std, rest_statistics
 
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(GraphParams):
-    """The causal estimate corrects more often and with less weight per correction than the batch one. Its own
+    """The filtered estimate corrects more often and with less weight per correction than the batch one. Its own
     leave-one-dataset-out choices on ESE650: gyr_noise_scale (10, as the batch one; docs/tuning/smoother_fixed_lag.md),
     key_dt_s (smoother_fixed_lag_key_dt.md), the tilt freed where the gyro carries no rate
     (smoother_fixed_lag_unknown_rate.md), the scale uncertainty (smoother_fixed_lag_loo_scale.md), the gate
@@ -69,7 +69,7 @@ class FixedLagParams(GraphParams):
     relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
     # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (each sample's estimate from the samples up
-    # to it: zero latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
+    # to it: no latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
     # filtered estimate has only the accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes
     output: str = "lagged"
     delay_s: float | None = 0.1  # delay of the lagged output, s (<= lag_s); None: the whole lag_s
@@ -141,7 +141,7 @@ class _Log:
 
 
 class _Engine:
-    """The online fixed-lag smoother: push one sample, get the causal orientation at its stamp.
+    """The online fixed-lag smoother: push one sample, get the filtered orientation at its stamp.
 
     Memory stays bounded: only the newest keyframe's estimate is kept (iSAM2 marginalises what leaves the
     window); the lagged output adds the keyframes and samples not yet written out (delay_s of them) and the
@@ -404,7 +404,7 @@ class LaggedRows(NamedTuple):
 
 
 class FixedLagSmoother(Estimator):
-    """Online fixed-lag smoother (iSAM2), streaming: update() returns the zero-latency estimate (samples up to it);
+    """Online fixed-lag smoother (iSAM2), streaming: update() returns the filtered estimate (samples up to it);
     run() returns the lagged rows (default) or those."""
 
     name = "smoother_fixed_lag"

@@ -133,7 +133,7 @@ def test_track_bad_input_exit_2_one_line(tmp_path):
 @pytest.mark.parametrize("name, sets", [("ukf_bias", []), ("smoother_fixed_lag", ['output="filtered"'])])
 def test_track_live_streams_what_run_gives(sim_root, tmp_path, name, sets):
     """track --live through a pipe: one output row per sample, the same orientations as the batch run (both
-    initialise on the first second), the stream consumed line by line (the fixed lag's zero-latency output)."""
+    initialise on the first second), the stream consumed line by line (the fixed lag's filtered output)."""
     from orientrack import estimators
     from orientrack.calibration import model as cm, pipeline
     from orientrack.data.io import read_imu_raw

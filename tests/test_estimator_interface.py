@@ -10,7 +10,7 @@ from orientrack.data.model import InputError
 from orientrack.calibration import model as cm, pipeline
 
 STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
-# update() returns the zero-latency estimate; the fixed lag's default run() output is its lagged one, streamed as
+# update() returns the filtered estimate (from the samples up to it); the fixed lag's default run() output is its lagged one, streamed as
 # update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
 

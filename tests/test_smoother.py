@@ -29,7 +29,7 @@ def test_noiseless_ukf_and_smoother_agree_with_truth(exact_truth):
 
 
 def test_fixed_lag_is_causal(exact_truth):
-    """Changing the future must not change any earlier zero-latency output of smoother_fixed_lag, nor any lagged
+    """Changing the future must not change any earlier filtered output of smoother_fixed_lag, nor any lagged
     row more than delay_s + 2 key_dt_s (+ one sample) before the change (the initial window aside)."""
     imu = imu_from_truth(exact_truth)
     a = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(imu)
@@ -52,13 +52,13 @@ def test_fixed_lag_is_causal(exact_truth):
 
 def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
     """With the whole lag as latency the fixed-lag estimate is close to the batch one on clean data; the
-    causal output is the noisier of the two but still follows truth."""
+    filtered output is the noisier of the two but still follows truth."""
     imu = imu_from_truth(exact_truth)
     batch = estimators.make("smoother").run(imu)
     lagged = estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": None}).run(imu)  # delay lag_s
-    causal = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(imu)
+    filtered = estimators.make("smoother_fixed_lag", {"output": "filtered"}).run(imu)
     assert max_err_deg(lagged.quat_wxyz, batch.quat_wxyz) < 0.2
-    assert max_err_deg(causal.quat_wxyz, _aligned_truth(causal, exact_truth)) < 0.5
+    assert max_err_deg(filtered.quat_wxyz, _aligned_truth(filtered, exact_truth)) < 0.5
     with pytest.raises(InputError, match="delay_s"):
         estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 5.0}).run(imu)
 
@@ -169,8 +169,8 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     late = (truth.t_s > b - 1.0) & (truth.t_s < b - 0.2)
     err, drift = {}, {}
     for on in (True, False):
-        causal = {"output": "filtered"} if name == "smoother_fixed_lag" else {}  # the rest seen so far only
-        tr = estimators.make(name, {"rest_factors": on, "bias_rw_rad_s2_sqrt_hz": 0.0016, **causal}).run(imu)
+        filtered = {"output": "filtered"} if name == "smoother_fixed_lag" else {}  # the rest seen so far only
+        tr = estimators.make(name, {"rest_factors": on, "bias_rw_rad_s2_sqrt_hz": 0.0016, **filtered}).run(imu)
         yaw, _ = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
         yaw = np.degrees(np.unwrap(yaw))
         err[on] = abs(yaw[late].mean() - yaw[t_rel < 2.5].mean())  # the initial yaw gauge removed
