@@ -19,6 +19,7 @@ from orientrack.data.model import G, InputError
 from . import report
 from orientrack.data.config import parse_datasets, to_toml
 from .evaluate import evaluate, load_dataset
+from .executor import executor
 
 SIM_CACHE = Path("results") / ".sim"
 
@@ -154,10 +155,8 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     from orientrack.calibration import select
     calib_args = {} if broad else select.provider_args(b["calibration"], root, datasets, b["rig_file"] or None)
     t_start = time.perf_counter()
-    jobs = max(1, int(b["jobs"]))
-    Executor = cf.ProcessPoolExecutor if jobs > 1 else cf.ThreadPoolExecutor
     rows = {}
-    with Executor(max_workers=jobs) as ex:
+    with executor(b["executor"], b["jobs"]) as ex:
         # a dataset without truth has no best: it takes the smoother, else the first estimator
         pano = {**cfg["panorama"], "unscored": "smoother" if "smoother" in est_names else est_names[0]} \
             if b["panorama"] else None

@@ -41,6 +41,7 @@ def bench_main(argv=None):
     ap.add_argument("--config", help="TOML config; flags override it")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--jobs", type=int)
+    ap.add_argument("--executor", help="dask://HOST:PORT: run on that dask.distributed cluster (default: local pool)")
     ap.add_argument("--out", help="result folder (default results/<run-id>)")
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--no-plots", action="store_true")
@@ -62,6 +63,8 @@ def bench_main(argv=None):
         bo["calibration"] = a.calibration
     if a.jobs is not None:
         bo["jobs"] = a.jobs
+    if a.executor is not None:
+        bo["executor"] = a.executor
     if a.no_plots:
         bo["plots"] = False
     if a.no_repair:

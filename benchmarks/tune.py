@@ -13,7 +13,6 @@ point chosen by the most folds (ties: lowest mean training cost); the report say
 from __future__ import annotations
 
 import argparse
-import concurrent.futures as cf
 import itertools
 import json
 import sys
@@ -29,6 +28,7 @@ from orientrack.calibration.pipeline import calibrate_raw
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track, write_text
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
+from .executor import executor
 from .metrics import score
 
 
@@ -79,10 +79,10 @@ def _fold(root_path: str, est: str, grid: dict, train: list[int], k: int, skip_s
 
 
 def tune(root: DataRoot, est: str, grid: dict, train: list[int], skip_s: float = 2.0, jobs: int = 2,
-         fixed: dict | None = None, calibration: str = "loo") -> dict:
+         fixed: dict | None = None, calibration: str = "loo", executor_spec: str = "") -> dict:
     fixed = fixed or {}
     estimators.make_params(est, fixed)
-    with cf.ProcessPoolExecutor(max_workers=jobs) as ex:
+    with executor(executor_spec, jobs) as ex:
         folds = list(ex.map(_fold, *zip(*[(str(root.root), est, grid, train, k, skip_s, fixed, calibration)
                                           for k in train])))
     votes = Counter(tuple(f["best"]) for f in folds)
@@ -122,6 +122,7 @@ def main(argv=None) -> int:
     ap.add_argument("--fixed", action="append", default=[], help="NAME=VALUE held fixed")
     ap.add_argument("--datasets", default="1-9")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--executor", default="", help="dask://HOST:PORT: run the folds on that dask.distributed cluster")
     ap.add_argument("--calibration", choices=["loo", "seed"], default="loo")
     ap.add_argument("--out", help="markdown report path (a .json beside it)")
     a = ap.parse_args(argv)
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
     grid = parse_grid(a.grid)
     fixed = {k: v[0] for k, v in parse_grid(a.fixed).items()}
     res = tune(root, a.estimator, grid, parse_datasets(a.datasets), jobs=a.jobs, fixed=fixed,
-               calibration=a.calibration)
+               calibration=a.calibration, executor_spec=a.executor)
     md = report_md(res, "python -m orientrack.benchmarks.tune " + " ".join(argv if argv is not None else sys.argv[1:]))
     write_report(md, res, a.out)
     return 0

@@ -27,6 +27,7 @@ from orientrack.data.io import open_root
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
 from .evaluate import load_dataset
+from .executor import executor
 from .metrics import score
 from .tune import parse_grid, write_report
 
@@ -65,7 +66,7 @@ def _cost(per: dict, recs: list, i: int) -> float:
 
 
 def tune(ese650: str | None, broad: str | None, est: str, grid: dict, fixed: dict | None = None,
-         jobs: int = 2, ese650_datasets: list[int] | None = None) -> dict:
+         jobs: int = 2, ese650_datasets: list[int] | None = None, executor_spec: str = "") -> dict:
     fixed = fixed or {}
     keys = list(grid)
     points = [{**fixed, **dict(zip(keys, c))} for c in itertools.product(*(grid[k] for k in keys))]
@@ -82,7 +83,7 @@ def tune(ese650: str | None, broad: str | None, est: str, grid: dict, fixed: dic
         tasks += [("broad", broad, n, None) for n in open_root(broad).datasets()]
     if not tasks:
         raise InputError("tune_corpora: give --ese650 and/or --broad")
-    with cf.ProcessPoolExecutor(max_workers=jobs) as ex:
+    with executor(executor_spec, jobs) as ex:
         futs = {ex.submit(_recording, kind, path, n, est, points, a): (kind, n) for kind, path, n, a in tasks}
         per = {futs[f]: f.result() for f in cf.as_completed(futs)}
     recs = sorted(per)
@@ -144,11 +145,13 @@ def main(argv=None) -> int:
     ap.add_argument("--grid", action="append", default=[], required=True)
     ap.add_argument("--fixed", action="append", default=[], help="NAME=VALUE held fixed")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--executor", default="",
+                    help="dask://HOST:PORT: run the recordings on that dask.distributed cluster (default: local pool)")
     ap.add_argument("--out", help="markdown report path (a .json beside it)")
     a = ap.parse_args(argv)
     grid = parse_grid(a.grid)
     fixed = {k: v[0] for k, v in parse_grid(a.fixed).items()}
-    res = tune(a.ese650, a.broad, a.estimator, grid, fixed, a.jobs)
+    res = tune(a.ese650, a.broad, a.estimator, grid, fixed, a.jobs, executor_spec=a.executor)
     md = report_md(res, "python -m orientrack.benchmarks.tune_corpora " +
                    " ".join(argv if argv is not None else sys.argv[1:]))
     write_report(md, res, a.out)

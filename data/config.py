@@ -20,7 +20,8 @@ DEFAULTS = {
         "refresh_bias": False,  # re-measure the gyro bias in every detected rest interval (interpolated between)
         "skip_s": 2.0,  # seconds skipped at the start of each recording when scoring
         "max_gap_s": TRUTH_MAX_GAP_S,  # truth gaps longer than this are not scored
-        "jobs": 1,
+        "jobs": 1,  # local worker processes (or threads of a dask://local cluster)
+        "executor": "",  # empty: the local pool; "dask://HOST:PORT": that dask.distributed scheduler's workers
         "plots": True,
         "sim_datasets": 4,
         "sim_seed": 0,
