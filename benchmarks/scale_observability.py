@@ -24,7 +24,8 @@ from orientrack.calibration.pipeline import calibrate_raw
 from orientrack.data import quat
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
 from orientrack.data.model import InputError
-from orientrack.estimators.smoother import SmootherParams, keyframe_layout, dead_reckon
+from orientrack.estimators.kernels import dead_reckon
+from orientrack.estimators.smoother import SmootherParams, keyframe_layout
 from orientrack.data.cli import guarded
 from orientrack.data.config import parse_datasets
 from .metrics import score

@@ -119,7 +119,7 @@ def _window_system(imu, rows, q_v):
     """Per window: the rotation residual r = log(R_g^T R_v) (rad, end frame) between the integrated gyro R_g and
     Vicon R_v, and its Jacobians with respect to a correction C of the rate (omega -> (I + C) omega, C row-major)
     and to a bias offset (omega -> omega + db): d r = J_C vec(C) + J_b db."""
-    from orientrack.estimators.smoother import dead_reckon
+    from orientrack.estimators.kernels import dead_reckon
     t, g = imu.t_s, imu.gyr_rad_s
     R = quat.to_matrix(dead_reckon(t, g, np.zeros_like(g), np.array([1.0, 0.0, 0.0, 0.0])))
     JC, Jb, r = [], [], []

@@ -103,6 +103,17 @@ def hold_rate(tw, gyr, valid, k):
 
 
 @jit
+def strapdown_step(q, w0, w1, w2, dt, dq, tmp, normalize):
+    """q <- q * exp(omega dt): one strapdown step with body rate omega = (w0, w1, w2) rad/s over dt s (dq and tmp are
+    (4,) work arrays); normalize: renormalise q after it. Every gyro integration in the estimators is this step."""
+    qexp(w0 * dt, w1 * dt, w2 * dt, dq)
+    qmul(q, dq, tmp)
+    q[:] = tmp
+    if normalize:
+        qnormalize(q)
+
+
+@jit
 def gyro_integrate(t, gyr, valid, q, b, tw, end=False):
     """Strapdown integration: each step uses the rate of the sample that ends it (end: the sample covers the
     interval before its stamp) or of the one that starts it (zero-order hold of the previous sample's rate); a
@@ -119,12 +130,45 @@ def gyro_integrate(t, gyr, valid, q, b, tw, end=False):
         if end:
             hold_rate(tw, gyr, valid, k)
         if not math.isnan(tw[0]) and tw[4] > 0.5:
-            dt = t[k] - tw[0]
-            qexp((tw[1] - b[0]) * dt, (tw[2] - b[1]) * dt, (tw[3] - b[2]) * dt, dq)
-            qmul(q, dq, tmp)
-            q[:] = tmp
-            qnormalize(q)
+            strapdown_step(q, tw[1] - b[0], tw[2] - b[1], tw[3] - b[2], t[k] - tw[0], dq, tmp, True)
         tw[0] = t[k]
         hold_rate(tw, gyr, valid, k)
         out[k] = q
     return out
+
+
+@jit
+def tilt_corrected_init(t, gyr, acc, bias, valid, q0, gain):
+    """Zero-order-hold integration of (gyr - bias) (bias (N, 3), rad/s) from q0 with a proportional tilt correction
+    (Mahony, no integral term; gain in rad/s per unit direction error, 0 for plain integration); a sample without
+    rate (valid False) holds the orientation over its step. Returns (N, 4) orientations at t."""
+    n = t.shape[0]
+    out = np.empty((n, 4))
+    q = q0.copy()
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    up = np.array([0.0, 0.0, 1.0])
+    g = np.empty(3)
+    out[0] = q
+    for k in range(n - 1):
+        if not valid[k]:
+            out[k + 1] = q
+            continue
+        rotate_inv(q, up, g)
+        na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
+        ex = ey = ez = 0.0
+        if na > 1e-9:
+            ax, ay, az = acc[k, 0] / na, acc[k, 1] / na, acc[k, 2] / na
+            ex = ay * g[2] - az * g[1]
+            ey = az * g[0] - ax * g[2]
+            ez = ax * g[1] - ay * g[0]
+        strapdown_step(q, gyr[k, 0] - bias[k, 0] + gain * ex, gyr[k, 1] - bias[k, 1] + gain * ey,
+                       gyr[k, 2] - bias[k, 2] + gain * ez, t[k + 1] - t[k], dq, tmp, True)
+        out[k + 1] = q
+    return out
+
+
+def dead_reckon(t, gyr, bias, q0):
+    """Orientation (N, 4) at every stamp t (s) by zero-order-hold integration of (gyr - bias) (rad/s, bias (N, 3))
+    from q0."""
+    return tilt_corrected_init(t, gyr, np.zeros_like(gyr), bias, np.ones(len(t), np.bool_), q0, 0.0)

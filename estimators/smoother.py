@@ -124,47 +124,6 @@ def _slerp(a, b, u, out):
 
 
 @jit
-def tilt_corrected_init(t, gyr, acc, bias, valid, q0, gain):
-    """Zero-order-hold integration of (gyr - bias) with a proportional tilt correction (Mahony, no integral
-    term; gain in rad/s per unit direction error, 0 for plain integration); a sample without rate (valid False)
-    holds the orientation over its step. With a gain, initial values only: long recordings start LM near the
-    solution."""
-    n = t.shape[0]
-    out = np.empty((n, 4))
-    q = q0.copy()
-    dq = np.empty(4)
-    tmp = np.empty(4)
-    up = np.array([0.0, 0.0, 1.0])
-    g = np.empty(3)
-    out[0] = q
-    for k in range(n - 1):
-        if not valid[k]:
-            out[k + 1] = q
-            continue
-        dt = t[k + 1] - t[k]
-        K.rotate_inv(q, up, g)
-        na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
-        ex = ey = ez = 0.0
-        if na > 1e-9:
-            ax, ay, az = acc[k, 0] / na, acc[k, 1] / na, acc[k, 2] / na
-            ex = ay * g[2] - az * g[1]
-            ey = az * g[0] - ax * g[2]
-            ez = ax * g[1] - ay * g[0]
-        K.qexp((gyr[k, 0] - bias[k, 0] + gain * ex) * dt, (gyr[k, 1] - bias[k, 1] + gain * ey) * dt,
-               (gyr[k, 2] - bias[k, 2] + gain * ez) * dt, dq)
-        K.qmul(q, dq, tmp)
-        q[:] = tmp
-        K.qnormalize(q)
-        out[k + 1] = q
-    return out
-
-
-def dead_reckon(t, gyr, bias, q0):
-    """Orientation at every stamp by zero-order-hold integration of (gyr - bias) (bias (N, 3))."""
-    return tilt_corrected_init(t, gyr, np.zeros_like(gyr), bias, np.ones(len(t), np.bool_), q0, 0.0)
-
-
-@jit
 def blend_between_keys(t, gyr, valid, key_idx, key_q, seg_bias, out):
     """Forward from keyframe i, backward from keyframe i+1 (bias of interval i), blended linearly in time;
     a sample without rate (valid False) holds the orientation over its step."""
@@ -183,21 +142,15 @@ def blend_between_keys(t, gyr, valid, key_idx, key_q, seg_bias, out):
         F[0] = fw
         for s in range(a, b):
             if valid[s]:
-                dt = t[s + 1] - t[s]
-                K.qexp((gyr[s, 0] - seg_bias[i, 0]) * dt, (gyr[s, 1] - seg_bias[i, 1]) * dt,
-                       (gyr[s, 2] - seg_bias[i, 2]) * dt, dq)
-                K.qmul(fw, dq, tmp)
-                fw[:] = tmp
+                K.strapdown_step(fw, gyr[s, 0] - seg_bias[i, 0], gyr[s, 1] - seg_bias[i, 1],
+                                 gyr[s, 2] - seg_bias[i, 2], t[s + 1] - t[s], dq, tmp, False)
             F[s + 1 - a] = fw
         bw[:] = key_q[i + 1]
         B[m] = bw
         for s in range(b - 1, a - 1, -1):
             if valid[s]:
-                dt = t[s + 1] - t[s]
-                K.qexp(-(gyr[s, 0] - seg_bias[i, 0]) * dt, -(gyr[s, 1] - seg_bias[i, 1]) * dt,
-                       -(gyr[s, 2] - seg_bias[i, 2]) * dt, dq)
-                K.qmul(bw, dq, tmp)
-                bw[:] = tmp
+                K.strapdown_step(bw, -(gyr[s, 0] - seg_bias[i, 0]), -(gyr[s, 1] - seg_bias[i, 1]),
+                                 -(gyr[s, 2] - seg_bias[i, 2]), t[s + 1] - t[s], dq, tmp, False)
             B[s - a] = bw
         span = t[b] - t[a]
         for s in range(a, b + 1):
@@ -259,7 +212,7 @@ def trailing_acc(t, gyr, acc, valid, bias):
     b = np.empty((m, 3))
     for s in range(m):
         b[s] = bias
-    rel = tilt_corrected_init(t, gyr, np.zeros((m, 3)), b, valid, np.array([1.0, 0.0, 0.0, 0.0]), 0.0)
+    rel = K.tilt_corrected_init(t, gyr, np.zeros((m, 3)), b, valid, np.array([1.0, 0.0, 0.0, 0.0]), 0.0)
     inv = np.empty(4)
     K.qconj(rel[m - 1], inv)
     mean = np.zeros(3)
@@ -444,8 +397,8 @@ class _GraphBuilder:
         self.L = keyframe_layout(self.t, p.key_dt_s, p.bias_dt_s)
         self.q0, self.b0 = q0, b0
         bias = np.broadcast_to(b0, (len(imu), 3)).copy()
-        self.q_dr = dead_reckon(self.t, self.gyr, bias, q0)  # local rotations for averaging the accelerometer
-        self.q_init = tilt_corrected_init(self.t, self.gyr, imu.acc_m_s2, bias, np.ones(len(imu), np.bool_), q0, 1.0)
+        self.q_dr = K.dead_reckon(self.t, self.gyr, bias, q0)  # local rotations for averaging the accelerometer
+        self.q_init = K.tilt_corrected_init(self.t, self.gyr, imu.acc_m_s2, bias, np.ones(len(imu), np.bool_), q0, 1.0)
         k = self.L.key_idx
         half = max(1, int(np.median(np.diff(k))) // 2) if len(k) > 1 else 1
         self.mean_acc, self.spread = keyframe_acc(self.t, imu.acc_m_s2, self.q_dr, k, half)
