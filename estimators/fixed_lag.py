@@ -36,6 +36,7 @@ import numpy as np
 
 from orientrack.data import quat
 from orientrack.data.model import G, ImuSeq, InputError, Track
+from . import kernels as K
 from .base import Estimator, held_over_step, initial_window
 from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
@@ -95,21 +96,6 @@ def _rotate(q, v0, v1, v2):
     w, x, y, z = q
     tx, ty, tz = 2.0 * (y * v2 - z * v1), 2.0 * (z * v0 - x * v2), 2.0 * (x * v1 - y * v0)
     return (v0 + w * tx + (y * tz - z * ty), v1 + w * ty + (z * tx - x * tz), v2 + w * tz + (x * ty - y * tx))
-
-
-def _propagate(q, w0, w1, w2, dt):
-    """q (w, x, y, z tuple) composed with exp(omega * dt) in the body frame."""
-    ang = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2) * dt
-    h = 0.5 * ang
-    k = (math.sin(h) / ang if ang > 1e-8 else 0.5 - ang * ang / 48.0) * dt
-    bw, bx, by, bz = math.cos(h), w0 * k, w1 * k, w2 * k
-    aw, ax, ay, az = q
-    w = aw * bw - ax * bx - ay * by - az * bz
-    x = aw * bx + ax * bw + ay * bz - az * by
-    y = aw * by - ax * bz + ay * bw + az * bx
-    z = aw * bz + ax * by - ay * bx + az * bw
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
 
 
 class _Log:
@@ -205,7 +191,7 @@ class _Engine:
                 p0, p1, p2, pv = g0, g1, g2, gv
             dt = t - tp
             if pv:  # the step's rate; a sample without rate holds the orientation
-                self.q = _propagate(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
+                self.q = K.strapdown_tuple(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
             if self.p.tau_acc_s is not None:
                 if not pv:  # the held frame is not quasi-inertial: restart after the spell
                     self.lp = None

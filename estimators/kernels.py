@@ -114,6 +114,16 @@ def strapdown_step(q, w0, w1, w2, dt, dq, tmp, normalize):
 
 
 @jit
+def strapdown_tuple(q, w0, w1, w2, dt):
+    """strapdown_step (normalised) on a (w, x, y, z) tuple, returning the new tuple: for per-sample Python loops."""
+    a = np.array(q)
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    strapdown_step(a, w0, w1, w2, dt, dq, tmp, True)
+    return (a[0], a[1], a[2], a[3])
+
+
+@jit
 def gyro_integrate(t, gyr, valid, q, b, tw, end=False):
     """Strapdown integration: each step uses the rate of the sample that ends it (end: the sample covers the
     interval before its stamp) or of the one that starts it (zero-order hold of the previous sample's rate); a
