@@ -60,8 +60,9 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     out = {"dataset": n, "has_gt": ds.gt is not None, "info": {**ds.info, "clock_offset_s": offset},
            "results": {}, "tracks": {}, "truths": {}, "plot": {}}
     if ds.gt is not None and want_plot:
-        m = (ds.gt.t_s - offset >= ds.imu.t_s[0]) & (ds.gt.t_s - offset <= ds.imu.t_s[-1])
-        out["plot"]["gt"] = {"t": ds.gt.t_s[m] - offset, "rpy_deg": np.degrees(quat.to_euler_zyx(ds.gt.quat_wxyz[m]))}
+        gt = ds.gt.in_imu_clock(offset)
+        m = (gt.t_s >= ds.imu.t_s[0]) & (gt.t_s <= ds.imu.t_s[-1])
+        out["plot"]["gt"] = {"t": gt.t_s[m], "rpy_deg": np.degrees(quat.to_euler_zyx(gt.quat_wxyz[m]))}
     if want_plot:  # what the motion was: |a| - g and |omega| beside the errors
         out["plot"]["motion"] = {"t": ds.imu.t_s, "acc_dev_m_s2": np.linalg.norm(ds.imu.acc_m_s2, axis=1) - G,
                                  "gyr_norm_rad_s": np.linalg.norm(ds.imu.gyr_rad_s, axis=1)}
@@ -90,7 +91,6 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
 
 def _panorama_job(root: DataRoot, n: int, ds, out: dict, offset: float, pano: dict) -> dict:
     """Panoramas of dataset n from the picked estimator and from Vicon (same frames), with their scores."""
-    from orientrack.data.model import Track
     from orientrack.panorama import pipeline, quality
     from orientrack.panorama.build import build
     if not root.cam_path(n).is_file():
@@ -108,7 +108,7 @@ def _panorama_job(root: DataRoot, n: int, ds, out: dict, offset: float, pano: di
     res = build(frames, t_cam, out["tracks"][pick], W, H, cam, off_cam)
     ref = None
     if ds.gt is not None and pano["reference"]:
-        gt = Track(t_s=ds.gt.t_s - offset, quat_wxyz=ds.gt.quat_wxyz, name="vicon")
+        gt = ds.gt.in_imu_clock(offset, name="vicon")
         ref = build(frames, t_cam, gt, W, H, cam, off_cam)
     entry = {"status": "ok", "picked": pick, "scores": quality.scores(res, ref),
              "images": {pick: res.image, **({"vicon": ref.image} if ref is not None else {})}}

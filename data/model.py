@@ -159,6 +159,12 @@ class Track:
     def __len__(self) -> int:
         return self.t_s.size
 
+    def in_imu_clock(self, clock_offset_s: float, name: str | None = None) -> "Track":
+        """This truth with its stamps moved into the IMU clock, t - clock_offset_s (clock_offset_s: its clock minus
+        the IMU clock, docs/conventions.md); the offset is kept in info."""
+        return Track(t_s=self.t_s - clock_offset_s, quat_wxyz=self.quat_wxyz, name=self.name if name is None else name,
+                     info={**self.info, "clock_offset_s": clock_offset_s})
+
 
 @dataclass(frozen=True)
 class Recording:

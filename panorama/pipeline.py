@@ -27,7 +27,7 @@ def vicon_in_imu_clock(root: DataRoot, n: int, calibration: str = "rig") -> Trac
     gt, _ = vicon_track(read_vicon(root.vicon_path(n)))
     imu = _calibrated_imu(root, n, calibration)
     off = estimate_offset(imu, gt)
-    return Track(t_s=gt.t_s - off, quat_wxyz=gt.quat_wxyz, name="vicon", info={"clock_offset_s": off})
+    return gt.in_imu_clock(off, name="vicon")
 
 
 def trajectory(root: DataRoot, n: int, which: str, calibration: str = "rig", params: dict | None = None) -> Track:

@@ -11,6 +11,7 @@ from orientrack.calibration import pipeline, select
 from orientrack.calibration.clock import estimate_offset
 from conftest import SHORT
 from orientrack.calibration import sim
+from orientrack.data import quat
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
 
 
@@ -119,7 +120,14 @@ def test_clock_offset_is_recovered(sim_root):
     root = DataRoot(sim_root)
     imu = pipeline.calibrate_raw(read_imu_raw(root.imu_path(1)), cm.SEED)
     gt, _ = vicon_track(read_vicon(root.vicon_path(1)))
-    assert estimate_offset(imu, gt) == pytest.approx(sim.SimSpec().vicon_clock_offset_s, abs=0.004)
+    off = estimate_offset(imu, gt)
+    assert off == pytest.approx(sim.SimSpec().vicon_clock_offset_s, abs=0.004)
+    # the sign convention (truth clock minus IMU clock): the truth moved into the IMU clock is the simulated truth at
+    # the IMU stamps; the opposite sign would be 2 x 15 ms late at up to 2.5 rad/s (about 4 deg)
+    truth, g = sim.load_truth(root.root, 1), gt.in_imu_clock(off)
+    m = (truth.t_s > g.t_s[0]) & (truth.t_s < g.t_s[-1])
+    err = quat.log(quat.mul(quat.conj(truth.quat_wxyz[m]), quat.slerp(g.t_s, g.quat_wxyz, truth.t_s[m])))
+    assert np.degrees(np.linalg.norm(err, axis=1)).max() < 1.0
 
 
 def test_calibrate_fit_cli(fit_root, tmp_path, capsys):
