@@ -26,13 +26,19 @@ TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
 
 # ---------------------------------------------------------------- atomic output
 
+def _claim(path: str | os.PathLike, overwrite: bool, hint: str) -> Path:
+    """``path`` as a Path whose parent exists; InputError if it exists and may not be overwritten."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise InputError(f"{path}: exists already ({hint})")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, overwrite: bool = True):
     """Yield a temporary path beside ``path``; on success rename it onto ``path``, on error remove it."""
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise InputError(f"{path}: exists already (pass --force to overwrite)")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = _claim(path, overwrite, "pass --force to overwrite")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + path.suffix, dir=path.parent)
     os.close(fd)
     try:
@@ -47,10 +53,7 @@ def atomic_path(path: str | os.PathLike, overwrite: bool = True):
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike, overwrite: bool = False):
     """Yield a temporary folder beside ``path``; on success rename it to ``path``. Never half-written."""
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise InputError(f"{path}: exists already (choose another --out or pass --force)")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = _claim(path, overwrite, "choose another --out or pass --force")
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
@@ -348,15 +351,18 @@ def open_root(root, cam_dir=None):
 
 # ---------------------------------------------------------------- CSV / TUM
 
-def _read_table(path, header: str, ncol: int) -> np.ndarray:
-    path = Path(path)
+def _read_text(path: Path) -> str:
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     try:
-        text = path.read_text()
+        return path.read_text()
     except (UnicodeDecodeError, OSError) as e:
         raise InputError(f"{path}: cannot read as text ({type(e).__name__})") from None
-    lines = text.splitlines()
+
+
+def _read_table(path, header: str, ncol: int) -> np.ndarray:
+    path = Path(path)
+    lines = _read_text(path).splitlines()
     if not lines:
         raise InputError(f"{path}: file is empty")
     got = lines[0].strip().replace(" ", "")
@@ -421,13 +427,7 @@ def read_track(path, strict_unit: bool = False) -> Track:
         a = _read_table(path, TRACK_CSV_HEADER, 5)
         t, q = a[:, 0], a[:, 1:5]
     elif path.suffix == ".tum":
-        if not path.is_file():
-            raise InputError(f"{path}: file not found")
-        try:
-            text = path.read_text()
-        except (UnicodeDecodeError, OSError) as e:
-            raise InputError(f"{path}: cannot read as text ({type(e).__name__})") from None
-        rows = [ln for ln in text.splitlines() if ln.strip() and not ln.startswith("#")]
+        rows = [ln for ln in _read_text(path).splitlines() if ln.strip() and not ln.startswith("#")]
         if not rows:
             raise InputError(f"{path}: no TUM rows")
         try:
