@@ -28,6 +28,7 @@ from orientrack.calibration.pipeline import calibrate_raw
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track, write_text
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
+from orientrack.data.config import toml_value
 from .executor import executor
 from .metrics import score
 
@@ -38,13 +39,7 @@ def parse_grid(items: list[str]) -> dict:
         k, eq, vals = it.partition("=")
         if not eq:
             raise InputError(f"--grid {it}: expected NAME=v1,v2,...")
-        out = []
-        for v in vals.split(","):
-            try:
-                out.append(float(v))
-            except ValueError:
-                out.append(v)
-        grid[k] = out
+        grid[k] = [toml_value(v) for v in vals.split(",")]  # 2 -> int, 0.5 -> float, true -> bool, none -> "none"
     return grid
 
 

@@ -120,6 +120,12 @@ def test_optional_params_take_none_from_a_config():
     assert isinstance(p.acc_gate_m_s2, float)
     with pytest.raises(InputError, match="acc_noise_m_s2: must be a number, got None"):
         estimators.make_params("ukf_bias", {"acc_noise_m_s2": None})
+    # a tuning grid's values take the same forms (an int for an int field, true, none)
+    from orientrack.benchmarks.tune import parse_grid
+    g = parse_grid(["mean_iter=10,20", "acc_gate_m_s2=none,1.6", "plain=true"])
+    assert g == {"mean_iter": [10, 20], "acc_gate_m_s2": ["none", 1.6], "plain": [True]}
+    p = estimators.make_params("ukf", {k: v[0] for k, v in g.items()})
+    assert (p.mean_iter, p.acc_gate_m_s2, p.plain) == (10, None, True)
     # the fixed lag has only the fields it reads (the batch smoother's solver and velocity model are not among them)
     fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}
     assert not fl & {"max_iter", "rel_tol", "motion_model", "pos_prior_std_m", "vel_prior_std_m_s"}
