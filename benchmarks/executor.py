@@ -31,7 +31,7 @@ def executor(spec: str | None, jobs: int = 1):
         raise InputError(f"--executor {spec}: needs dask.distributed (pip install -e .[dask])") from None
     where = spec[len("dask://"):]
     try:
-        client = Client(processes=False, n_workers=1, threads_per_worker=max(1, int(jobs)), dashboard_address=None) \
+        client = Client(processes=False, n_workers=1, threads_per_worker=max(1, int(jobs)), dashboard_address=":0") \
             if where == "local" else Client(f"tcp://{where}", timeout=10)
     except (OSError, TimeoutError) as e:
         raise InputError(f"--executor {spec}: cannot reach the dask scheduler ({e})") from None
