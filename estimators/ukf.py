@@ -61,52 +61,55 @@ class NumericalError(RuntimeError):
 
 
 @dataclasses.dataclass(frozen=True)
-class UkfParams(Params):
-    """omega_process and the scale uncertainty: leave-one-dataset-out tuning on ESE650 1-9 with the refined rig fit
-    (docs/tuning/ukf_joint_edge.md); acc_noise, acc_gate, tau_acc_s and heading_std_cap_rad: leave-one-recording-out
-    across ESE650 and BROAD (docs/tuning/ukf_corpora*.md)."""
+class UkfCommonParams(Params):
+    """What both UKFs read: the initial window, the sigma points and quaternion mean, the gyro and accelerometer
+    noise, and the two guards around Kraft's filter (the heading-variance cap and the specific-force low-pass)."""
     init_s: float = 1.0  # initial window: tilt from mean specific force, gyro noise (and bias) from rest, s
     sigma_scale: str = "n"  # "n": sqrt(n) (reproduces P + Q); "kraft": the paper's literal sqrt(2n)
-    omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density, used when no rest window is found
-    omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
-    quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
     acc_noise_m_s2: float = 4.8  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
     acc_gate_m_s2: float | None = None  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; None: no gate
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid, rad/sqrt(s)
     init_att_std_rad: float = 0.02  # initial attitude error std, rad
-    init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
     mean: str = "gradient"  # quaternion mean: "gradient" (Kraft) or "eigen" (principal eigenvector)
     mean_iter: int = 20  # at most this many gradient steps of the quaternion mean
     mean_tol_rad: float = 1e-9  # the gradient mean stops when its step is below this, rad
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
     output_cov: bool = True  # output the world-frame attitude covariance, rad^2
-    # around Kraft's filter: the heading error's std is kept at most heading_std_cap_rad (None: unbounded) and the
-    # specific force is low-passed in the estimated world frame with tau_acc_s (None: each sample's own); plain=True
-    # is the paper's filter exactly (both off), for the cross-check tests
-    heading_std_cap_rad: float | None = 0.2  # rad
-    tau_acc_s: float | None = 1.0  # s
-    plain: bool = False
+    heading_std_cap_rad: float | None = 0.2  # the heading error's std is kept at most this, rad; None: unbounded
+    tau_acc_s: float | None = 1.0  # low-pass of the specific force in the estimated world frame, s; None: per sample
     POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "acc_gate_m_s2", "mean_iter", "mean_tol_rad",
                 "heading_std_cap_rad", "tau_acc_s")
-    NONNEGATIVE = ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz", "unknown_rate_rad_sqrt_s",
-                   "init_att_std_rad", "init_rate_std_rad_s", "gyr_scale_std")
-    CHOICES = {"sigma_scale": ("n", "kraft"), "omega_noise": ("after", "before"), "mean": ("gradient", "eigen")}
+    NONNEGATIVE = ("unknown_rate_rad_sqrt_s", "init_att_std_rad", "gyr_scale_std")
+    CHOICES = {"sigma_scale": ("n", "kraft"), "mean": ("gradient", "eigen")}
 
 
 @dataclasses.dataclass(frozen=True)
-class UkfBiasParams(Params):
+class UkfParams(UkfCommonParams):
+    """omega_process and the scale uncertainty: leave-one-dataset-out tuning on ESE650 1-9 with the refined rig fit
+    (docs/tuning/ukf_joint_edge.md); acc_noise, acc_gate, tau_acc_s and heading_std_cap_rad: leave-one-recording-out
+    across ESE650 and BROAD (docs/tuning/ukf_corpora*.md). plain=True is the paper's filter exactly (no heading cap,
+    no low-pass), for the cross-check tests."""
+    omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
+    omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
+    quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
+    init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
+    plain: bool = False
+    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
+                                                 "init_rate_std_rad_s")
+    CHOICES = {**UkfCommonParams.CHOICES, "omega_noise": ("after", "before")}
+
+
+@dataclasses.dataclass(frozen=True)
+class UkfBiasParams(UkfCommonParams):
     """bias_rw and the scale uncertainty: leave-one-dataset-out tuning with the refined rig fit
     (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s
-    and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD (docs/tuning/ukf_bias_corpora*.md)."""
-    init_s: float = 1.0  # initial window: tilt from mean specific force, gyro noise and bias from rest, s
-    sigma_scale: str = "n"  # "n": sqrt(n) (reproduces P + Q); "kraft": the paper's literal sqrt(2n)
-    gyr_noise_rad_s_sqrt_hz: float = 0.0012  # attitude process noise from gyro white noise (rest window if found)
+    and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD (docs/tuning/ukf_bias_corpora*.md).
+    The attitude's process noise is the gyro's white noise (times gyr_noise_scale when measured at rest)."""
+    acc_noise_m_s2: float = 19.2
+    heading_std_cap_rad: float | None = 0.05
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
-    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid, rad/sqrt(s)
-    acc_noise_m_s2: float = 19.2  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
-    acc_gate_m_s2: float | None = None  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; None: no gate
     # squared Mahalanobis distance of the accelerometer innovation beyond which its noise is inflated in proportion
     # (11.34: 99 % for 3 degrees of freedom); None: off
     innovation_gate: float | None = None
@@ -114,21 +117,10 @@ class UkfBiasParams(Params):
     # bias_learn_acc_m_s2; elsewhere only the attitude is corrected (the bias is a considered state); None: always
     bias_learn_gyr_rad_s: float | None = 0.2
     bias_learn_acc_m_s2: float = 0.5
-    heading_std_cap_rad: float | None = 0.05  # the heading error's std is kept at most this, rad; None: unbounded
-    tau_acc_s: float | None = 1.0  # low-pass of the specific force in the estimated world frame, s; None: per sample
-    init_att_std_rad: float = 0.02  # initial attitude error std, rad
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
-    mean: str = "gradient"  # quaternion mean: "gradient" (Kraft) or "eigen" (principal eigenvector)
-    mean_iter: int = 20  # at most this many gradient steps of the quaternion mean
-    mean_tol_rad: float = 1e-9  # the gradient mean stops when its step is below this, rad
-    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
-    output_cov: bool = True  # output the world-frame attitude covariance, rad^2
-    POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale", "acc_noise_m_s2", "acc_gate_m_s2",
-                "innovation_gate", "bias_learn_gyr_rad_s", "bias_learn_acc_m_s2", "heading_std_cap_rad", "tau_acc_s",
-                "mean_iter", "mean_tol_rad")
-    NONNEGATIVE = ("bias_rw_rad_s2_sqrt_hz", "unknown_rate_rad_sqrt_s", "init_att_std_rad", "init_bias_std_rad_s",
-                   "gyr_scale_std")
-    CHOICES = {"sigma_scale": ("n", "kraft"), "mean": ("gradient", "eigen")}
+    POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
+                                           "bias_learn_acc_m_s2")
+    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s")
 
 
 # ------------------------------------------------------------------ kernel configuration: one named slot each
