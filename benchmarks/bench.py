@@ -95,7 +95,6 @@ def _panorama_job(root: DataRoot, n: int, ds, out: dict, offset: float, pano: di
     from orientrack.panorama.build import build
     if not root.cam_path(n).is_file():
         return {"status": f"no camera file {root.cam_path(n)}"}
-    from orientrack.panorama.camera import Camera
     frames, t_cam = pipeline.load_frames(root, n)
     pick = pano["estimator"]
     scored = {e: r["scores"]["total_rmse_deg"] for e, r in out["results"].items() if r["scores"]}
@@ -104,7 +103,7 @@ def _panorama_job(root: DataRoot, n: int, ds, out: dict, offset: float, pano: di
     if pick not in out["tracks"]:
         return {"status": f"estimator {pick} was not run"}
     W, H, off_cam = pano["width"], pano["height"], pano["clock_offset_s"]
-    cam = Camera(width=frames.shape[2], height=frames.shape[1], hfov_deg=pano["hfov_deg"], vfov_deg=pano["vfov_deg"])
+    cam = pipeline.camera_for(frames, pano)
     res = build(frames, t_cam, out["tracks"][pick], W, H, cam, off_cam)
     ref = None
     if ds.gt is not None and pano["reference"]:

@@ -66,14 +66,17 @@ def load_frames(root: DataRoot, n: int):
     return read_cam(p)
 
 
+def camera_for(frames: np.ndarray, cfg: dict) -> Camera:
+    """The camera of frames (K, H, W, 3) with the field of view of the [panorama] table cfg."""
+    return Camera(width=frames.shape[2], height=frames.shape[1], hfov_deg=cfg["hfov_deg"], vfov_deg=cfg["vfov_deg"])
+
+
 def build_for(root: DataRoot, n: int, which: str, cfg: dict, params: dict | None = None, frames=None,
               reference: Result | None = None):
     """(panorama Result, scores dict, reference Result or None) for dataset n and trajectory ``which``; cfg is the
     run configuration's [panorama] table."""
-    cam = Camera(hfov_deg=cfg["hfov_deg"], vfov_deg=cfg["vfov_deg"])
     fr, t_cam = frames if frames is not None else load_frames(root, n)
-    if fr.shape[1:3] != (cam.height, cam.width):
-        cam = Camera(width=fr.shape[2], height=fr.shape[1], hfov_deg=cfg["hfov_deg"], vfov_deg=cfg["vfov_deg"])
+    cam = camera_for(fr, cfg)
     tr = trajectory(root, n, which, cfg["calibration"], params)
     res = build(fr, t_cam, tr, cfg["width"], cfg["height"], cam, cfg["clock_offset_s"])
     ref = reference
