@@ -33,7 +33,7 @@ def executor(spec: str | None, jobs: int = 1):
     try:
         client = Client(processes=False, n_workers=1, threads_per_worker=max(1, int(jobs)), dashboard_address=":0") \
             if where == "local" else Client(f"tcp://{where}", timeout=10)
-    except (OSError, TimeoutError) as e:
+    except (OSError, TimeoutError, ValueError) as e:
         raise InputError(f"--executor {spec}: cannot reach the dask scheduler ({e})") from None
     try:
         with client.get_executor() as ex:

@@ -123,9 +123,9 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
             if section == "bench":
                 _check_keys(values, DEFAULTS["bench"], f"{where} [bench]")
                 for k, v in values.items():
-                    want = type(DEFAULTS["bench"][k])
-                    # datasets and estimators take several forms, checked by what reads them
-                    cfg["bench"][k] = check_type(v, want, f"{where} [bench] {k}") if want in (int, float, bool) else v
+                    # datasets takes several forms ("all", "1-9", 3, [1, 2]): parse_datasets checks it below
+                    cfg["bench"][k] = v if k == "datasets" else \
+                        check_type(v, type(DEFAULTS["bench"][k]), f"{where} [bench] {k}")
             elif section == "panorama":
                 _check_keys(values, DEFAULTS["panorama"], f"{where} [panorama]")
                 for k, v in values.items():

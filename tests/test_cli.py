@@ -61,6 +61,9 @@ def test_config_unknown_keys_are_named(tmp_path):
     p.write_text("[benchx]\n")
     with pytest.raises(InputError, match="unknown key 'benchx'"):
         estimators.load_config(str(p))
+    p.write_text("[bench]\nexecutor = 5\n")
+    with pytest.raises(InputError, match=r"\[bench\] executor: must be a string, got 5"):
+        estimators.load_config(str(p))
     p.write_text("[panorama]\nwidht = 480\n")
     with pytest.raises(InputError, match=r"\[panorama\]: unknown key 'widht'"):
         estimators.load_config(str(p))
