@@ -14,10 +14,10 @@ samples up to it.
 
 Two outputs of the same loop. ``output="lagged"`` (the default: the fixed-lag smoothed estimate) takes each
 keyframe's estimate ``delay_s`` (default 0.1 s; None: the whole lag_s) after its stamp and blends between keyframes
-like the batch smoother. ``output="filtered"`` is the filtered estimate above (each sample's, from the samples up to it: no latency).
-Streaming: ``update`` always returns the filtered estimate and ``lagged_rows()`` hands out the lagged rows finished since its last call (a
-sample's row is finished between delay_s and delay_s + 2 key_dt_s after it; ``lagged_rows(finish=True)`` ends the
-stream); ``run`` is the same loop and returns the chosen output.
+like the batch smoother. ``output="filtered"`` is the filtered estimate above (each sample's, from the samples up
+to it: no latency). Streaming: ``update`` always returns the filtered estimate and ``lagged_rows()`` hands out the
+lagged rows finished since its last call (a sample's row is finished between delay_s and delay_s + 2 key_dt_s after
+it; ``lagged_rows(finish=True)`` ends the stream); ``run`` is the same loop and returns the chosen output.
 ``output_cov``: world-frame marginal covariances; filtered: the latest keyframe's, held until the next; lagged:
 the keyframe's marginal when its estimate is taken (delay_s after it), for the samples up to it from the
 previous keyframe (as the batch smoother).
@@ -85,10 +85,10 @@ class FixedLagParams(GraphParams):
     def check(self):
         super().check()
         if self.rest_factors and self.rest_min_s + 2 * self.rest_block_s + self.key_dt_s >= self.lag_s:
-            raise InputError(f"FixedLagParams: a still window (rest_min_s {self.rest_min_s} + 2 rest_block_s + "
+            raise InputError(f"{type(self).__name__}: a still window (rest_min_s {self.rest_min_s} + 2 rest_block_s + "
                              f"key_dt_s) must fit inside lag_s ({self.lag_s}), or set rest_factors=false")
         if self.delay_s is not None and self.delay_s > self.lag_s:
-            raise InputError(f"FixedLagParams: delay_s ({self.delay_s}) must not exceed lag_s ({self.lag_s})")
+            raise InputError(f"{type(self).__name__}: delay_s ({self.delay_s}) must not exceed lag_s ({self.lag_s})")
 
 
 def _rotate(q, v0, v1, v2):
