@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
 import types
 import typing
@@ -17,7 +18,9 @@ import numpy as np
 
 from orientrack.data import quat
 from orientrack.data.config import check_type
-from orientrack.data.model import ImuSeq, InputError, Track
+from orientrack.data.model import G, ImuSeq, InputError, Track
+
+GYR_DENSITY_FLOOR = 1e-5  # rad/s/sqrt(Hz)
 
 
 class Params:
@@ -83,6 +86,39 @@ def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, 
                    and np.linalg.norm(gyr.mean(axis=0)) < 0.1)
     bias = gyr.mean(axis=0) if at_rest else np.zeros(3)
     return quat.tilt_from_acc(acc), bias, at_rest
+
+
+def resolve_scale_std(param: float | None, stated: float | None, default: float) -> float:
+    """Relative gyro scale uncertainty: the parameter if given, else what the calibration states (if > 0),
+    else the estimator's default (leave-one-out tuned with the fitted rig calibration, docs/tuning/README.md)."""
+    if param is not None:
+        return float(param)
+    if stated is not None and stated > 0:
+        return float(stated)
+    return float(default)
+
+
+def white_noise_density(x: np.ndarray, rate_hz: float, floor: float) -> float | None:
+    """White-noise density (unit/sqrt(Hz)) of samples x (N, 3) taken at rest: the per-axis std averaged over the
+    axes, over sqrt(rate); None when there are fewer than 20 samples. At least floor: a perfectly quiet (simulated)
+    rest window must not make the sensor an exact measurement."""
+    if len(x) < 20:
+        return None
+    return max(float(x.std(axis=0).mean() / math.sqrt(rate_hz)), floor)
+
+
+def rest_statistics(imu: ImuSeq, init_s: float):
+    """(gyro white-noise density rad/s/sqrt(Hz) or None, specific-force magnitude m/s^2) of the initial window.
+
+    Both come from the data only when the window is at rest (and, for the density, holds 20+ samples);
+    otherwise the density is None and the magnitude is standard gravity.
+    """
+    m = imu.t_s <= imu.t_s[0] + init_s
+    _, _, at_rest = initial_window(imu, init_s)
+    if not at_rest:
+        return None, G
+    g = float(np.linalg.norm(imu.acc_m_s2[m].mean(axis=0)))
+    return white_noise_density(imu.gyr_rad_s[m], imu.rate_hz, GYR_DENSITY_FLOOR), g
 
 
 def end_timed(x: np.ndarray) -> np.ndarray:

@@ -37,11 +37,10 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import G, ImuSeq, InputError, Track
 from . import kernels as K
-from .base import Estimator, held_over_step, initial_window
+from .base import Estimator, held_over_step, initial_window, resolve_scale_std, rest_statistics
 from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
-from .ukf import resolve_scale_std, rest_statistics
 
 
 @dataclasses.dataclass(frozen=True)

@@ -31,8 +31,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, Track
 from . import kernels as K
-from .base import Estimator, Params, held_over_step, initial_window
-from .ukf import resolve_scale_std, rest_statistics
+from .base import Estimator, Params, held_over_step, initial_window, resolve_scale_std, rest_statistics
 
 jit = K.jit
 SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier once scaled

@@ -38,22 +38,11 @@ import numpy as np
 
 from orientrack.data.model import G
 from . import kernels as K
-from .base import Estimator, Params, initial_window
+from .base import Estimator, Params, resolve_scale_std, rest_statistics
 
 jit = K.jit
 N_ERR = 6
 N_SIG = 2 * N_ERR
-GYR_DENSITY_FLOOR = 1e-5  # rad/s/sqrt(Hz)
-
-
-def resolve_scale_std(param: float | None, stated: float | None, default: float) -> float:
-    """Relative gyro scale uncertainty: the parameter if given, else what the calibration states (if > 0),
-    else the estimator's default (leave-one-out tuned with the fitted rig calibration, docs/tuning/README.md)."""
-    if param is not None:
-        return float(param)
-    if stated is not None and stated > 0:
-        return float(stated)
-    return float(default)
 
 
 class NumericalError(RuntimeError):
@@ -724,24 +713,6 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
 
 
 # ------------------------------------------------------------------ Python shells
-
-def rest_statistics(imu, init_s: float):
-    """(gyro white-noise density rad/s/sqrt(Hz) or None, specific-force magnitude m/s^2) of the initial window.
-
-    Both come from the data only when the window is at rest (and, for the density, holds 20+ samples);
-    otherwise the density is None and the magnitude is standard gravity.
-    """
-    m = imu.t_s <= imu.t_s[0] + init_s
-    _, _, at_rest = initial_window(imu, init_s)
-    if not at_rest:
-        return None, G
-    g = float(np.linalg.norm(imu.acc_m_s2[m].mean(axis=0)))
-    if m.sum() < 20:
-        return None, g
-    sd = imu.gyr_rad_s[m].std(axis=0).mean()
-    # floor: a perfectly quiet (simulated) rest window must not make the gyro an exact measurement
-    return max(float(sd / math.sqrt(imu.rate_hz)), GYR_DENSITY_FLOOR), g
-
 
 class _UkfBase(Estimator):
     def _check_fail(self, k, t_s):

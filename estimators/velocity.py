@@ -30,20 +30,10 @@ import numpy as np
 
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
-from .base import held_over_step
+from .base import held_over_step, white_noise_density
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
-
-
-def acc_density(imu: ImuSeq, init_s: float) -> float | None:
-    """Accelerometer white-noise density (m/s^2/sqrt(Hz)) from the initial window, or None when it holds < 20
-    samples."""
-    m = imu.t_s <= imu.t_s[0] + init_s
-    if m.sum() < 20:
-        return None
-    sd = imu.acc_m_s2[m].std(axis=0).mean()
-    return max(float(sd / math.sqrt(imu.rate_hz)), ACC_DENSITY_FLOOR)
 
 
 def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb) -> Track:
@@ -58,7 +48,7 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     k_idx = L.key_idx
     nk = len(k_idx)
     g = ga.NavGraph()
-    dens_acc = acc_density(imu, p.init_s)
+    dens_acc = white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s], imu.rate_hz, ACC_DENSITY_FLOOR)
     acc_d = max((dens_acc if dens_acc is not None and at_rest else p.acc_noise_m_s2_sqrt_hz) * p.acc_noise_scale,
                 ACC_DENSITY_FLOOR)
     if imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the sensor turns (over ~1 s)
