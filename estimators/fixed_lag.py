@@ -90,11 +90,7 @@ class FixedLagParams(GraphParams):
             raise InputError(f"{type(self).__name__}: delay_s ({self.delay_s}) must not exceed lag_s ({self.lag_s})")
 
 
-def _rotate(q, v0, v1, v2):
-    """q * v * q^-1 for a (w, x, y, z) tuple and a 3-vector (body to world for q = q_wb)."""
-    w, x, y, z = q
-    tx, ty, tz = 2.0 * (y * v2 - z * v1), 2.0 * (z * v0 - x * v2), 2.0 * (x * v1 - y * v0)
-    return (v0 + w * tx + (y * tz - z * ty), v1 + w * ty + (z * tx - x * tz), v2 + w * tz + (x * ty - y * tx))
+_NO_LP = (math.nan, math.nan, math.nan)
 
 
 class _Log:
@@ -169,7 +165,8 @@ class _Engine:
         self.n = 0
         self.q = tuple(self.q0)
         self.b = self.b0.copy()
-        self.lp = None  # tau_acc_s set: the specific force low-passed in the estimated world frame
+        self.lp = _NO_LP  # tau_acc_s set: the specific force low-passed in the estimated world frame (NaN: restart)
+        self.lp_body = _NO_LP  # the same in the current orientation's body frame
 
     # --- per sample
     def push(self, t, g0, g1, g2, a0, a1, a2, gv, av) -> tuple:
@@ -193,14 +190,9 @@ class _Engine:
                 self.q = K.strapdown_tuple(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
             if self.p.tau_acc_s is not None:
                 if not pv:  # the held frame is not quasi-inertial: restart after the spell
-                    self.lp = None
+                    self.lp = self.lp_body = _NO_LP
                 else:
-                    aw = _rotate(self.q, a0, a1, a2)
-                    if self.lp is None:
-                        self.lp = aw
-                    else:
-                        al = 1.0 - math.exp(-dt / self.p.tau_acc_s)
-                        self.lp = tuple(l + al * (x - l) for l, x in zip(self.lp, aw))
+                    self.lp, self.lp_body = K.world_lowpass_tuple(self.q, a0, a1, a2, dt, self.p.tau_acc_s, self.lp)
             self.buf.append(s)
             if t - self.t_key >= self.p.key_dt_s - 0.5 * dt:
                 self._keyframe(self.n)
@@ -240,9 +232,8 @@ class _Engine:
         rotated into keyframe i's frame; none if a sample is saturated."""
         if not arr[:, 8].all():
             return
-        if self.p.tau_acc_s is not None and self.lp is not None:  # the low-passed specific force in this keyframe's frame
-            w, x, y, z = self.q
-            mean = np.array(_rotate((w, -x, -y, -z), *self.lp))
+        if self.p.tau_acc_s is not None and not math.isnan(self.lp_body[0]):  # the low-pass in this keyframe's frame
+            mean = np.array(self.lp_body)
             na = float(np.linalg.norm(mean))
             if na > 1e-6:
                 g.attitude(i, mean / na, self.p.acc_sigma_rad, self.p.robust, self.p.robust_k)

@@ -94,6 +94,37 @@ def rotate_inv(q, v, out):
 
 
 @jit
+def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
+    """lp (3,, world frame, NaN to restart) += (1 - exp(-dt / tau)) (R(q) acc - lp); out = lp in q's body frame.
+    acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays. Linear acceleration
+    averages out in a quasi-inertial frame over tau; gravity does not."""
+    qmatrix(q, R)
+    for i in range(3):
+        acc_w[i] = R[i, 0] * acc[0] + R[i, 1] * acc[1] + R[i, 2] * acc[2]
+    if math.isnan(lp[0]):
+        for i in range(3):
+            lp[i] = acc_w[i]
+    else:
+        alpha = 1.0 - math.exp(-dt / tau)
+        for i in range(3):
+            lp[i] += alpha * (acc_w[i] - lp[i])
+    for i in range(3):
+        out[i] = R[0, i] * lp[0] + R[1, i] * lp[1] + R[2, i] * lp[2]
+
+
+@jit
+def world_lowpass_tuple(q, a0, a1, a2, dt, tau, lp):
+    """world_lowpass on tuples, for per-sample Python loops: returns (lp, lp in q's body frame), each a 3-tuple;
+    lp (NaN, NaN, NaN) restarts the low-pass."""
+    l = np.array(lp)
+    R = np.empty((3, 3))
+    aw = np.empty(3)
+    out = np.empty(3)
+    world_lowpass(np.array(q), np.array((a0, a1, a2)), dt, tau, l, R, aw, out)
+    return (l[0], l[1], l[2]), (out[0], out[1], out[2])
+
+
+@jit
 def hold_rate(tw, gyr, valid, k):
     """tw[1:5] = sample k's rate (3) and its validity (1.0 / 0.0): the rate a step integrates."""
     tw[1] = gyr[k, 0]

@@ -284,24 +284,6 @@ def cap_heading_variance(q, P, cap2):
 
 
 @jit
-def _lowpass_in_world(q, acc, dt, tau, lp, R, acc_w, out):
-    """lp (3,, world frame, NaN to restart) += (1 - exp(-dt / tau)) (R(q) acc - lp); out = lp in q's body frame.
-    Linear acceleration averages out in a quasi-inertial frame over tau; gravity does not."""
-    K.qmatrix(q, R)
-    for i in range(3):
-        acc_w[i] = R[i, 0] * acc[0] + R[i, 1] * acc[1] + R[i, 2] * acc[2]
-    if math.isnan(lp[0]):
-        for i in range(3):
-            lp[i] = acc_w[i]
-    else:
-        alpha = 1.0 - math.exp(-dt / tau)
-        for i in range(3):
-            lp[i] += alpha * (acc_w[i] - lp[i])
-    for i in range(3):
-        out[i] = R[0, i] * lp[0] + R[1, i] * lp[1] + R[2, i] * lp[2]
-
-
-@jit
 def mahalanobis2(innov, Pzz, Lv):
     """innov^T Pzz^-1 innov (Pzz symmetric positive-definite; Lv a work buffer); inf if it is not PD."""
     m = innov.shape[0]
@@ -550,7 +532,7 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
     if tau_acc > 0.0 and not rate_known:
         lp[0] = np.nan
     elif tau_acc > 0.0:
-        _lowpass_in_world(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
+        K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
     if not acc_valid:
         r_a = 1e8
