@@ -287,21 +287,41 @@ def rest_blocks(cnt, gyr_sum, acc_sum, bad, b0, p: SmootherParams) -> np.ndarray
         return np.zeros(nb, bool)
     c = np.maximum(cnt, 1.0)[:, None]
     gm, am = np.asarray(gyr_sum, float) / c, np.asarray(acc_sum, float) / c
-    from numpy.lib.stride_tricks import sliding_window_view as win
-    C = win(cnt, w)  # (nwin, w)
-    G = win(gm, w, axis=0)  # (nwin, 3, w)
-    A = win(am, w, axis=0)
-    tot = np.maximum(C.sum(-1), 1.0)[:, None]
-    ok = (C.min(-1) > 0) & ~win(np.asarray(bad, bool), w).any(-1)
-    gmean = (G * C[:, None, :]).sum(-1) / tot
-    amean = (A * C[:, None, :]).sum(-1) / tot
-    ok &= np.abs(G - gmean[..., None]).max(axis=(1, 2)) < p.rest_gyr_dev_rad_s
-    ok &= np.abs(A - amean[..., None]).max(axis=(1, 2)) < p.rest_acc_dev_m_s2
-    ok &= np.abs(gmean - np.asarray(b0, float)).max(-1) < p.rest_gyr_mean_rad_s
-    k = np.flatnonzero(ok)
+    return _still_blocks(cnt, gm, am, np.asarray(bad, bool), np.asarray(b0, float), w, p.rest_gyr_dev_rad_s,
+                         p.rest_acc_dev_m_s2, p.rest_gyr_mean_rad_s)
+
+
+@K.jit
+def _still_blocks(cnt, gm, am, bad, b0, w, gyr_dev, acc_dev, gyr_mean):
+    """rest_blocks on block means gm, am (nb, 3): the blocks inside a still window, windows of w blocks."""
+    nb = len(cnt)
     cover = np.zeros(nb + 1, np.int64)
-    np.add.at(cover, k + 1, 1)
-    np.add.at(cover, k + w - 1, -1)
+    gmean = np.empty(3)
+    amean = np.empty(3)
+    for k in range(nb - w + 1):
+        tot = 0.0
+        ok = True
+        for j in range(k, k + w):
+            tot += cnt[j]
+            ok = ok and cnt[j] > 0 and not bad[j]
+        if not ok:
+            continue
+        tot = max(tot, 1.0)
+        for i in range(3):
+            sg = 0.0
+            sa = 0.0
+            for j in range(k, k + w):
+                sg += gm[j, i] * cnt[j]
+                sa += am[j, i] * cnt[j]
+            gmean[i] = sg / tot
+            amean[i] = sa / tot
+        for i in range(3):
+            ok = ok and abs(gmean[i] - b0[i]) < gyr_mean
+            for j in range(k, k + w):
+                ok = ok and abs(gm[j, i] - gmean[i]) < gyr_dev and abs(am[j, i] - amean[i]) < acc_dev
+        if ok:
+            cover[k + 1] += 1
+            cover[k + w - 1] -= 1
     return np.cumsum(cover[:nb]) > 0
 
 
