@@ -71,8 +71,8 @@ def ahrs_params(gyr_density_rad_s_sqrt_hz: float) -> "gtsam.PreintegratedRotatio
 def preintegrate(params, bias_hat: np.ndarray, gyr_rad_s: np.ndarray, dt_s: np.ndarray):
     """PreintegratedAhrsMeasurements of samples gyr (m, 3) held for dt (m,) each."""
     pim = gtsam.PreintegratedAhrsMeasurements(params, np.asarray(bias_hat, float))
-    for w, dt in zip(gyr_rad_s, dt_s):
-        pim.integrateMeasurement(w, float(dt))
+    for w, dt in zip(gyr_rad_s, np.asarray(dt_s, float).tolist()):  # Python floats: half the time of numpy's
+        pim.integrateMeasurement(w, dt)
     return pim
 
 
@@ -98,8 +98,8 @@ def imu_bias(acc_bias_m_s2: np.ndarray, gyr_bias_rad_s: np.ndarray) -> "gtsam.im
 def preintegrate_imu(params, bias_hat, acc_m_s2: np.ndarray, gyr_rad_s: np.ndarray, dt_s: np.ndarray):
     """PreintegratedImuMeasurements of samples (acc, gyr) (m, 3) each held for dt (m,)."""
     pim = gtsam.PreintegratedImuMeasurements(params, bias_hat)
-    for a, w, dt in zip(acc_m_s2, gyr_rad_s, dt_s):
-        pim.integrateMeasurement(a, w, float(dt))
+    for a, w, dt in zip(acc_m_s2, gyr_rad_s, np.asarray(dt_s, float).tolist()):
+        pim.integrateMeasurement(a, w, dt)
     return pim
 
 

@@ -7,6 +7,9 @@ import numba as nb
 import numpy as np
 
 jit = nb.njit(cache=True, fastmath=False, nogil=True)
+# for helpers that take a work record (a tuple of many arrays): inlined where called, so that the record is not
+# passed by value and each array's reference count not touched on every call
+jit_inline = nb.njit(cache=True, fastmath=False, nogil=True, inline="always")
 
 
 @jit

@@ -41,6 +41,7 @@ from . import kernels as K
 from .base import Estimator, Params, resolve_scale_std, rest_statistics
 
 jit = K.jit
+jit_inline = K.jit_inline
 N_ERR = 6
 N_SIG = 2 * N_ERR
 
@@ -466,6 +467,7 @@ UkfWork = collections.namedtuple("UkfWork", (
     "R_lp",  # (3, 3) rotation of the specific-force low-pass
     "acc_w",  # (3,) specific force in the estimated world frame
     "acc_use",  # (3,) the specific force whose direction is measured (low-passed or as sampled), body frame
+    "up",  # (3,) world up, (0, 0, 1)
 ))
 
 
@@ -476,7 +478,8 @@ def work_buffers(m):
                    np.empty((N_SIG, 3)), np.empty((N_SIG, 3)), np.empty((N_SIG, N_ERR)), np.empty((N_SIG, m)),
                    np.empty((N_SIG, 3)), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(m),
                    np.empty(m), np.empty((m, m)), np.empty((N_ERR, m)), np.empty((N_ERR, m)), np.empty((m, m)),
-                   np.empty(m), np.empty(N_ERR), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(3))
+                   np.empty(m), np.empty(N_ERR), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(3),
+                   np.array([0.0, 0.0, 1.0]))
 
 
 @jit
@@ -496,7 +499,7 @@ def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unkno
         _add_horizontal_noise(A, q, unknown2 * dt)
 
 
-@jit
+@jit_inline
 def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, P):
     """Sigma points of wk.A about (q, x) through q * exp(rate dt); predicted mean wk.qbar, wk.xbar, covariance P.
 
@@ -519,7 +522,7 @@ def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, 
     return True
 
 
-@jit
+@jit_inline
 def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, wk):
     """The measured gravity direction into wk.zm[0:3] (returns its variance) and each sigma point's predicted one
     into wk.Z[:, 0:3].
@@ -536,9 +539,8 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
     if not acc_valid:
         r_a = 1e8
-    up = np.array([0.0, 0.0, 1.0])
     for s in range(N_SIG):
-        K.rotate_inv(wk.Yq[s], up, wk.g)
+        K.rotate_inv(wk.Yq[s], wk.up, wk.g)
         for i in range(3):
             wk.Z[s, i] = wk.g[i]
     return r_a
