@@ -741,6 +741,16 @@ class _UkfBase(Estimator):
         # direction noise (dimensionless) per sample, with a 100 Hz reference
         return (self.params.acc_noise_m_s2 / G) ** 2 * (rate_hz / 100.0)
 
+    def _common_slots(self, rate_hz: float, g: float, plain: bool = False) -> dict:
+        """The kernel slots both UKFs fill from UkfCommonParams (g: gravity at rest, m/s^2); plain: Kraft's filter
+        without the heading cap and the low-pass."""
+        p = self.params
+        return dict(r_acc=self._acc_var(rate_hz), gate=p.acc_gate_m_s2 or 0.0, g_rest=g, eigen=p.mean == "eigen",
+                    mean_iter=p.mean_iter, mean_tol=p.mean_tol_rad, want_cov=p.output_cov, sigma_scale=self._scale(),
+                    unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
+                    heading_cap2=0.0 if plain or p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
+                    tau_acc=0.0 if plain or p.tau_acc_s is None else p.tau_acc_s)
+
 
 class Ukf(_UkfBase):
     """Kraft's UKF: state (q_wb, omega_b); measurements: accelerometer direction and gyro."""
@@ -752,13 +762,9 @@ class Ukf(_UkfBase):
     def _noise(self, rate_hz, dens, g):
         p = self.params
         d = dens if dens is not None else p.gyr_noise_rad_s_sqrt_hz
-        return pack(KRAFT_SLOTS, q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=p.omega_process_rad_s2_sqrt_hz ** 2,
-                    r_gyr=d * d * rate_hz, r_acc=self._acc_var(rate_hz), gate=p.acc_gate_m_s2 or 0.0,
-                    g_rest=g, eigen=p.mean == "eigen", mean_iter=p.mean_iter, mean_tol=p.mean_tol_rad, want_cov=p.output_cov,
-                    sigma_scale=self._scale(), w_before=p.omega_noise == "before",
-                    unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
-                    heading_cap2=0.0 if p.plain or p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
-                    tau_acc=0.0 if p.plain or p.tau_acc_s is None else p.tau_acc_s)
+        return pack(KRAFT_SLOTS, **self._common_slots(rate_hz, g, plain=p.plain),
+                    q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=p.omega_process_rad_s2_sqrt_hz ** 2,
+                    r_gyr=d * d * rate_hz, w_before=p.omega_noise == "before")
 
     def _init_state(self, q0, b0):
         p = self.params
@@ -785,14 +791,10 @@ class UkfBias(_UkfBase):
     def _noise(self, rate_hz, dens, g):
         p = self.params
         d = dens * p.gyr_noise_scale if dens is not None else p.gyr_noise_rad_s_sqrt_hz
-        return pack(BIAS_SLOTS, q_proc2=d * d, b_proc2=p.bias_rw_rad_s2_sqrt_hz ** 2, r_acc=self._acc_var(rate_hz),
-                    gate=p.acc_gate_m_s2 or 0.0, g_rest=g, eigen=p.mean == "eigen", mean_iter=p.mean_iter,
-                    mean_tol=p.mean_tol_rad, want_cov=p.output_cov, sigma_scale=self._scale(),
-                    unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
-                    end_timed=getattr(self, "_end_timed", True), maha2=p.innovation_gate or 0.0,
-                    learn_gyr=p.bias_learn_gyr_rad_s or 0.0, learn_acc=p.bias_learn_acc_m_s2,
-                    heading_cap2=0.0 if p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
-                    tau_acc=p.tau_acc_s or 0.0)
+        return pack(BIAS_SLOTS, **self._common_slots(rate_hz, g), q_proc2=d * d,
+                    b_proc2=p.bias_rw_rad_s2_sqrt_hz ** 2, end_timed=getattr(self, "_end_timed", True),
+                    maha2=p.innovation_gate or 0.0, learn_gyr=p.bias_learn_gyr_rad_s or 0.0,
+                    learn_acc=p.bias_learn_acc_m_s2)
 
     def _init_state(self, q0, b0):
         p = self.params
