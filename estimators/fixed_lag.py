@@ -41,6 +41,7 @@ from .base import Estimator, held_over_step, initial_window, resolve_scale_std, 
 from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
+from .velocity import ACC_DENSITY_FLOOR, ImuFactors, acc_density, interval_gyro, keyframe_priors, nav_priors, rest_nav_factors
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +54,13 @@ class FixedLagParams(GraphParams):
     accelerometer's low-pass (tau_acc_s) with acc_sigma_rad and the random walk: leave-one-recording-out across
     ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora*.md; the second grid's cost prefers acc_sigma_rad 0.3,
     0.991 vs 1.029, but with it the fixed lag falls below the gyro-only floor on simulated violent motion, 2.10 vs
-    2.04 deg, tests/test_timing.py, so 1.0, the first grid's choice)."""
+    2.04 deg, tests/test_timing.py, so 1.0, the first grid's choice). The motion model: the gravity-direction one
+    scores 1.029 across the corpora against 1.038 for the velocity model with the batch smoother's weights
+    (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_motion_model.md)."""
+    motion_model: str = "attitude"
+    # the velocity model without gravity-direction factors: BROAD's mean inclination 1.10 deg against 1.45 with 0.3
+    # (the other defaults here), and 4.67 with 0.3 and the batch's acc_sigma_rad, gate and robust_k
+    velocity_acc_sigma_scale: float | None = None
     acc_sigma_rad: float = 1.0
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
     acc_gate_m_s2: float = 1.6  # docs/tuning/smoother_fixed_lag_noise_gate.md (folds split; the batch one's 0.8 not taken)
@@ -129,14 +136,18 @@ class _Engine:
     finished rows until they are taken."""
 
     def __init__(self, p: FixedLagParams, q0, b0, gyr_density: float, g_rest: float, kappa: float,
-                 bias_std: float, end_timed: bool = True):
+                 bias_std: float, end_timed: bool = True, acc_density_m_s2: float = 0.0, at_rest: bool = True):
         from . import gtsam_adapter as ga
         self.ga, self.p = ga, p
         self.end = end_timed  # a sample's rate covers the step that ends at it (else the step that starts at it)
         self.q0, self.b0 = np.asarray(q0, float), np.asarray(b0, float)
         self.gyr_density = max(gyr_density, SMOOTHER_GYR_FLOOR)
         self.g_rest, self.kappa, self.bias_std = g_rest, kappa, bias_std
-        self.fl = ga.FixedLag(p.lag_s, p.relin_threshold_rad, p.relin_skip)
+        # the velocity model: NavState keyframes and preintegrated IMU factors (estimators/velocity.py)
+        self.nav = p.motion_model == "velocity"
+        self.at_rest = at_rest  # the initial window was at rest (zero initial velocity)
+        self.fl = (ga.NavFixedLag if self.nav else ga.FixedLag)(p.lag_s, p.relin_threshold_rad, p.relin_skip)
+        self.imu_factors = ImuFactors(g_rest, acc_density_m_s2) if self.nav else None  # density m/s^2/sqrt(Hz)
         self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
         self.nk = 0  # keyframes so far; the newest is nk - 1
         self.t_first = self.t_key = 0.0  # stamps of the first and the newest keyframe
@@ -201,6 +212,8 @@ class _Engine:
 
     def _first(self, s) -> None:
         ga, p = self.ga, self.p
+        if self.nav:
+            return self._first_nav(s)
         g = ga.Graph()
         g.prior_rot(0, self.q0, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]))
         g.prior_bias(0, self.b0, self.bias_std)
@@ -236,14 +249,66 @@ class _Engine:
             mean = np.array(self.lp_body)
             na = float(np.linalg.norm(mean))
             if na > 1e-6:
-                g.attitude(i, mean / na, self.p.acc_sigma_rad, self.p.robust, self.p.robust_k)
+                self._gravity_factor(g, i, mean / na, self.p.acc_sigma_rad)
             return
         gyr, valid = self._step_rates(arr[:, 1:4], arr[:, 7] > 0)
         mean, spread = trailing_acc(arr[:, 0], gyr, arr[:, 4:7], valid, self.b)
         sigma, na = acc_sigmas(self.p, mean[None, :], np.array([spread]), self.g_rest)
         if na[0] < 1e-6:
             return
-        g.attitude(i, mean / na[0], float(sigma[0]), self.p.robust, self.p.robust_k)
+        self._gravity_factor(g, i, mean / na[0], float(sigma[0]))
+
+    def _gravity_factor(self, g, i: int, direction_b, sigma_rad: float) -> None:
+        """Keyframe i's gravity-direction factor (body-frame direction): on its Rot3, or on its Pose3 with sigma
+        times velocity_acc_sigma_scale in the velocity model."""
+        p = self.p
+        if not self.nav:
+            g.attitude(i, direction_b, sigma_rad, p.robust, p.robust_k)
+        elif p.velocity_acc_sigma_scale is not None:
+            g.attitude_pose(i, direction_b, sigma_rad * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
+
+    # --- the velocity model
+    def _first_nav(self, s) -> None:
+        ga, p = self.ga, self.p
+        g = ga.NavGraph()
+        nav_priors(g, p, self.q0, self.b0, self.at_rest, self.bias_std)
+        g.insert_nav(0, self.q0, np.zeros(3), np.zeros(3))
+        g.insert_imu_bias(0, np.zeros(3), self.b0)
+        self.buf = [s]
+        self._attitude(g, 0, np.array(self.buf, float))
+        self.fl.update(g, {**ga.NavFixedLag.stamp_nav(0, s[0]), **ga.NavFixedLag.stamp_imu_bias(0, s[0])})
+        if self.rest_on:
+            self.recent_keys.append((0, s[0]))
+        self._newest(0, 0, s[0], 0)
+
+    def _keyframe_nav(self, sample: int) -> None:
+        ga, p = self.ga, self.p
+        i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
+        arr = np.array(self.buf, float)
+        t = arr[:, 0]
+        t_new = float(t[-1])
+        seg = int(math.floor((self.t_key - self.t_first) / p.bias_dt_s))
+        g = ga.NavGraph()
+        stamps = ga.NavFixedLag.stamp_nav(i + 1, t_new)
+        bias_hat = self.fl.imu_bias(self.seg)
+        if seg != self.seg:
+            s_acc = p.acc_bias_rw_m_s3_sqrt_hz * math.sqrt(p.bias_dt_s)
+            s_gyr = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
+            for j in range(self.seg, seg):
+                g.between_imu_bias(j, j + 1, s_acc, s_gyr)
+                g.insert_imu_bias_estimate(j + 1, bias_hat)
+                stamps.update(ga.NavFixedLag.stamp_imu_bias(j + 1, t_new))
+            self.seg = seg
+        else:  # keep the current bias variable inside the window
+            stamps.update(ga.NavFixedLag.stamp_imu_bias(seg, t_new))
+        gyr, acc, valid = held_over_step("end" if self.end else "start", arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0)
+        dts = np.diff(t)
+        w, d2 = interval_gyro(self.gyr_density, self.kappa, p.unknown_rate_rad_sqrt_s, self.b0, gyr[:-1], valid[:-1],
+                              dts)
+        pim = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2)
+        g.insert_predicted(i + 1, *self.fl.predict(i, pim, bias_hat))
+        keyframe_priors(g, p, i + 1)
+        self._close_keyframe(g, i + 1, sample, t_new, seg, stamps, arr)
 
     def _step_rates(self, gyr: np.ndarray, valid: np.ndarray):
         """Buffered rates (m, 3) and flags re-indexed so that entry k holds over the step after sample k."""
@@ -252,6 +317,8 @@ class _Engine:
 
     def _keyframe(self, sample: int) -> None:
         ga, p = self.ga, self.p
+        if self.nav:
+            return self._keyframe_nav(sample)
         i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
         arr = np.array(self.buf, float)
         t, gyr, valid = arr[:, 0], arr[:, 1:4], arr[:, 7].astype(bool)
@@ -271,14 +338,18 @@ class _Engine:
         interval_factors(ga, g, p, self.gyr_density, self.kappa, self.b0, gyr[:-1], np.diff(t), valid[:-1], i, seg,
                          self.q_key)
         g.insert_rot(i + 1, np.array(self.q))
-        self._attitude(g, i + 1, arr)
+        self._close_keyframe(g, i + 1, sample, t_new, seg, stamps, arr)
+
+    def _close_keyframe(self, g, k: int, sample: int, t_new: float, seg: int, stamps: dict, arr) -> None:
+        """Keyframe k's gravity-direction and rest factors, then the update with them; the buffer restarts at it."""
+        self._attitude(g, k, arr)
         if self.rest_on:
-            self._rest(g, i + 1, t_new)
+            self._rest(g, k, t_new)
         # lagged: keyframes this update marginalises (older than the lag) must be taken before it
-        while self.pending and self.pending[0][1] < t_new - p.lag_s:
+        while self.pending and self.pending[0][1] < t_new - self.p.lag_s:
             self._capture_lagged()
         self.fl.update(g, stamps)
-        self._newest(i + 1, sample, t_new, seg)
+        self._newest(k, sample, t_new, seg)
         self.buf = [self.buf[-1]]
 
     def _block(self, t: float) -> int:
@@ -320,7 +391,7 @@ class _Engine:
             if j in self.rest_done or ba < 0 or tj < t_new - self.p.lag_s + self.p.key_dt_s:
                 continue
             if covered[ba:bb + 1].all():
-                rest_interval_factor(g, self.p, j, tj1 - tj)
+                (rest_nav_factors if self.nav else rest_interval_factor)(g, self.p, j, tj1 - tj)
                 self.rest_done.add(j)
                 self.n_rest += 1
         self.rest_done = {j for j in self.rest_done if j >= rk[0][0]}
@@ -389,27 +460,35 @@ class FixedLagSmoother(Estimator):
     default_gyr_scale_std = 0.02  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_loo_scale.md)
     _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
-    def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True):
+    def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True,
+                    acc_density_m_s2=None, at_rest=False):
         p = self.params
         dens = density * p.gyr_noise_scale if density is not None else p.gyr_noise_rad_s_sqrt_hz
         kappa = resolve_scale_std(p.gyr_scale_std, kappa_stated, self.default_gyr_scale_std)
+        if acc_density_m_s2 is None:  # no recording seen: the stated density
+            acc_density_m_s2 = max(p.acc_noise_m_s2_sqrt_hz * p.acc_noise_scale, ACC_DENSITY_FLOOR)
         init = {"q0": np.asarray(q0, float).copy(), "b0": np.asarray(b0, float).copy(), "gyr_density": float(dens),
                 "g_rest": float(g_rest), "kappa": float(kappa),
-                "bias_std": float(p.bias_prior_std_rad_s if bias_std is None else bias_std), "end_timed": end_timed}
+                "bias_std": float(p.bias_prior_std_rad_s if bias_std is None else bias_std), "end_timed": end_timed,
+                "acc_density": float(acc_density_m_s2), "at_rest": bool(at_rest)}
         self._engine = self._new_engine(init)
         return {"init": init, "log": _Log() if p.keep_log else None}
 
     def _new_engine(self, init: dict) -> _Engine:
         return _Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"], init["kappa"],
-                       init.get("bias_std", self.params.bias_prior_std_rad_s), init.get("end_timed", True))
+                       init["bias_std"], init["end_timed"], init["acc_density"], init["at_rest"])
 
     def initialise(self, imu: ImuSeq) -> dict:
-        q0, b0, at_rest = initial_window(imu, self.params.init_s)
-        dens, g = rest_statistics(imu, self.params.init_s)
-        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_prior_std(self.params, imu, dens),
-                                      imu.sample_timing == "end")
-        return {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
+        p = self.params
+        q0, b0, at_rest = initial_window(imu, p.init_s)
+        dens, g = rest_statistics(imu, p.init_s)
+        self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_prior_std(p, imu, dens),
+                                      imu.sample_timing == "end", acc_density(p, imu, at_rest, g), at_rest)
+        info = {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
                 "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density, "bias_prior_std_rad_s": self._engine.bias_std}
+        if self._engine.nav:
+            info["acc_density_m_s2_sqrt_hz"] = self.state["init"]["acc_density"]
+        return info
 
     def lagged_rows(self, finish: bool = False) -> LaggedRows:
         """output="lagged": the rows finished since the last call, oldest first, as LaggedRows (t_s (k,), quat_wxyz
@@ -487,7 +566,8 @@ class FixedLagSmoother(Estimator):
             parts, self._collect = self._collect, None
         e = self._engine
         info = track.info
-        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest)
+        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest,
+                    motion_model=self.params.motion_model)
         if lagged:  # the same loop's lagged rows, taken as it goes as a live caller would
             parts.append(self.lagged_rows(finish=True))
             t, q, b = (np.concatenate([getattr(x, f) for x in parts]) for f in ("t_s", "quat_wxyz", "bias_rad_s"))

@@ -173,6 +173,15 @@ class NavGraph(Graph):
     def insert_imu_bias(self, j: int, acc_b: np.ndarray, gyr_b: np.ndarray) -> None:
         self.values.insert(imu_bias_key(j), imu_bias(acc_b, gyr_b))
 
+    def insert_predicted(self, i: int, pose, v_m_s) -> None:
+        """Keyframe i's initial values from NavFixedLag.predict (a Pose3 and a velocity)."""
+        self.values.insert(pose_key(i), pose)
+        self.values.insert(vel_key(i), np.asarray(v_m_s, float))
+
+    def insert_imu_bias_estimate(self, j: int, bias) -> None:
+        """Segment j's initial value: a bias estimate (NavFixedLag.imu_bias)."""
+        self.values.insert(imu_bias_key(j), bias)
+
     def prior_pose(self, i: int, q_wxyz: np.ndarray, p_m: np.ndarray, sigmas_rot_body_rad: np.ndarray,
                    sigma_pos_m: float) -> None:
         s = np.r_[np.asarray(sigmas_rot_body_rad, float), np.full(3, float(sigma_pos_m))]
@@ -288,3 +297,35 @@ class FixedLag:
     @staticmethod
     def stamp_bias(j: int, t: float) -> tuple[int, float]:
         return bias_key(j), t
+
+
+class NavFixedLag(FixedLag):
+    """FixedLag over NavGraph variables: Pose3 / velocity keyframes and 6-D IMU biases. rot, bias and rot_cov read
+    the pose's rotation and the bias's gyro part, as FixedLag's do for Rot3 keyframes and gyro biases."""
+
+    def rot(self, i: int) -> np.ndarray:
+        return quat_of(self.smoother.calculateEstimatePose3(pose_key(i)).rotation())
+
+    def bias(self, j: int) -> np.ndarray:
+        return np.asarray(self.imu_bias(j).gyroscope(), float).ravel()
+
+    def rot_cov(self, i: int) -> np.ndarray:
+        """Marginal covariance (3x3, rad^2) of keyframe i's rotation in its body tangent space."""
+        return np.asarray(self.smoother.marginalCovariance(pose_key(i)), float)[:3, :3]
+
+    def imu_bias(self, j: int):
+        return self.smoother.calculateEstimateConstantBias(imu_bias_key(j))
+
+    def predict(self, i: int, pim, bias) -> tuple:
+        """(Pose3, velocity) of keyframe i's estimate carried over the preintegrated interval pim with bias."""
+        ns = pim.predict(gtsam.NavState(self.smoother.calculateEstimatePose3(pose_key(i)),
+                                        np.asarray(self.smoother.calculateEstimateVector(vel_key(i)), float)), bias)
+        return ns.pose(), ns.velocity()
+
+    @staticmethod
+    def stamp_nav(i: int, t: float) -> dict:
+        return {pose_key(i): t, vel_key(i): t}
+
+    @staticmethod
+    def stamp_imu_bias(j: int, t: float) -> dict:
+        return {imu_bias_key(j): t}

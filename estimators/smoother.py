@@ -39,9 +39,10 @@ SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier onc
 
 @dataclasses.dataclass(frozen=True)
 class GraphParams(Params):
-    """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors.
-    acc_sigma, acc_gate and robust_k (the gravity-direction factors): leave-one-dataset-out on ESE650
-    (docs/tuning/README.md); the rest a priori unless a subclass says otherwise."""
+    """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors,
+    and the velocity motion model. acc_sigma, acc_gate and robust_k (the gravity-direction factors):
+    leave-one-dataset-out on ESE650; the velocity model's weights: leave-one-recording-out across ESE650 and BROAD
+    with the batch smoother (docs/tuning/README.md); the rest a priori unless a subclass says otherwise."""
     init_s: float = 1.0  # rest window at the start: tilt prior, bias prior, gyro noise, s
     key_dt_s: float = 0.1  # keyframe spacing, s
     bias_dt_s: float = 2.0  # gyro-bias segment length, s
@@ -69,12 +70,26 @@ class GraphParams(Params):
     rest_acc_dev_m_s2: float = 0.2  # block means of the specific force within this of the window's mean
     rest_rate_std_rad_s: float = 1e-3  # rotation rate left at rest (vibration): the zero-rotation sigma per second
     output_cov: bool = False  # output the world-frame attitude covariance, rad^2
+    # motion model: "velocity" (keyframe velocity and position, preintegrated IMU factors: estimators/velocity.py)
+    # or "attitude" (gravity-direction factors on the averaged specific force, gated by |a| - g)
+    motion_model: str = "velocity"
+    # the velocity model keeps the gravity-direction factors with their sigma times this; None: drops them
+    velocity_acc_sigma_scale: float | None = 0.3
+    acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
+    acc_noise_scale: float = 10.0  # multiplies the rest-window density (lever arm, vibration, scale error)
+    pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started
+    vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this
+    rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest
+    acc_bias_prior_std_m_s2: float = 0.1  # prior on the accelerometer bias
+    acc_bias_rw_m_s3_sqrt_hz: float = 0.001  # accelerometer bias random walk
     POSITIVE = ("init_s", "key_dt_s", "bias_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale",
                 "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
                 "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "rest_min_s", "rest_block_s",
-                "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2", "rest_rate_std_rad_s")
+                "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2", "rest_rate_std_rad_s",
+                "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz", "acc_noise_scale", "pos_prior_std_m",
+                "vel_prior_std_m_s", "rest_vel_std_m_s", "acc_bias_prior_std_m_s2", "acc_bias_rw_m_s3_sqrt_hz")
     NONNEGATIVE = ("gyr_scale_std",)
-    CHOICES = {"robust": ("none", "huber", "cauchy", "gm")}
+    CHOICES = {"robust": ("none", "huber", "cauchy", "gm"), "motion_model": ("attitude", "velocity")}
 
     def check(self):
         if self.rest_min_s < 3 * self.rest_block_s:
@@ -88,22 +103,7 @@ class SmootherParams(GraphParams):
     bias_rw): leave-one-recording-out across ESE650 and BROAD (docs/tuning/README.md)."""
     max_iter: int = 50  # Levenberg-Marquardt iterations at most
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
-    # motion model: "velocity" (keyframe velocity and position, preintegrated IMU factors: estimators/velocity.py)
-    # or "attitude" (gravity-direction factors on the averaged specific force, gated by |a| - g)
-    motion_model: str = "velocity"
-    # the velocity model keeps the gravity-direction factors with their sigma times this; None: drops them
-    velocity_acc_sigma_scale: float | None = 0.3
-    acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
-    acc_noise_scale: float = 10.0  # multiplies the rest-window density (lever arm, vibration, scale error)
-    pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started
-    vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this
-    rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest
-    acc_bias_prior_std_m_s2: float = 0.1  # prior on the accelerometer bias
-    acc_bias_rw_m_s3_sqrt_hz: float = 0.001  # accelerometer bias random walk
-    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz",
-                                       "acc_noise_scale", "pos_prior_std_m", "vel_prior_std_m_s", "rest_vel_std_m_s",
-                                       "acc_bias_prior_std_m_s2", "acc_bias_rw_m_s3_sqrt_hz")
-    CHOICES = {**GraphParams.CHOICES, "motion_model": ("attitude", "velocity")}
+    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol")
 
 
 # ------------------------------------------------------------------ compiled helpers

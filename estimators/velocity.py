@@ -36,6 +36,71 @@ ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must n
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
 
 
+def acc_density(p, imu: ImuSeq, at_rest: bool, g_rest: float) -> float:
+    """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else
+    acc_noise_m_s2_sqrt_hz) times acc_noise_scale, widened by a stated scale error (m/s^2 over ~1 s)."""
+    dens_acc = white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s], imu.rate_hz, ACC_DENSITY_FLOOR)
+    acc_d = max((dens_acc if dens_acc is not None and at_rest else p.acc_noise_m_s2_sqrt_hz) * p.acc_noise_scale,
+                ACC_DENSITY_FLOOR)
+    if imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the sensor turns (over ~1 s)
+        acc_d = math.sqrt(acc_d ** 2 + (imu.acc_scale_std * g_rest) ** 2 * SCALE_ERROR_TIME_S)
+    return acc_d
+
+
+def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts):
+    """One keyframe interval's rates w (m, 3) rad/s, each held over dts (m,) s, with the samples without rate (ok
+    False) held at the bias b0, and the interval's gyro density squared ((rad/s)^2/Hz): gyr_density, the scale
+    uncertainty kappa times the mean squared rate, and unknown_rate (rad/sqrt(s)) over the time without rate."""
+    if not ok.all():
+        w = np.where(ok[:, None], w, b0)
+    d2 = gyr_density ** 2
+    if kappa > 0:
+        d2 += kappa ** 2 * float(np.mean(np.sum((w - b0) ** 2, axis=1)))
+    if not ok.all():
+        d2 += unknown_rate ** 2 * float(dts[~ok].sum() / dts.sum())
+    return w, d2
+
+
+class ImuFactors:
+    """Preintegrated IMU factors between keyframes, one preintegration parameter set per gyro density."""
+
+    def __init__(self, g_mag: float, acc_d: float):
+        self.g_mag, self.acc_d = g_mag, acc_d
+        self.params_of: dict = {}
+
+    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: float):
+        """ImuFactor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts; its pim."""
+        params = self.params_of.get(d2)
+        if params is None:
+            params = self.params_of.setdefault(d2, ga.imu_params(self.g_mag, self.acc_d, math.sqrt(d2)))
+        pim = ga.preintegrate_imu(params, bias_hat, acc, gyr, dts)
+        g.imu(i, i + 1, seg, pim)
+        return pim
+
+
+def nav_priors(g, p, q0, b0, at_rest: bool, bias_std: float) -> None:
+    """The first keyframe: the initial tilt and a weak yaw at position zero, the initial rest's velocity (zero),
+    the accelerometer bias about zero and the gyro bias about b0 (bias_std rad/s)."""
+    zero3 = np.zeros(3)
+    g.prior_pose(0, q0, zero3, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]),
+                 p.pos_prior_std_m)
+    g.prior_velocity(0, zero3, p.rest_vel_std_m_s if at_rest else p.vel_prior_std_m_s)
+    g.prior_imu_bias(0, zero3, b0, p.acc_bias_prior_std_m_s2, bias_std)
+
+
+def keyframe_priors(g, p, i: int) -> None:
+    """Keyframe i stays within pos_prior_std_m of the start and moves slower than vel_prior_std_m_s."""
+    zero3 = np.zeros(3)
+    g.prior_position(i, zero3, p.pos_prior_std_m)
+    g.prior_velocity(i, zero3, p.vel_prior_std_m_s)
+
+
+def rest_nav_factors(g, p, i: int, span_s: float) -> None:
+    """Keyframes i and i + 1 (span_s apart) inside a still window: no rotation between them, zero velocity."""
+    g.between_rotation_only(i, i + 1, max(p.rest_rate_std_rad_s * span_s, 1e-9))
+    g.prior_velocity(i + 1, np.zeros(3), p.rest_vel_std_m_s)
+
+
 def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb) -> Track:
     """The batch smoother with the velocity model. ``sm`` is the Smoother (its params), ``gb`` its graph builder
     (layout, initial values, densities, rest mask: shared with the gravity-direction model)."""
@@ -48,18 +113,9 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     k_idx = L.key_idx
     nk = len(k_idx)
     g = ga.NavGraph()
-    dens_acc = white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s], imu.rate_hz, ACC_DENSITY_FLOOR)
-    acc_d = max((dens_acc if dens_acc is not None and at_rest else p.acc_noise_m_s2_sqrt_hz) * p.acc_noise_scale,
-                ACC_DENSITY_FLOOR)
-    if imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the sensor turns (over ~1 s)
-        acc_d = math.sqrt(acc_d ** 2 + (imu.acc_scale_std * gb.g_rest) ** 2 * SCALE_ERROR_TIME_S)
-    g_mag = gb.g_rest
+    acc_d = acc_density(p, imu, at_rest, gb.g_rest)
     zero3 = np.zeros(3)
-    # priors
-    g.prior_pose(0, q0, zero3, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]),
-                 p.pos_prior_std_m)
-    g.prior_velocity(0, zero3, p.rest_vel_std_m_s if at_rest else p.vel_prior_std_m_s)
-    g.prior_imu_bias(0, zero3, b0, p.acc_bias_prior_std_m_s2, gb.bias_prior_std)
+    nav_priors(g, p, q0, b0, at_rest, gb.bias_prior_std)
     s_acc = p.acc_bias_rw_m_s3_sqrt_hz * math.sqrt(p.bias_dt_s)
     s_gyr = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
     for j in range(L.n_seg):
@@ -69,36 +125,22 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     for i in range(nk):
         g.insert_nav(i, gb.q_init[k_idx[i]], zero3, zero3)
         if i > 0:
-            g.prior_position(i, zero3, p.pos_prior_std_m)
-            g.prior_velocity(i, zero3, p.vel_prior_std_m_s)
+            keyframe_priors(g, p, i)
         m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
         if m is not None:
             g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
     bias_hat = ga.imu_bias(zero3, b0)
-    params_of: dict = {}  # preintegration parameters by gyro density (one set when no interval needs its own)
+    imu_factors = ImuFactors(gb.g_rest, acc_d)
     n_rest = 0
     rest = gb.rest
     gyr_h, acc_h, valid_h = held_over_step(imu.sample_timing, gyr, acc, valid)  # entry k holds over [t_k, t_k+1]
     for i in range(nk - 1):
         a, b = int(k_idx[i]), int(k_idx[i + 1])
-        w = gyr_h[a:b]
-        f = acc_h[a:b]
-        ok = valid_h[a:b]
         dts = np.diff(t[a:b + 1])
-        if not ok.all():
-            w = np.where(ok[:, None], w, b0)
-        d2 = gb.gyr_density ** 2
-        if gb.kappa > 0:
-            d2 += gb.kappa ** 2 * float(np.mean(np.sum((w - b0) ** 2, axis=1)))
-        if not ok.all():
-            d2 += p.unknown_rate_rad_sqrt_s ** 2 * float(dts[~ok].sum() / dts.sum())
-        params = params_of.get(d2)
-        if params is None:
-            params = params_of.setdefault(d2, ga.imu_params(g_mag, acc_d, math.sqrt(d2)))
-        g.imu(i, i + 1, int(L.seg_of_interval[i]), ga.preintegrate_imu(params, bias_hat, f, w, dts))
+        w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, gyr_h[a:b], valid_h[a:b], dts)
+        imu_factors.add(g, i, int(L.seg_of_interval[i]), bias_hat, acc_h[a:b], w, dts, d2)
         if p.rest_factors and rest[a:b + 1].all():
-            g.between_rotation_only(i, i + 1, max(p.rest_rate_std_rad_s * float(t[b] - t[a]), 1e-9))
-            g.prior_velocity(i + 1, zero3, p.rest_vel_std_m_s)
+            rest_nav_factors(g, p, i, float(t[b] - t[a]))
             n_rest += 1
     t_build = time.perf_counter() - t0
     res, iters, err = g.optimize(p.max_iter, p.rel_tol)

@@ -13,6 +13,7 @@ STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
 # update() returns the filtered estimate (from the samples up to it); the fixed lag's default run() output is its lagged one, streamed as
 # update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
+VELOCITY = {"motion_model": "velocity"}  # the fixed lag's velocity model (data/configs/fixed_lag_velocity.toml)
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +22,8 @@ def imu(sim_root):
 
 
 @pytest.mark.parametrize("name, values",
-                         [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"])])
+                         [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"]),
+                                                            ("smoother_fixed_lag", VELOCITY)])
 def test_streaming_equals_batch(name, values, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -40,18 +42,20 @@ def test_streaming_equals_batch(name, values, imu):
     assert np.allclose(np.abs(np.sum(q * batch.quat_wxyz, axis=1)), 1.0, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag"])
-def test_state_save_restore_mid_sequence(name, imu):
+@pytest.mark.parametrize("name, extra", [("gyro", {}), ("ukf", {}), ("ukf_bias", {}), ("smoother_fixed_lag", {}),
+                                         ("smoother_fixed_lag", VELOCITY)])
+def test_state_save_restore_mid_sequence(name, extra, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
-    full = estimators.make(name, PARAMS.get(name)).run(imu).quat_wxyz
+    values = {**(PARAMS.get(name) or {}), **extra}
+    full = estimators.make(name, values).run(imu).quat_wxyz
     half = len(imu) // 2
-    a = estimators.make(name, PARAMS.get(name))
+    a = estimators.make(name, values)
     a.initialise(imu)
     for k in range(half):
         a.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k])
     saved = a.get_state()
-    b = estimators.make(name, PARAMS.get(name))
+    b = estimators.make(name, values)
     b.set_state(saved)
     rest = np.array([b.update(imu.t_s[k], imu.gyr_rad_s[k], imu.acc_m_s2[k]) for k in range(half, len(imu))])
     assert np.allclose(np.abs(np.sum(rest * full[half:], axis=1)), 1.0, atol=1e-12)
@@ -126,9 +130,11 @@ def test_optional_params_take_none_from_a_config():
     assert g == {"mean_iter": [10, 20], "acc_gate_m_s2": ["none", 1.6], "plain": [True]}
     p = estimators.make_params("ukf", {k: v[0] for k, v in g.items()})
     assert (p.mean_iter, p.acc_gate_m_s2, p.plain) == (10, None, True)
-    # the fixed lag has only the fields it reads (the batch smoother's solver and velocity model are not among them)
+    # the fixed lag has only the fields it reads (the batch smoother's solver settings are not among them), the
+    # motion models' included
     fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}
-    assert not fl & {"max_iter", "rel_tol", "motion_model", "pos_prior_std_m", "vel_prior_std_m_s"}
+    assert not fl & {"max_iter", "rel_tol"}
+    assert {"motion_model", "pos_prior_std_m", "vel_prior_std_m_s", "tau_acc_s"} <= fl
 
 
 def test_params_are_frozen():

@@ -63,18 +63,24 @@ def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
         estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 5.0}).run(imu)
 
 
-def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
-    """iSAM2 with one window over the whole recording and the batch smoother's weights must find the batch
-    solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
-    gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
+def _scaled_noisy_30s():
+    """30 s with 0.5 m/s^2 linear acceleration; gyro with scale errors, a bias and noise; a noisy accelerometer."""
     spec = dataclasses.replace(SHORT, duration_s=30.0)
     truth = sim.simulate(dataclasses.replace(spec.clean(), lin_acc_m_s2=0.5), seed=5)[4]
     rng = np.random.default_rng(1)
     n = len(truth.t_s)
     gyr = truth.gyr_rad_s * [1.01, 0.99, 1.015] + np.radians([0.5, -0.3, 0.4]) + rng.normal(size=(n, 3)) * 0.01
     imu = ImuSeq(t_s=truth.t_s, sample_timing="start", gyr_rad_s=gyr, acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.1)
-    batch = estimators.make("smoother", {"motion_model": "attitude"}).run(imu)  # the fixed lag's model
-    like_batch = {"acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
+    return imu, truth
+
+
+def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
+    """iSAM2 with one window over the whole recording and the batch smoother's weights must find the batch
+    solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
+    gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
+    imu, truth = _scaled_noisy_30s()
+    batch = estimators.make("smoother", {"motion_model": "attitude"}).run(imu)
+    like_batch = {"motion_model": "attitude", "acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
                   "bias_rw_rad_s2_sqrt_hz": estimators.make_params("smoother", {}).bias_rw_rad_s2_sqrt_hz,
                   "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
@@ -83,6 +89,24 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     assert np.degrees(err["total"].max()) < 0.2, np.degrees(err["total"].max())
     loose = {**like_batch, "relin_threshold_rad": 0.1, "relin_skip": 10}
     assert np.degrees(score(estimators.make("smoother_fixed_lag", loose).run(imu), ref)[1]["total"].max()) > 0.25
+
+
+def test_fixed_lag_velocity_model_over_the_whole_recording_reaches_the_batch_optimum():
+    """The velocity model too: one window over the whole recording, no gravity-direction factors in either, the
+    batch smoother's weights, noisy data with scale errors and linear acceleration; the fixed lag finds the batch
+    solution (constant heading offset aside)."""
+    imu, truth = _scaled_noisy_30s()
+    batch = estimators.make("smoother", {"velocity_acc_sigma_scale": None}).run(imu)
+    sp = estimators.make_params("smoother")
+    like_batch = {"motion_model": "velocity", "velocity_acc_sigma_scale": None, "init_yaw_std_rad": 1.0,
+                  "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
+                  "key_dt_s": sp.key_dt_s, "bias_rw_rad_s2_sqrt_hz": sp.bias_rw_rad_s2_sqrt_hz,
+                  "unknown_rate_rad_sqrt_s": sp.unknown_rate_rad_sqrt_s,
+                  "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
+    fixed = estimators.make("smoother_fixed_lag", like_batch).run(imu)
+    err = score(fixed, Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz))[1]
+    assert np.degrees(err["total"].max()) < 0.02, np.degrees(err["total"].max())  # 0.0003 measured
+    assert score(batch, Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz))[0].inclination_rmse_deg < 1.0  # near truth
 
 
 @pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])

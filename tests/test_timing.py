@@ -1,6 +1,7 @@
 """Sample timing: which interval a sample's rate covers, made explicit per recording (ImuSeq.sample_timing) and
 honoured by every estimator (docs/conventions.md)."""
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -81,12 +82,19 @@ def violent():
     return imu, Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz)
 
 
-@pytest.mark.parametrize("name", ["ukf", "ukf_bias", "smoother", "smoother_fixed_lag"])
-def test_fusion_is_never_worse_than_the_gyro_alone(violent, name):
-    """The floor for every fusing estimator: no worse than plain integration with the rest bias (gyro)."""
+def _velocity_profile() -> dict:
+    path = Path(__file__).resolve().parents[1] / "data" / "configs" / "fixed_lag_velocity.toml"
+    return estimators.load_config(str(path))["estimators"]["smoother_fixed_lag"]
+
+
+@pytest.mark.parametrize("name, profile", [("ukf", False), ("ukf_bias", False), ("smoother", False),
+                                           ("smoother_fixed_lag", False), ("smoother_fixed_lag", True)])
+def test_fusion_is_never_worse_than_the_gyro_alone(violent, name, profile):
+    """The floor for every fusing estimator: no worse than plain integration with the rest bias (gyro); the fixed
+    lag also with its velocity-model profile (data/configs/fixed_lag_velocity.toml)."""
     imu, truth = violent
     floor = score(estimators.make("gyro").run(imu), truth)[0]
-    s = score(estimators.make(name).run(imu), truth)[0]
+    s = score(estimators.make(name, _velocity_profile() if profile else None).run(imu), truth)[0]
     assert floor.total_rmse_deg > 1.0  # the gyro alone does drift here
     assert s.total_rmse_deg <= floor.total_rmse_deg, (s, floor)
 
