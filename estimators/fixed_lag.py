@@ -3,14 +3,17 @@ smoother over the same factors).
 
 Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe is declared once
 ``key_dt_s`` has passed since the previous one (rate independent). At a keyframe the interval's factors
-enter the fixed-lag smoother: an AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown
-uncertainty where the gyro carried no rate), the bias random-walk link when a new ``bias_dt_s`` segment
-starts, and an AttitudeFactorRot3 from the interval's specific force rotated into the keyframe's frame
-(a trailing window: only samples already seen), and zero-rotation factors for the recent intervals that its
-newest rest blocks show inside a still window (the batch smoother's ``rest_blocks`` test on running block sums of
-what has been seen). Between keyframes the output
-is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses only
-samples up to it.
+enter the fixed-lag smoother. The gravity-direction model (``motion_model="attitude"``, the default): an
+AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown uncertainty where the gyro carried no
+rate), the bias random-walk link when a new ``bias_dt_s`` segment starts, an AttitudeFactorRot3 from the specific
+force low-passed in the estimated world frame (or the interval's trailing mean), and zero-rotation factors for the
+recent intervals that its newest rest blocks show inside a still window (the batch smoother's ``rest_blocks`` test
+on running block sums of what has been seen). The velocity model (``motion_model="velocity"``, as the batch
+smoother's, estimators/velocity.py): a NavState keyframe with an ImuFactor from the preintegrated gyro and
+specific force, its initial value predicted from the previous keyframe's estimate, the position and velocity
+priors at every keyframe, a 6-D bias segment, and rest as zero rotation and zero velocity. Between keyframes the
+output is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses
+only samples up to it.
 
 Two outputs of the same loop. ``output="lagged"`` (the default: the fixed-lag smoothed estimate) takes each
 keyframe's estimate ``delay_s`` (default 0.1 s; None: the whole lag_s) after its stamp and blends between keyframes
