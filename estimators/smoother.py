@@ -467,7 +467,7 @@ class Smoother(Estimator):
     name = "smoother"
     Params = SmootherParams
     streaming = False
-    default_gyr_scale_std = 0.0  # cross-corpus check (docs/tuning/README.md): 0.01 costs BROAD heading 3.0 -> 3.3
+    default_gyr_scale_std = 0.0  # leave-one-recording-out across the corpora (docs/tuning/smoother_corpora_scale.md)
 
     def _init_state(self, q0, b0):
         return {}
