@@ -785,7 +785,7 @@ class UkfBias(_UkfBase):
 
     name = "ukf_bias"
     Params = UkfBiasParams
-    # the loo folds choose 0.03 (docs/tuning/ukf_bias_joint_scale.md); 0.04 is within 0.01 deg of it held out
+    # leave-one-recording-out across the corpora (docs/tuning/ukf_bias_corpora_c.md)
     default_gyr_scale_std = 0.04
 
     def _noise(self, rate_hz, dens, g):
