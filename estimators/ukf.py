@@ -178,7 +178,7 @@ def chol_solve_right(B, L, X):
             X[r, i] = s / L[i, i]
 
 
-@jit
+@jit_inline
 def sigma_points(q, x, L, scale, Xq, Xx):
     """2n sigma points q * exp(+-c L[0:3, col]), x +- c L[3:6, col] (n = 6 error dimensions)."""
     dq = np.empty(4)
@@ -201,7 +201,7 @@ def _symmetrize(P):
             P[j, i] = v
 
 
-@jit
+@jit_inline
 def kalman_update(Pxz, Pzz, innov, P, dx, Lv, Kg):
     """Gain K = Pxz Pzz^-1, correction dx = K innov, P -= K Pxz^T (then symmetrised). False if Pzz is not PD.
 
@@ -225,7 +225,7 @@ def kalman_update(Pxz, Pzz, innov, P, dx, Lv, Kg):
     return True
 
 
-@jit
+@jit_inline
 def kalman_update_partial(Pxz, Pzz, innov, P, dx, Lv, Kg, n_free):
     """Kalman update in which only the first n_free error states are corrected (the others are "considered":
     their gain rows are zero). P = P - K Pxz^T - Pxz K^T + K Pzz K^T holds for any gain. False if Pzz is not PD."""
@@ -258,7 +258,7 @@ def kalman_update_partial(Pxz, Pzz, innov, P, dx, Lv, Kg, n_free):
     return True
 
 
-@jit
+@jit_inline
 def cap_heading_variance(q, P, cap2):
     """Keep the variance of the attitude error about world up (heading: nothing observes it) at most cap2.
 
@@ -284,7 +284,7 @@ def cap_heading_variance(q, P, cap2):
             P[i, j] -= Ph[i] * Ph[j] / (s + r)
 
 
-@jit
+@jit_inline
 def mahalanobis2(innov, Pzz, Lv):
     """innov^T Pzz^-1 innov (Pzz symmetric positive-definite; Lv a work buffer); inf if it is not PD."""
     m = innov.shape[0]
@@ -320,7 +320,7 @@ def _sigma_cross(A, B, out):
             out[i, j] = a / N_SIG
 
 
-@jit
+@jit_inline
 def predicted_moments(Yq, Yx, q0, use_eigen, iters, tol, qbar, E, xbar, Wp, P):
     """Mean (qbar, xbar) and covariance P of transformed sigma points; Wp gets their error vectors."""
     quat_mean(Yq, q0, use_eigen, iters, tol, qbar, E)
@@ -332,7 +332,7 @@ def predicted_moments(Yq, Yx, q0, use_eigen, iters, tol, qbar, E, xbar, Wp, P):
     _sigma_cross(Wp, Wp, P)
 
 
-@jit
+@jit_inline
 def _correct(qbar, xbar, dx, dq, q, x):
     """Posterior state from the mean and the 6-dim correction dx: q = qbar * exp(dx[0:3]), x = xbar + dx[3:6]."""
     K.qexp(dx[0], dx[1], dx[2], dq)
@@ -342,7 +342,7 @@ def _correct(qbar, xbar, dx, dq, q, x):
         x[i] = xbar[i] + dx[3 + i]
 
 
-@jit
+@jit_inline
 def measurement_moments(Z, Wp, zbar, Pzz, Pxz):
     """Mean zbar, covariance Pzz (no noise yet) and cross-covariance Pxz of predicted measurements Z (centred in place)."""
     m = Z.shape[1]
@@ -399,7 +399,7 @@ def quat_mean(Q, q0, use_eigen, max_iter, tol, qbar, E):
         E[i, 2] = e[2]
 
 
-@jit
+@jit_inline
 def _acc_meas(acc, g_rest, r_acc, gate, z):
     """Unit specific-force direction into z[0:3]; returns the inflated variance for this sample."""
     na = math.sqrt(acc[0] ** 2 + acc[1] ** 2 + acc[2] ** 2)
@@ -482,7 +482,7 @@ def work_buffers(m):
                    np.array([0.0, 0.0, 1.0]))
 
 
-@jit
+@jit_inline
 def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown2, A):
     """A = P + Q dt. Q: attitude noise q_proc2 (rad^2/s), gyro-scale noise kappa2 w2 (w2 = |omega|^2) about
     world-horizontal axes, the tilt random walk unknown2 (rad^2/s) over a step without rate, vector-state noise
