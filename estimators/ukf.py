@@ -18,7 +18,11 @@ stamps.
 Omega's process noise: drawn into the sigma points (Kraft, ``omega_noise = "before"``) it also drives the
 rotation of the step just taken, so the gyro update pulls the attitude one sample ahead (0.5 deg RMS on
 noiseless simulated data); the default adds it after the step (omega_{k+1} = omega_k + w), consistent with
-the zero-order hold of docs/conventions.md.
+the zero-order hold of docs/conventions.md. That is a start-timed recording's order (a sample's rate covers the
+step after it). On an end-timed one (``ImuSeq.sample_timing``) the gyro sample measures the omega of the step
+that ends at it, so ``ukf`` takes it first: omega's random walk over the step, the gyro as a linear measurement of
+omega (with the attitude correlated to it), the attitude propagated with that omega, then the gravity direction
+(``sample_timing=False`` or ``plain=True`` keep Kraft's order).
 
 Sigma scale: Kraft writes the points as the columns of +-sqrt(2n (P + Q)) with weights 1/(2n); that set
 has covariance 2 (P + Q), so an unobserved state (the bias) doubles its variance every step and diverges.
@@ -85,6 +89,10 @@ class UkfParams(UkfCommonParams):
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
     init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
     plain: bool = False
+    # "end"-timed recordings (ImuSeq.sample_timing): the gyro sample measures omega over the step that ends at it,
+    # before the step is propagated; False: Kraft's order (propagate with the previous omega, then measure) always.
+    # Leave-one-recording-out across ESE650 and BROAD: docs/tuning/ukf_corpora_timing.md
+    sample_timing: bool = True
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
                                                  "init_rate_std_rad_s")
     CHOICES = {**UkfCommonParams.CHOICES, "omega_noise": ("after", "before")}
@@ -116,12 +124,12 @@ class UkfBiasParams(UkfCommonParams):
 # ------------------------------------------------------------------ kernel configuration: one named slot each
 
 KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
-               "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc")
+               "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc", "end_timed")
 BIAS_SLOTS = ("q_proc2", "b_proc2", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
               "sigma_scale", "unknown2", "kappa2", "end_timed", "maha2", "learn_gyr", "learn_acc", "heading_cap2",
               "tau_acc")
 (KR_Q_PROC2, KR_W_PROC2, KR_R_GYR, KR_R_ACC, KR_GATE, KR_G_REST, KR_EIGEN, KR_MEAN_ITER, KR_MEAN_TOL, KR_WANT_COV,
- KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC) = range(len(KRAFT_SLOTS))
+ KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED) = range(len(KRAFT_SLOTS))
 (BI_Q_PROC2, BI_B_PROC2, BI_R_ACC, BI_GATE, BI_G_REST, BI_EIGEN, BI_MEAN_ITER, BI_MEAN_TOL, BI_WANT_COV, BI_SIGMA_SCALE,
  BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC) = \
     range(len(BIAS_SLOTS))
@@ -546,6 +554,66 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
     return r_a
 
 
+@jit_inline
+def _forget_rate(w, P):
+    """No rate information: omega is forgotten (zero, variance 1e-6 and no correlation)."""
+    for i in range(3):
+        w[i] = 0.0
+        for j in range(N_ERR):
+            P[3 + i, j] = 0.0
+            P[j, 3 + i] = 0.0
+        P[3 + i, 3 + i] = 1e-6
+
+
+@jit
+def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
+    """One step of Kraft's filter for a gyro whose sample k measures the rate of the step that ends at it: omega's
+    random walk over the step, the gyro sample as a linear measurement of that omega, the attitude propagated with
+    it, then the gravity direction. False if a covariance lost positive-definiteness."""
+    wproc2, r_gyr = cfg[KR_W_PROC2], cfg[KR_R_GYR]
+    step_valid = gv[k]
+    if not step_valid:
+        _forget_rate(w, P)
+    else:
+        for i in range(3):
+            P[3 + i, 3 + i] += wproc2 * dt
+        for i in range(N_ERR):
+            for j in range(3):
+                wk3.Pxz[i, j] = P[i, 3 + j]
+        for i in range(3):
+            for j in range(3):
+                wk3.Pzz[i, j] = P[3 + i, 3 + j]
+            wk3.Pzz[i, i] += r_gyr
+            wk3.innov[i] = gyr[k, i] - w[i]
+        if not kalman_update(wk3.Pxz, wk3.Pzz, wk3.innov, P, wk.dx, wk3.Lv, wk3.Kg):
+            return False
+        for i in range(4):
+            wk.qbar[i] = q[i]
+        for i in range(3):
+            wk.xbar[i] = w[i]
+        _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, w)
+    w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    process_covariance(P, q, dt, cfg[KR_Q_PROC2], 0.0, cfg[KR_KAPPA2], w2, step_valid, cfg[KR_UNKNOWN2], wk.A)
+    if not unscented_predict(q, w, dt, False, w, cfg[KR_SIGMA_SCALE], cfg[KR_EIGEN] > 0.5, int(cfg[KR_MEAN_ITER]),
+                             cfg[KR_MEAN_TOL], wk, P):
+        return False
+    if cfg[KR_HEADING_CAP2] > 0.0:
+        cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
+    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:5], cfg[KR_G_REST],
+                              cfg[KR_R_ACC], cfg[KR_GATE], wk)
+    for s in range(N_SIG):
+        for i in range(3):
+            wk3.Z[s, i] = wk.Z[s, i]
+    measurement_moments(wk3.Z, wk.Wp, wk3.zbar, wk3.Pzz, wk3.Pxz)
+    for i in range(3):
+        wk3.Pzz[i, i] += r_a
+        wk3.innov[i] = wk.zm[i] - wk3.zbar[i]
+    if not kalman_update(wk3.Pxz, wk3.Pzz, wk3.innov, P, wk.dx, wk3.Lv, wk3.Kg):
+        return False
+    _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, w)
+    return True
+
+
 @jit
 def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     """Kraft's UKF over samples.
@@ -570,21 +638,26 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     kappa2 = cfg[KR_KAPPA2]
     heading_cap2 = cfg[KR_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[KR_TAU_ACC]  # > 0: specific force low-passed in the estimated world frame (tprev[2:5]); 0: Kraft
+    end = cfg[KR_END_TIMED] > 0.5  # a gyro sample measures the rate of the step that ends at it: see ukf_kraft_end
     wk = work_buffers(6)
+    wk3 = work_buffers(3)
     for k in range(n):
         dt = 0.0 if math.isnan(tprev[0]) else t[k] - tprev[0]
         tprev[0] = t[k]
+        if end:
+            if not _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
+                return k
+            out_q[k] = q
+            out_w[k] = w
+            if want_cov:
+                _world_cov(q, P, out_cov[k])
+            continue
         step_valid = tprev[1] > 0.5  # the step from the previous sample (zero-order hold of its rate)
         tprev[1] = 1.0 if gv[k] else 0.0
         if not step_valid:
             # no rate information: assume no rotation, forget omega, let the tilt wander (the
             # accelerometer brings it back); yaw stays put since nothing can observe it
-            for i in range(3):
-                w[i] = 0.0
-                for j in range(N_ERR):
-                    P[3 + i, j] = 0.0
-                    P[j, 3 + i] = 0.0
-                P[3 + i, 3 + i] = 1e-6
+            _forget_rate(w, P)
         # --- sigma points of P + Q dt, propagated through q * exp(w dt)
         w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
         process_covariance(P, q, dt, qproc2, wproc2 if w_before and step_valid else 0.0, kappa2, w2, step_valid,
@@ -764,7 +837,8 @@ class Ukf(_UkfBase):
         d = dens if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         return pack(KRAFT_SLOTS, **self._common_slots(rate_hz, g, plain=p.plain),
                     q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=p.omega_process_rad_s2_sqrt_hz ** 2,
-                    r_gyr=d * d * rate_hz, w_before=p.omega_noise == "before")
+                    r_gyr=d * d * rate_hz, w_before=p.omega_noise == "before",
+                    end_timed=p.sample_timing and not p.plain and getattr(self, "_end_timed", False))
 
     def _init_state(self, q0, b0):
         p = self.params

@@ -39,7 +39,7 @@ def test_gyro_integration_is_exact_under_either_convention(fast_rotation):
         assert np.degrees(np.abs(e).max()) < 0.05, timing
 
 
-@pytest.mark.parametrize("name", ["gyro", "ukf_bias", "smoother", "smoother_fixed_lag"])
+@pytest.mark.parametrize("name", ["gyro", "ukf", "ukf_bias", "smoother", "smoother_fixed_lag"])
 def test_declared_timing_is_honoured(fast_rotation, name):
     """End-timed samples read as zero-order hold lag the motion by one sample: on fast rotation that is degrees;
     read as what they are, the estimate follows the truth."""
@@ -51,11 +51,23 @@ def test_declared_timing_is_honoured(fast_rotation, name):
     assert wrong.total_rmse_deg > 0.5
 
 
-def test_streaming_follows_the_initialised_timing(fast_rotation):
+def test_kraft_order_is_kept_where_asked(fast_rotation):
+    """ukf with sample_timing=False (or plain=True) keeps Kraft's order on an end-timed recording: it propagates
+    with the previous omega, the one-sample lag the end-timed step removes."""
+    truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
+    end = _as(fast_rotation, "end")
+    timed = score(estimators.make("ukf").run(end), truth)[0]
+    for values in ({"sample_timing": False}, {"plain": True}):
+        kraft = score(estimators.make("ukf", values).run(end), truth)[0]
+        assert timed.total_rmse_deg < 0.5 * kraft.total_rmse_deg, (values, timed, kraft)
+
+
+@pytest.mark.parametrize("name", ["gyro", "ukf", "ukf_bias"])
+def test_streaming_follows_the_initialised_timing(fast_rotation, name):
     """update() after initialise() integrates as run() does, for an end-timed recording."""
     imu = _as(fast_rotation, "end")
-    batch = estimators.make("gyro").run(imu)
-    est = estimators.make("gyro")
+    batch = estimators.make(name).run(imu)
+    est = estimators.make(name)
     est.initialise(imu.select(imu.t_s <= imu.t_s[0] + est.params.init_s))
     q = np.array([est.update(t, g, a) for t, g, a in zip(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2)])
     assert np.allclose(np.abs(np.sum(q * batch.quat_wxyz, axis=1)), 1.0, atol=1e-12)
