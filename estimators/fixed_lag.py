@@ -44,7 +44,8 @@ from .base import Estimator, held_over_step, initial_window, resolve_scale_std, 
 from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
-from .velocity import ACC_DENSITY_FLOOR, ImuFactors, acc_density, interval_gyro, keyframe_priors, nav_priors, rest_nav_factors
+from .velocity import (ImuFactors, acc_density, imu_bias_link, interval_gyro, keyframe_priors, nav_priors,
+                       rest_nav_factors)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,7 +140,7 @@ class _Engine:
     finished rows until they are taken."""
 
     def __init__(self, p: FixedLagParams, q0, b0, gyr_density: float, g_rest: float, kappa: float,
-                 bias_std: float, end_timed: bool = True, acc_density_m_s2: float = 0.0, at_rest: bool = True):
+                 bias_std: float, end_timed: bool, acc_density_m_s2: float, at_rest: bool):
         from . import gtsam_adapter as ga
         self.ga, self.p = ga, p
         self.end = end_timed  # a sample's rate covers the step that ends at it (else the step that starts at it)
@@ -148,6 +149,10 @@ class _Engine:
         self.g_rest, self.kappa, self.bias_std = g_rest, kappa, bias_std
         # the velocity model: NavState keyframes and preintegrated IMU factors (estimators/velocity.py)
         self.nav = p.motion_model == "velocity"
+        # gravity-direction factors (always in the gravity-direction model), and from the specific force low-passed
+        # in the estimated world frame where tau_acc_s is set
+        self.gravity = not self.nav or p.velocity_acc_sigma_scale is not None
+        self.lowpass = self.gravity and p.tau_acc_s is not None
         self.at_rest = at_rest  # the initial window was at rest (zero initial velocity)
         self.fl = (ga.NavFixedLag if self.nav else ga.FixedLag)(p.lag_s, p.relin_threshold_rad, p.relin_skip)
         self.imu_factors = ImuFactors(g_rest, acc_density_m_s2) if self.nav else None  # density m/s^2/sqrt(Hz)
@@ -202,7 +207,7 @@ class _Engine:
             dt = t - tp
             if pv:  # the step's rate; a sample without rate holds the orientation
                 self.q = K.strapdown_tuple(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
-            if self.p.tau_acc_s is not None:
+            if self.lowpass:
                 if not pv:  # the held frame is not quasi-inertial: restart after the spell
                     self.lp = self.lp_body = _NO_LP
                 else:
@@ -246,9 +251,9 @@ class _Engine:
     def _attitude(self, g, i: int, arr: np.ndarray) -> None:
         """Gravity-direction factor at keyframe i from the buffered samples arr (rows of push's arguments),
         rotated into keyframe i's frame; none if a sample is saturated."""
-        if not arr[:, 8].all():
+        if not self.gravity or not arr[:, 8].all():
             return
-        if self.p.tau_acc_s is not None and not math.isnan(self.lp_body[0]):  # the low-pass in this keyframe's frame
+        if self.lowpass and not math.isnan(self.lp_body[0]):  # the low-pass in this keyframe's frame
             mean = np.array(self.lp_body)
             na = float(np.linalg.norm(mean))
             if na > 1e-6:
@@ -265,10 +270,10 @@ class _Engine:
         """Keyframe i's gravity-direction factor (body-frame direction): on its Rot3, or on its Pose3 with sigma
         times velocity_acc_sigma_scale in the velocity model."""
         p = self.p
-        if not self.nav:
-            g.attitude(i, direction_b, sigma_rad, p.robust, p.robust_k)
-        elif p.velocity_acc_sigma_scale is not None:
+        if self.nav:
             g.attitude_pose(i, direction_b, sigma_rad * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
+        else:
+            g.attitude(i, direction_b, sigma_rad, p.robust, p.robust_k)
 
     # --- the velocity model
     def _first_nav(self, s) -> None:
@@ -295,10 +300,8 @@ class _Engine:
         stamps = ga.NavFixedLag.stamp_nav(i + 1, t_new)
         bias_hat = self.fl.imu_bias(self.seg)
         if seg != self.seg:
-            s_acc = p.acc_bias_rw_m_s3_sqrt_hz * math.sqrt(p.bias_dt_s)
-            s_gyr = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
             for j in range(self.seg, seg):
-                g.between_imu_bias(j, j + 1, s_acc, s_gyr)
+                imu_bias_link(g, p, j)
                 g.insert_imu_bias_estimate(j + 1, bias_hat)
                 stamps.update(ga.NavFixedLag.stamp_imu_bias(j + 1, t_new))
             self.seg = seg
@@ -469,7 +472,7 @@ class FixedLagSmoother(Estimator):
         dens = density * p.gyr_noise_scale if density is not None else p.gyr_noise_rad_s_sqrt_hz
         kappa = resolve_scale_std(p.gyr_scale_std, kappa_stated, self.default_gyr_scale_std)
         if acc_density_m_s2 is None:  # no recording seen: the stated density
-            acc_density_m_s2 = max(p.acc_noise_m_s2_sqrt_hz * p.acc_noise_scale, ACC_DENSITY_FLOOR)
+            acc_density_m_s2 = acc_density(p, None, False, g_rest)
         init = {"q0": np.asarray(q0, float).copy(), "b0": np.asarray(b0, float).copy(), "gyr_density": float(dens),
                 "g_rest": float(g_rest), "kappa": float(kappa),
                 "bias_std": float(p.bias_prior_std_rad_s if bias_std is None else bias_std), "end_timed": end_timed,

@@ -196,10 +196,6 @@ class NavGraph(Graph):
         self.graph.add(gtsam.PriorFactorVector(vel_key(i), np.asarray(v_m_s, float),
                                                gtsam.noiseModel.Isotropic.Sigma(3, float(sigma_m_s))))
 
-    def between_velocity(self, i: int, j: int, sigma_m_s: float) -> None:
-        self.graph.add(gtsam.BetweenFactorVector(vel_key(i), vel_key(j), np.zeros(3),
-                                                 gtsam.noiseModel.Isotropic.Sigma(3, float(sigma_m_s))))
-
     def prior_imu_bias(self, j: int, acc_b, gyr_b, sigma_acc: float, sigma_gyr: float) -> None:
         n = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, float(sigma_acc)), np.full(3, float(sigma_gyr))])
         self.graph.add(gtsam.PriorFactorConstantBias(imu_bias_key(j), imu_bias(acc_b, gyr_b), n))

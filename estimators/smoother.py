@@ -99,8 +99,9 @@ class GraphParams(Params):
 
 @dataclasses.dataclass(frozen=True)
 class SmootherParams(GraphParams):
-    """The velocity model's weights (gyr_noise_scale, acc_noise_scale, pos/vel priors, velocity_acc_sigma_scale,
-    bias_rw): leave-one-recording-out across ESE650 and BROAD (docs/tuning/README.md)."""
+    """The batch smoother: GraphParams' defaults (its velocity model's weights, gyr_noise_scale, acc_noise_scale,
+    pos/vel priors, velocity_acc_sigma_scale and bias_rw, were chosen leave-one-recording-out across ESE650 and
+    BROAD with it: docs/tuning/README.md) and the solver's settings."""
     max_iter: int = 50  # Levenberg-Marquardt iterations at most
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol")

@@ -565,7 +565,7 @@ def _forget_rate(w, P):
         P[3 + i, 3 + i] = 1e-6
 
 
-@jit
+@jit_inline
 def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
     """One step of Kraft's filter for a gyro whose sample k measures the rate of the step that ends at it: omega's
     random walk over the step, the gyro sample as a linear measurement of that omega, the attitude propagated with
@@ -614,81 +614,80 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
     return True
 
 
+@jit_inline
+def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
+    """One step of Kraft's filter in his order: the attitude propagated with the previous omega (a zero-order hold
+    of the previous sample's rate), then the gravity direction and the gyro sample as one measurement. False if a
+    covariance lost positive-definiteness."""
+    wproc2 = cfg[KR_W_PROC2]
+    w_before = cfg[KR_W_BEFORE] > 0.5
+    step_valid = tprev[1] > 0.5  # the step from the previous sample (zero-order hold of its rate)
+    tprev[1] = 1.0 if gv[k] else 0.0
+    if not step_valid:
+        # no rate information: assume no rotation, forget omega, let the tilt wander (the
+        # accelerometer brings it back); yaw stays put since nothing can observe it
+        _forget_rate(w, P)
+    # --- sigma points of P + Q dt, propagated through q * exp(w dt)
+    w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
+    process_covariance(P, q, dt, cfg[KR_Q_PROC2], wproc2 if w_before and step_valid else 0.0, cfg[KR_KAPPA2], w2,
+                       step_valid, cfg[KR_UNKNOWN2], wk.A)
+    if not unscented_predict(q, w, dt, False, w, cfg[KR_SIGMA_SCALE], cfg[KR_EIGEN] > 0.5, int(cfg[KR_MEAN_ITER]),
+                             cfg[KR_MEAN_TOL], wk, P):
+        return False
+    wq = wproc2 * dt if step_valid else 0.0
+    if not w_before:
+        for i in range(3):
+            P[3 + i, 3 + i] += wq
+    if cfg[KR_HEADING_CAP2] > 0.0:
+        cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
+    # --- measurement: gravity direction in the body frame, and omega
+    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:5], cfg[KR_G_REST],
+                              cfg[KR_R_ACC], cfg[KR_GATE], wk)
+    for i in range(3):
+        wk.zm[3 + i] = gyr[k, i]
+    for s in range(N_SIG):
+        for i in range(3):
+            wk.Z[s, 3 + i] = wk.Yx[s, i]
+    measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
+    for i in range(3):
+        wk.Pzz[i, i] += r_a
+        wk.Pzz[3 + i, 3 + i] += cfg[KR_R_GYR] if gv[k] else 1e8  # an invalid gyro sample is no measurement
+        if not w_before:  # the noise added after the step is seen by the (linear) gyro measurement
+            wk.Pzz[3 + i, 3 + i] += wq
+            wk.Pxz[3 + i, 3 + i] += wq
+    for i in range(6):
+        wk.innov[i] = wk.zm[i] - wk.zbar[i]
+    if not kalman_update(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg):
+        return False
+    _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, w)
+    return True
+
+
 @jit
 def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     """Kraft's UKF over samples.
 
     cfg: the vector pack(KRAFT_SLOTS, ...) builds (one named slot each; w_before: omega's noise before the sigma
-    points, Kraft's literal order, else after the step).
+    points, Kraft's literal order, else after the step; end_timed: each step is _kraft_end_step, else
+    _kraft_step).
 
     State arrays q (4), w (3), P (6, 6) and tprev = [t_prev, gyr_prev_valid, low-passed specific force (3, world
     frame)] are updated in place. Returns -1 on success or the index of the sample where P + Q lost
     positive-definiteness.
     """
-    n = t.shape[0]
-    qproc2, wproc2, r_gyr, r_acc = cfg[KR_Q_PROC2], cfg[KR_W_PROC2], cfg[KR_R_GYR], cfg[KR_R_ACC]
-    gate, g_rest = cfg[KR_GATE], cfg[KR_G_REST]
-    use_eigen = cfg[KR_EIGEN] > 0.5
-    iters = int(cfg[KR_MEAN_ITER])
-    tol = cfg[KR_MEAN_TOL]
     want_cov = cfg[KR_WANT_COV] > 0.5
-    scale = cfg[KR_SIGMA_SCALE]
-    w_before = cfg[KR_W_BEFORE] > 0.5
-    unknown2 = cfg[KR_UNKNOWN2]
-    kappa2 = cfg[KR_KAPPA2]
-    heading_cap2 = cfg[KR_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
-    tau_acc = cfg[KR_TAU_ACC]  # > 0: specific force low-passed in the estimated world frame (tprev[2:5]); 0: Kraft
-    end = cfg[KR_END_TIMED] > 0.5  # a gyro sample measures the rate of the step that ends at it: see ukf_kraft_end
+    end = cfg[KR_END_TIMED] > 0.5  # a gyro sample measures the rate of the step that ends at it
     wk = work_buffers(6)
     wk3 = work_buffers(3)
-    for k in range(n):
+    for k in range(t.shape[0]):
         dt = 0.0 if math.isnan(tprev[0]) else t[k] - tprev[0]
         tprev[0] = t[k]
         if end:
-            if not _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
-                return k
-            out_q[k] = q
-            out_w[k] = w
-            if want_cov:
-                _world_cov(q, P, out_cov[k])
-            continue
-        step_valid = tprev[1] > 0.5  # the step from the previous sample (zero-order hold of its rate)
-        tprev[1] = 1.0 if gv[k] else 0.0
-        if not step_valid:
-            # no rate information: assume no rotation, forget omega, let the tilt wander (the
-            # accelerometer brings it back); yaw stays put since nothing can observe it
-            _forget_rate(w, P)
-        # --- sigma points of P + Q dt, propagated through q * exp(w dt)
-        w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-        process_covariance(P, q, dt, qproc2, wproc2 if w_before and step_valid else 0.0, kappa2, w2, step_valid,
-                           unknown2, wk.A)
-        if not unscented_predict(q, w, dt, False, w, scale, use_eigen, iters, tol, wk, P):
+            ok = _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3)
+        else:
+            ok = _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk)
+        if not ok:
             return k
-        wq = wproc2 * dt if step_valid else 0.0
-        if not w_before:
-            for i in range(3):
-                P[3 + i, 3 + i] += wq
-        if heading_cap2 > 0.0:
-            cap_heading_variance(wk.qbar, P, heading_cap2)
-        # --- measurement: gravity direction in the body frame, and omega
-        r_a = gravity_measurement(acc[k], av[k], dt, step_valid, tau_acc, tprev[2:5], g_rest, r_acc, gate, wk)
-        for i in range(3):
-            wk.zm[3 + i] = gyr[k, i]
-        for s in range(N_SIG):
-            for i in range(3):
-                wk.Z[s, 3 + i] = wk.Yx[s, i]
-        measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
-        for i in range(3):
-            wk.Pzz[i, i] += r_a
-            wk.Pzz[3 + i, 3 + i] += r_gyr if gv[k] else 1e8  # an invalid gyro sample is no measurement
-            if not w_before:  # the noise added after the step is seen by the (linear) gyro measurement
-                wk.Pzz[3 + i, 3 + i] += wq
-                wk.Pxz[3 + i, 3 + i] += wq
-        for i in range(6):
-            wk.innov[i] = wk.zm[i] - wk.zbar[i]
-        if not kalman_update(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg):
-            return k
-        _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, w)
         out_q[k] = q
         out_w[k] = w
         if want_cov:

@@ -36,15 +36,24 @@ ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must n
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
 
 
-def acc_density(p, imu: ImuSeq, at_rest: bool, g_rest: float) -> float:
-    """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else
-    acc_noise_m_s2_sqrt_hz) times acc_noise_scale, widened by a stated scale error (m/s^2 over ~1 s)."""
-    dens_acc = white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s], imu.rate_hz, ACC_DENSITY_FLOOR)
+def acc_density(p, imu: ImuSeq | None, at_rest: bool, g_rest: float) -> float:
+    """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else, or
+    with no recording, imu None: acc_noise_m_s2_sqrt_hz) times acc_noise_scale, widened by a stated scale error
+    (m/s^2 over ~1 s)."""
+    dens_acc = None if imu is None else white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s],
+                                                             imu.rate_hz, ACC_DENSITY_FLOOR)
     acc_d = max((dens_acc if dens_acc is not None and at_rest else p.acc_noise_m_s2_sqrt_hz) * p.acc_noise_scale,
                 ACC_DENSITY_FLOOR)
-    if imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the sensor turns (over ~1 s)
+    if imu is not None and imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the
+        # sensor turns (over ~1 s)
         acc_d = math.sqrt(acc_d ** 2 + (imu.acc_scale_std * g_rest) ** 2 * SCALE_ERROR_TIME_S)
     return acc_d
+
+
+def imu_bias_link(g, p, j: int) -> None:
+    """The random walk of the IMU bias (accelerometer and gyro) from segment j to j + 1, bias_dt_s apart."""
+    g.between_imu_bias(j, j + 1, p.acc_bias_rw_m_s3_sqrt_hz * math.sqrt(p.bias_dt_s),
+                       p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s))
 
 
 def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts):
@@ -116,12 +125,10 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     acc_d = acc_density(p, imu, at_rest, gb.g_rest)
     zero3 = np.zeros(3)
     nav_priors(g, p, q0, b0, at_rest, gb.bias_prior_std)
-    s_acc = p.acc_bias_rw_m_s3_sqrt_hz * math.sqrt(p.bias_dt_s)
-    s_gyr = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
     for j in range(L.n_seg):
         g.insert_imu_bias(j, zero3, b0)
         if j > 0:
-            g.between_imu_bias(j - 1, j, s_acc, s_gyr)
+            imu_bias_link(g, p, j - 1)
     for i in range(nk):
         g.insert_nav(i, gb.q_init[k_idx[i]], zero3, zero3)
         if i > 0:
