@@ -51,16 +51,16 @@ from .velocity import (ImuFactors, acc_density, imu_bias_link, interval_gyro, ke
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(GraphParams):
     """The filtered estimate corrects more often and with less weight per correction than the batch one. Its own
-    leave-one-dataset-out choices on ESE650: gyr_noise_scale (10, as the batch one; docs/tuning/smoother_fixed_lag.md),
-    key_dt_s (smoother_fixed_lag_key_dt.md), the tilt freed where the gyro carries no rate
-    (smoother_fixed_lag_unknown_rate.md), the scale uncertainty (smoother_fixed_lag_loo_scale.md), the gate
-    (smoother_fixed_lag_noise_gate.md), the delay of the lagged output (smoother_fixed_lag_lagged.md). The
-    accelerometer's low-pass (tau_acc_s) with acc_sigma_rad and the random walk: leave-one-recording-out across
-    ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora*.md; the second grid's cost prefers acc_sigma_rad 0.3,
-    0.991 vs 1.029, but with it the fixed lag falls below the gyro-only floor on simulated violent motion, 2.10 vs
-    2.04 deg, tests/test_timing.py, so 1.0, the first grid's choice). The motion model: the gravity-direction one
-    scores 1.029 across the corpora against 1.038 for the velocity model with the batch smoother's weights
-    (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_motion_model.md)."""
+    leave-one-dataset-out choices on ESE650: key_dt_s (docs/tuning/smoother_fixed_lag_key_dt.md), the tilt freed
+    where the gyro carries no rate (smoother_fixed_lag_unknown_rate.md), the gate (smoother_fixed_lag_noise_gate.md),
+    the delay of the lagged output (smoother_fixed_lag_lagged.md). The accelerometer's low-pass (tau_acc_s) with
+    acc_sigma_rad, the random walk, gyr_noise_scale and the gyro scale uncertainty (the class default):
+    leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora*.md; the second grid's
+    cost prefers acc_sigma_rad 0.3, 0.991 vs 1.029 at a scale uncertainty of 0.02, but with it the fixed lag
+    falls below the gyro-only floor on simulated violent motion, 2.10 vs 2.04 deg, tests/test_timing.py, so 1.0,
+    the first grid's choice). The motion model: the gravity-direction one scores 0.978 across the corpora against
+    1.038 for the velocity model with the batch smoother's weights (data/configs/fixed_lag_velocity.toml;
+    docs/tuning/smoother_fixed_lag_motion_model.md, smoother_fixed_lag_corpora_scale_b.md)."""
     motion_model: str = "attitude"
     # the velocity model without gravity-direction factors: BROAD's mean inclination 1.10 deg against 1.45 with 0.3
     # (the other defaults here), and 4.67 with 0.3 and the batch's acc_sigma_rad, gate and robust_k
@@ -463,7 +463,8 @@ class FixedLagSmoother(Estimator):
     name = "smoother_fixed_lag"
     Params = FixedLagParams
     streaming = True
-    default_gyr_scale_std = 0.02  # leave-one-out, fitted calibration (docs/tuning/smoother_fixed_lag_loo_scale.md)
+    # leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora_scale_b.md)
+    default_gyr_scale_std = 0.05
     _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
     def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True,
