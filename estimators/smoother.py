@@ -80,8 +80,10 @@ class GraphParams(Params):
     pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started
     vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this
     rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest
-    acc_bias_prior_std_m_s2: float = 0.003  # prior on the accelerometer bias (the calibration's residual)
-    acc_bias_rw_m_s3_sqrt_hz: float = 0.0001  # accelerometer bias random walk
+    # the accelerometer bias (the calibration's residual): its prior and random walk
+    # (leave-one-recording-out across ESE650 and BROAD: docs/tuning/smoother_corpora_acc_bias.md)
+    acc_bias_prior_std_m_s2: float = 0.003
+    acc_bias_rw_m_s3_sqrt_hz: float = 0.0001
     POSITIVE = ("init_s", "key_dt_s", "bias_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale",
                 "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
                 "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "rest_min_s", "rest_block_s",

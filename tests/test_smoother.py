@@ -263,7 +263,7 @@ def test_sustained_translation_is_down_weighted():
 def test_sustained_translation_with_the_velocity_model():
     """The velocity model integrates the cart's acceleration instead of reading it as tilt: with priors that let
     it travel (a cart, not the default hand-held belief of staying within pos_prior_std_m and vel_prior_std_m_s)
-    and the gyro at its measured density, it keeps a third of the gravity-direction model's inclination error
+    and the gyro at its measured density, it keeps under a fifth of the gravity-direction model's inclination error
     (measured: 0.58 vs 3.18 deg). With the default hand-held priors it is worse (6.0 deg: the cart travels 10 m/s
     and far; docs/results.md, known limits)."""
     imu, gt, _ = _translating(0.3, 2.0)
