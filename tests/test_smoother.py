@@ -182,7 +182,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     """A z-gyro bias that changed after the initial window cannot be seen from the accelerometer while the rig is
     level, so the heading drifts. A later still window shows the rig not turning: its zero-rotation factors
     expose the bias, which corrects the heading (the fixed lag causally, from the rest seen so far) and holds it
-    (measured: heading error late in the rest 1.9 -> 0.55 deg batch, 3.2 -> 1.3 fixed lag). The bias random walk
+    (measured: heading error late in the rest 1.8 -> 0.56 deg batch, 3.7 -> 1.3 fixed lag). The bias random walk
     is the fixed lag's 0.0016 for both: the batch default (1e-5, cross-corpus) cannot follow a 5.2 mrad/s step in
     seconds."""
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((18.0, 7.0),))
@@ -291,7 +291,7 @@ def test_output_covariance_from_marginals(exact_truth, name, output):
         assert np.all(c[late, 2, 2] > 4 * tilt[late])
     else:
         k2 = int(np.searchsorted(tr.t_s, tr.t_s[0] + 2.0))
-        # yaw grows from the gauge and ends the least certain (measured: 2.4 x the tilt variance, whose low-passed
+        # yaw grows from the gauge and ends the least certain (measured: 5.3 x the tilt variance, whose low-passed
         # accelerometer factors are weak)
         assert c[-1, 2, 2] > 4 * c[k2, 2, 2] and c[-1, 2, 2] > 2 * tilt[-1]
         # tilt: larger in motion than at rest (the scale uncertainty), but no growth through the motion
