@@ -44,7 +44,7 @@ class GraphParams(Params):
     leave-one-dataset-out on ESE650; the velocity model's weights: leave-one-recording-out across ESE650 and BROAD
     with the batch smoother (docs/tuning/README.md); the rest a priori unless a subclass says otherwise."""
     init_s: float = 1.0  # rest window at the start: tilt prior, bias prior, gyro noise, s
-    key_dt_s: float = 0.1  # keyframe spacing, s
+    key_dt_s: float = 0.4  # keyframe spacing, s (with velocity_acc_sigma_scale: docs/tuning/smoother_corpora_key_dt.md)
     bias_dt_s: float = 2.0  # gyro-bias segment length, s
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # used when no rest window is found
     gyr_noise_scale: float = 10.0  # multiplies the rest-window density (scale-factor error in motion)
@@ -74,7 +74,7 @@ class GraphParams(Params):
     # or "attitude" (gravity-direction factors on the averaged specific force, gated by |a| - g)
     motion_model: str = "velocity"
     # the velocity model keeps the gravity-direction factors with their sigma times this; None: drops them
-    velocity_acc_sigma_scale: float | None = 0.3
+    velocity_acc_sigma_scale: float | None = 0.1
     acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
     acc_noise_scale: float = 10.0  # multiplies the rest-window density (lever arm, vibration, scale error)
     pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started

@@ -79,7 +79,7 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
     gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
     imu, truth = _scaled_noisy_30s()
-    batch = estimators.make("smoother", {"motion_model": "attitude"}).run(imu)
+    batch = estimators.make("smoother", {"motion_model": "attitude", "key_dt_s": 0.1}).run(imu)
     like_batch = {"motion_model": "attitude", "acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
                   "bias_rw_rad_s2_sqrt_hz": estimators.make_params("smoother", {}).bias_rw_rad_s2_sqrt_hz,
@@ -105,7 +105,7 @@ def test_fixed_lag_velocity_model_over_the_whole_recording_reaches_the_batch_opt
                   "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
     fixed = estimators.make("smoother_fixed_lag", like_batch).run(imu)
     err = score(fixed, Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz))[1]
-    assert np.degrees(err["total"].max()) < 0.02, np.degrees(err["total"].max())  # 0.0003 measured
+    assert np.degrees(err["total"].max()) < 0.02, np.degrees(err["total"].max())  # 0.001 measured
     assert score(batch, Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz))[0].inclination_rmse_deg < 1.0  # near truth
 
 
@@ -182,7 +182,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     """A z-gyro bias that changed after the initial window cannot be seen from the accelerometer while the rig is
     level, so the heading drifts. A later still window shows the rig not turning: its zero-rotation factors
     expose the bias, which corrects the heading (the fixed lag causally, from the rest seen so far) and holds it
-    (measured: heading error late in the rest 1.8 -> 0.56 deg batch, 3.7 -> 1.3 fixed lag). The bias random walk
+    (measured: heading error late in the rest 1.2 -> 0.30 deg batch, 3.7 -> 1.3 fixed lag). The bias random walk
     is the fixed lag's 0.0016 for both: the batch default (1e-5, cross-corpus) cannot follow a 5.2 mrad/s step in
     seconds."""
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((18.0, 7.0),))
@@ -201,7 +201,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
         drift[on] = abs(yaw[late][-20:].mean() - yaw[late][:20].mean())
         if on:
             assert tr.info["rest_intervals"] > 0
-    assert err[False] > 1.5 and err[True] < 0.6 * err[False], err
+    assert err[False] > 1.0 and err[True] < 0.6 * err[False], err
     assert drift[True] < 0.06, drift
 
 
@@ -249,7 +249,7 @@ def test_sustained_translation_is_down_weighted():
     """A cart accelerating at 2 m/s^2 (held 2-5 s, 70% of the time) tilts apparent gravity by 11.5 deg.
 
     The gravity-direction model can tell only through |acc| and the gyro; its weighted, robust factors keep it
-    measurably closer than a naive one (measured: 3.2 vs 3.5 deg inclination on this seed)."""
+    measurably closer than a naive one (measured: 1.51 vs 1.76 deg inclination on this seed)."""
     imu, gt, lin = _translating(0.3, 2.0)
     assert np.mean(lin > 1.5) > 0.3
     # exact gyro scales in this simulation: no scale uncertainty
@@ -263,8 +263,8 @@ def test_sustained_translation_is_down_weighted():
 def test_sustained_translation_with_the_velocity_model():
     """The velocity model integrates the cart's acceleration instead of reading it as tilt: with priors that let
     it travel (a cart, not the default hand-held belief of staying within pos_prior_std_m and vel_prior_std_m_s)
-    and the gyro at its measured density, it keeps under a fifth of the gravity-direction model's inclination error
-    (measured: 0.58 vs 3.18 deg). With the default hand-held priors it is worse (6.0 deg: the cart travels 10 m/s
+    and the gyro at its measured density, it keeps under half of the gravity-direction model's inclination error
+    (measured: 0.68 vs 1.51 deg). With the default hand-held priors it is worse (5.6 deg: the cart travels 10 m/s
     and far; docs/results.md, known limits)."""
     imu, gt, _ = _translating(0.3, 2.0)
     attitude = score(estimators.make("smoother", {**ATTITUDE, "gyr_scale_std": 0.0}).run(imu), gt)[0]
