@@ -60,9 +60,9 @@ class FixedLagParams(GraphParams):
     falls below the gyro-only floor on simulated violent motion, 2.10 vs 2.04 deg, tests/test_timing.py, so 1.0,
     the first grid's choice; at the default 0.05 every fold chooses 1.0 among 0.5 / 1 / 2,
     smoother_fixed_lag_corpora_acc_sigma.md). The motion model: the gravity-direction one scores 0.978 across the
-    corpora against 1.023 for the velocity model with the batch smoother's random walks at 0.1 s keyframes
+    corpora against 1.012 for the velocity model with the batch smoother's random walks at 0.2 s keyframes
     (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_corpora_scale_b.md,
-    smoother_fixed_lag_velocity_scale.md)."""
+    smoother_fixed_lag_velocity_scale.md, smoother_fixed_lag_velocity_key_dt.md)."""
     motion_model: str = "attitude"
     # the velocity model without gravity-direction factors: BROAD's mean inclination 1.10 deg against 1.45 with 0.3
     # (the other defaults here), and 4.67 with 0.3 and the batch's acc_sigma_rad, gate and robust_k

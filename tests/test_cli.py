@@ -282,14 +282,14 @@ def test_speed_smoke_with_parameter_variants(capsys):
 
 def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):
     """data/configs/fixed_lag_velocity.toml: bench runs it on simulated data and the fixed lag runs the velocity
-    model with the batch smoother's weights and its own keyframe spacing (0.1 s, the one it was tuned with)."""
+    model with the batch smoother's weights and its own keyframe spacing (0.2 s, the one it was tuned with)."""
     cfg = REPO / "data" / "configs" / "fixed_lag_velocity.toml"
     p = estimators.make_params("smoother_fixed_lag", estimators.load_config(str(cfg))["estimators"]["smoother_fixed_lag"])
     batch = estimators.make_params("smoother")
     assert p.motion_model == "velocity"
     assert (p.bias_rw_rad_s2_sqrt_hz, p.unknown_rate_rad_sqrt_s) == (
         batch.bias_rw_rad_s2_sqrt_hz, batch.unknown_rate_rad_sqrt_s)
-    assert p.key_dt_s == 0.1
+    assert p.key_dt_s == 0.2
     monkeypatch.chdir(tmp_path)
     assert bench_main(["--config", str(cfg), "--set", "bench.sim_datasets=1", "--no-plots", "--out", "run"]) == 0
     info = json.loads((tmp_path / "run" / "runs" / "1-smoother_fixed_lag" / "info.json").read_text())
