@@ -98,6 +98,18 @@ def resolve_scale_std(param: float | None, stated: float | None, default: float)
     return float(default)
 
 
+def scaled_gyro_density2(gyr_density: float, kappa: float, b0, w, ok):
+    """A keyframe interval's rates w (m, 3) rad/s with the samples without rate (ok False) held at the bias b0,
+    and its gyro density squared ((rad/s)^2/Hz): gyr_density plus the scale uncertainty kappa times the mean
+    squared bias-corrected rate (the interval's rotation is less certain the faster it turns)."""
+    if not ok.all():
+        w = np.where(ok[:, None], w, b0)
+    d2 = gyr_density ** 2
+    if kappa > 0:
+        d2 += kappa ** 2 * float(np.mean(np.sum((w - b0) ** 2, axis=1)))
+    return w, d2
+
+
 def white_noise_density(x: np.ndarray, rate_hz: float, floor: float) -> float | None:
     """White-noise density (unit/sqrt(Hz)) of samples x (N, 3) taken at rest: the per-axis std averaged over the
     axes, over sqrt(rate); None when there are fewer than 20 samples. At least floor: a perfectly quiet (simulated)

@@ -31,7 +31,8 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, Track
 from . import kernels as K
-from .base import Estimator, Params, held_over_step, initial_window, resolve_scale_std, rest_statistics
+from .base import (Estimator, Params, held_over_step, initial_window, resolve_scale_std, rest_statistics,
+                   scaled_gyro_density2)
 
 jit = K.jit
 SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier once scaled
@@ -255,13 +256,9 @@ def interval_factors(ga, g, p: SmootherParams, gyr_density: float, kappa: float,
     uncertainty growing with the unknown time about the world-horizontal axes only (tilt is observable from the
     accelerometer, yaw is not: it is held), q_i being keyframe i's current estimate. Returns the preintegration
     (bias b0)."""
-    density = gyr_density
-    if not valid.all():  # samples without rate: hold the orientation (zero bias-corrected rate) in the mean
-        gyr = np.where(valid[:, None], gyr, b0)
-    if kappa > 0:  # scale uncertainty: the interval's rotation is less certain the faster it turns
-        w2 = float(np.mean(np.sum((gyr - b0) ** 2, axis=1)))
-        density = math.sqrt(gyr_density ** 2 + kappa ** 2 * w2)
-    pim = ga.preintegrate(ga.ahrs_params(density), b0, gyr, dts)
+    # samples without rate hold the orientation (zero bias-corrected rate) in the mean
+    gyr, d2 = scaled_gyro_density2(gyr_density, kappa, b0, gyr, valid)
+    pim = ga.preintegrate(ga.ahrs_params(math.sqrt(d2)), b0, gyr, dts)
     if valid.all():
         g.ahrs(i, i + 1, seg, pim)
     else:

@@ -531,9 +531,9 @@ def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, 
 
 
 @jit_inline
-def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, wk):
+def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, wk, Z):
     """The measured gravity direction into wk.zm[0:3] (returns its variance) and each sigma point's predicted one
-    into wk.Z[:, 0:3].
+    into Z[:, 0:3] (wk.Z, or a 3-column measurement's own).
 
     The specific force acc (m/s^2, body) is low-passed in the estimated world frame with tau_acc (s; lp holds the
     world-frame state, restarted after a step without rate, when the frame the filter holds is not quasi-inertial);
@@ -550,7 +550,7 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
     for s in range(N_SIG):
         K.rotate_inv(wk.Yq[s], wk.up, wk.g)
         for i in range(3):
-            wk.Z[s, i] = wk.g[i]
+            Z[s, i] = wk.g[i]
     return r_a
 
 
@@ -600,10 +600,7 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
     if cfg[KR_HEADING_CAP2] > 0.0:
         cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
     r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:5], cfg[KR_G_REST],
-                              cfg[KR_R_ACC], cfg[KR_GATE], wk)
-    for s in range(N_SIG):
-        for i in range(3):
-            wk3.Z[s, i] = wk.Z[s, i]
+                              cfg[KR_R_ACC], cfg[KR_GATE], wk, wk3.Z)
     measurement_moments(wk3.Z, wk.Wp, wk3.zbar, wk3.Pzz, wk3.Pxz)
     for i in range(3):
         wk3.Pzz[i, i] += r_a
@@ -642,7 +639,7 @@ def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
         cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
     # --- measurement: gravity direction in the body frame, and omega
     r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:5], cfg[KR_G_REST],
-                              cfg[KR_R_ACC], cfg[KR_GATE], wk)
+                              cfg[KR_R_ACC], cfg[KR_GATE], wk, wk.Z)
     for i in range(3):
         wk.zm[3 + i] = gyr[k, i]
     for s in range(N_SIG):
@@ -738,7 +735,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             if heading_cap2 > 0.0:
                 cap_heading_variance(wk.qbar, P, heading_cap2)
             # --- accelerometer update with the transformed sigma points
-            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:8], g_rest, r_acc, gate, wk)
+            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:8], g_rest, r_acc, gate, wk, wk.Z)
             measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
             for i in range(3):
                 wk.Pzz[i, i] += r_a

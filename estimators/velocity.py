@@ -30,7 +30,7 @@ import numpy as np
 
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
-from .base import held_over_step, white_noise_density
+from .base import held_over_step, scaled_gyro_density2, white_noise_density
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
@@ -57,14 +57,9 @@ def imu_bias_link(g, p, j: int) -> None:
 
 
 def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts):
-    """One keyframe interval's rates w (m, 3) rad/s, each held over dts (m,) s, with the samples without rate (ok
-    False) held at the bias b0, and the interval's gyro density squared ((rad/s)^2/Hz): gyr_density, the scale
-    uncertainty kappa times the mean squared rate, and unknown_rate (rad/sqrt(s)) over the time without rate."""
-    if not ok.all():
-        w = np.where(ok[:, None], w, b0)
-    d2 = gyr_density ** 2
-    if kappa > 0:
-        d2 += kappa ** 2 * float(np.mean(np.sum((w - b0) ** 2, axis=1)))
+    """base.scaled_gyro_density2 of one keyframe interval's rates (each held over dts (m,) s), the density squared
+    also widened by unknown_rate (rad/sqrt(s)) over the time without rate."""
+    w, d2 = scaled_gyro_density2(gyr_density, kappa, b0, w, ok)
     if not ok.all():
         d2 += unknown_rate ** 2 * float(dts[~ok].sum() / dts.sum())
     return w, d2
