@@ -106,7 +106,8 @@ def scaled_gyro_density2(gyr_density: float, kappa: float, b0, w, ok):
         w = np.where(ok[:, None], w, b0)
     d2 = gyr_density ** 2
     if kappa > 0:
-        d2 += kappa ** 2 * float(np.mean(np.sum((w - b0) ** 2, axis=1)))
+        s2 = ((w - b0) ** 2).sum(axis=1)
+        d2 += kappa ** 2 * float(s2.sum() / len(s2))  # np.mean's arithmetic without its overhead
     return w, d2
 
 

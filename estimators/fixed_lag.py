@@ -171,13 +171,14 @@ class _Engine:
         self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
         self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
         self.lag_c: dict[int, np.ndarray] = {}  # lagged, output_cov: keyframe j's world-frame marginal when taken
-        self.hist: list[tuple] = []  # lagged: (t, gyr xyz, gyr_valid) from the oldest keyframe not yet written out
+        self.key_rows: dict[int, np.ndarray] = {}  # lagged: rows of keyframe j - 1 to j, not yet written out
         self.out_rows: list[tuple] = []  # lagged: finished (t, quat wxyz, bias xyz, cov or None) rows not yet taken
         # rest factors: running sums of the newest rest blocks ([block, count, gyro xyz, acc xyz, any without rate]),
         # the recent keyframes (index, stamp) and the intervals already given a zero-rotation factor
         self.rest_on = p.rest_factors
         self.rest_w = rest_window_blocks(p)
         self.blocks: collections.deque = collections.deque()
+        self.block_scr = np.empty((8, 9))  # push_rows: the newest block and the blocks it starts
         self.tail_s = (self.rest_w + 2) * p.rest_block_s + p.key_dt_s
         self.recent_keys: collections.deque = collections.deque()
         self.rest_done: set = set()
@@ -194,8 +195,6 @@ class _Engine:
         if self.finished:
             raise InputError("smoother_fixed_lag: the lagged stream was finished; start a new estimator")
         s = (t, g0, g1, g2, a0, a1, a2, gv, av)
-        if self.lagged:
-            self.hist.append((t, g0, g1, g2, gv))
         if self.n == 0:
             self.t_first = t
         if self.rest_on:
@@ -219,6 +218,45 @@ class _Engine:
                 self._keyframe(self.n)
         self.n += 1
         return self.q
+
+    def push_rows(self, arr: np.ndarray, rows: list, k: int, out_q: np.ndarray) -> int:
+        """push() of rows[k], rows[k + 1], ... (arr: the same rows as an (n, 9) float array) with the per-sample step
+        compiled (kernels.fixed_lag_advance, the same arithmetic), up to and including the first sample that closes
+        a keyframe; out_q[k:] the filtered orientation of each. Returns the index of the next row to push."""
+        if self.finished or self.n == 0:
+            out_q[k] = self.push(*rows[k])
+            return k + 1
+        scr = self.block_scr
+        if self.rest_on:
+            scr[0] = self.blocks[-1]
+        p = self.p
+        q, lp, lpb = np.array(self.q), np.array(self.lp), np.array(self.lp_body)
+        j, code, nbl = K.fixed_lag_advance(arr, k, np.array(self.buf[-1], float), q, self.b, lp, lpb, self.end,
+                                           self.lowpass, p.tau_acc_s if self.lowpass else 0.0, p.key_dt_s, self.t_key,
+                                           self.rest_on, self.t_first, p.rest_block_s, scr, out_q)
+        last = j + 1 if code == 1 else j  # rows[k:last] were stepped
+        if last > k:
+            chunk = rows[k:last]
+            self.buf.extend(chunk)
+            if self.rest_on:
+                bl = self.blocks
+                for r, row in enumerate(scr[:nbl].tolist()):
+                    e = [int(row[0]), int(row[1]), *row[2:8], row[8] != 0]
+                    if r == 0:
+                        bl[-1] = e
+                    else:
+                        bl.append(e)
+                        if len(bl) > self.rest_w + 3:
+                            bl.popleft()
+            self.q, self.lp, self.lp_body = tuple(q.tolist()), tuple(lp.tolist()), tuple(lpb.tolist())
+            self.n += last - k
+            if code == 1:
+                self._keyframe(self.n - 1)
+                out_q[j] = self.q
+        if code == 2:
+            out_q[j] = self.push(*rows[j])
+            return j + 1
+        return last
 
     def _first(self, s) -> None:
         ga, p = self.ga, self.p
@@ -351,6 +389,8 @@ class _Engine:
     def _close_keyframe(self, g, k: int, sample: int, t_new: float, seg: int, stamps: dict, arr) -> None:
         """Keyframe k's gravity-direction and rest factors, then the update with them; the buffer restarts at it."""
         self._attitude(g, k, arr)
+        if self.lagged:
+            self.key_rows[k] = arr
         if self.rest_on:
             self._rest(g, k, t_new)
         # lagged: keyframes this update marginalises (older than the lag) must be taken before it
@@ -418,17 +458,17 @@ class _Engine:
         """Lagged rows of the samples from keyframe i up to (not including) keyframe i + 1: forward from i and
         backward from i + 1 with that interval's bias, blended in time, and the covariance of the keyframe at or
         after each sample (as the batch smoother)."""
-        a, b = self.key_sample.pop(i), self.key_sample[i + 1]  # hist starts at sample a
-        rows = np.array(self.hist[:b - a + 1], float)
+        a, b = self.key_sample.pop(i), self.key_sample[i + 1]
+        rows = self.key_rows.pop(i + 1)  # samples a to b
         bias = self.lag_b[i + 1]
         q = np.empty((len(rows), 4))
-        gyr, valid = self._step_rates(rows[:, 1:4], rows[:, 4] > 0)
+        gyr, valid = self._step_rates(rows[:, 1:4], rows[:, 7] > 0)
         blend_between_keys(rows[:, 0], gyr, valid,
                            np.array([0, b - a], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
                            bias[None, :].copy(), q)
         ci, cn = self.lag_c.pop(i, None), self.lag_c.get(i + 1)
-        self.out_rows.extend((rows[k, 0], q[k], bias, ci if k == 0 else cn) for k in range(b - a))
-        del self.hist[:b - a]
+        m = b - a
+        self.out_rows.extend(zip(rows[:m, 0].tolist(), q[:m], [bias] * m, [ci] + [cn] * (m - 1)))
         del self.lag_b[i]
 
     def finish(self) -> None:
@@ -442,7 +482,7 @@ class _Engine:
             self._capture_lagged()
         if self.lagged:
             j = self.nk - 1
-            self.out_rows.append((self.hist[-1][0], self.lag_q[j], self.lag_b[j], self.lag_c.get(j)))
+            self.out_rows.append((self.t_key, self.lag_q[j], self.lag_b[j], self.lag_c.get(j)))
         self.finished = True
 
     def take(self) -> list:
@@ -530,7 +570,7 @@ class FixedLagSmoother(Estimator):
         self.state = {"init": dict(init), "log": _Log() if log is not None else None}
         self._engine = self._new_engine(init)
         if log is not None and len(log):
-            self._feed(log.rows().tolist())
+            self._feed(log.rows().tolist(), log.rows())
             self.state["t_last_s"] = float(log.rows()[-1, 0])
         if state.get("finished"):
             self._engine.finish()
@@ -539,31 +579,38 @@ class FixedLagSmoother(Estimator):
         self._engine.out_rows = self._engine.out_rows[taken:]
         self.state["lag_taken"] = taken
 
-    def _feed(self, rows: list):
-        """Push rows (t, gyr xyz, acc xyz, gyr_valid, acc_valid); orientation, bias and covariance in use at each."""
+    def _feed(self, rows: list, arr: np.ndarray):
+        """Push rows (t, gyr xyz, acc xyz, gyr_valid, acc_valid; arr: the same as an (n, 9) float array);
+        orientation, bias and covariance in use at each."""
         n = len(rows)
         out_q, out_b = np.empty((n, 4)), np.empty((n, 3))
         out_c = np.empty((n, 3, 3)) if self.params.output_cov else None
         e = self._engine
-        push = e.push
         collect = self._collect
-        for k, r in enumerate(rows):
-            out_q[k] = push(*r)
-            out_b[k] = e.b
+        k, take_at = 0, 4096
+        while k < n:
+            b, c = e.b, e.cov_key
+            nxt = e.push_rows(arr, rows, k, out_q)
+            out_b[k:nxt - 1] = b  # the last row pushed may have closed a keyframe: the new estimate's from it
+            out_b[nxt - 1] = e.b
             if out_c is not None:
-                out_c[k] = e.cov_key
-            if collect is not None and k % 4096 == 4095:  # run(): lagged rows into arrays as they finish
+                out_c[k:nxt - 1] = c
+                out_c[nxt - 1] = e.cov_key
+            k = nxt
+            if collect is not None and k >= take_at:  # run(): lagged rows into arrays as they finish
                 collect.append(self.lagged_rows())
+                take_at += 4096
         if self.state["log"] is not None:
-            self.state["log"].extend(rows)
+            self.state["log"].extend(arr)
         return out_q, out_b, out_c
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid):
         n = len(t_s)
         av = np.ones(n, bool) if acc_valid is None else np.asarray(acc_valid, bool)
-        rows = list(zip(np.asarray(t_s, float).tolist(), *np.asarray(gyr, float).T.tolist(),
-                        *np.asarray(acc, float).T.tolist(), np.asarray(gyr_valid, bool).tolist(), av.tolist()))
-        return self._feed(rows)
+        cols = (np.asarray(t_s, float), *np.asarray(gyr, float).T, *np.asarray(acc, float).T,
+                np.asarray(gyr_valid, bool), av)
+        rows = list(zip(*(c.tolist() for c in cols)))
+        return self._feed(rows, np.column_stack(cols).astype(float))
 
     def run(self, imu: ImuSeq) -> Track:
         t0 = time.perf_counter()

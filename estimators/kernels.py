@@ -158,6 +158,64 @@ def strapdown_tuple(q, w0, w1, w2, dt):
 
 
 @jit
+def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_dt, t_key, rest, t_first, block_s,
+                      blocks, out_q):
+    """The fixed-lag smoother's per-sample step over rows[k0:] (t, gyr xyz, acc xyz, gyr_valid, acc_valid; prev the
+    row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp / lp_body (3,) of
+    world_lowpass where lowpass is set (NaN after a sample without rate), the rest-block sums (rest: blocks
+    (m, 9) rows [block, count, gyr xyz, acc xyz, any without rate], row 0 the current block) and out_q[k] = q.
+    Stops after the first sample that closes a keyframe (t - t_key >= key_dt - dt / 2) or before one that would
+    start a block beyond the next or beyond blocks' rows. Returns (index, code, blocks used): code 1, rows[index]
+    closes a keyframe; code 2, rows[index] is not processed; code 0, every row is processed (index = len(rows))."""
+    n = rows.shape[0]
+    dq = np.empty(4)
+    tmp = np.empty(4)
+    R = np.empty((3, 3))
+    aw = np.empty(3)
+    acc = np.empty(3)
+    nbl = 1
+    for k in range(k0, n):
+        t = rows[k, 0]
+        if rest:
+            bid = math.floor((t - t_first) / block_s + 1e-9)
+            cb = blocks[nbl - 1, 0]
+            if bid > cb + 1 or (bid == cb + 1 and nbl == blocks.shape[0]):
+                return k, 2, nbl
+            if bid == cb + 1:
+                blocks[nbl, :] = 0.0
+                blocks[nbl, 0] = cb + 1
+                nbl += 1
+            e = nbl - 1
+            blocks[e, 1] += 1
+            for i in range(6):
+                blocks[e, 2 + i] += rows[k, 1 + i]
+            if rows[k, 7] == 0:
+                blocks[e, 8] = 1.0
+        if k == k0:
+            tp, p0, p1, p2, pv = prev[0], prev[1], prev[2], prev[3], prev[7]
+        else:
+            tp, p0, p1, p2, pv = rows[k - 1, 0], rows[k - 1, 1], rows[k - 1, 2], rows[k - 1, 3], rows[k - 1, 7]
+        if end:
+            p0, p1, p2, pv = rows[k, 1], rows[k, 2], rows[k, 3], rows[k, 7]
+        dt = t - tp
+        if pv != 0:
+            strapdown_step(q, p0 - b[0], p1 - b[1], p2 - b[2], dt, dq, tmp, True)
+        if lowpass:
+            if pv == 0:
+                for i in range(3):
+                    lp[i] = math.nan
+                    lp_body[i] = math.nan
+            else:
+                acc[0], acc[1], acc[2] = rows[k, 4], rows[k, 5], rows[k, 6]
+                world_lowpass(q, acc, dt, tau, lp, R, aw, lp_body)
+        for i in range(4):
+            out_q[k, i] = q[i]
+        if t - t_key >= key_dt - 0.5 * dt:
+            return k, 1, nbl
+    return n, 0, nbl
+
+
+@jit
 def gyro_integrate(t, gyr, valid, q, b, tw, end=False):
     """Strapdown integration: each step uses the rate of the sample that ends it (end: the sample covers the
     interval before its stamp) or of the one that starts it (zero-order hold of the previous sample's rate); a
