@@ -205,6 +205,41 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     assert drift[True] < 0.06, drift
 
 
+@pytest.mark.parametrize("values", [{}, {"output": "filtered", "output_cov": True}, {"motion_model": "velocity"}])
+def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
+    """run() steps the samples between keyframes compiled (push_rows); pushing each sample through the engine's
+    plain Python push gives the same filtered estimate, bias and lagged rows bit for bit, across a 0.7 s gap (empty
+    rest blocks), jittered stamps, frozen-gyro spells and rest windows."""
+    spec = dataclasses.replace(SHORT.clean(), duration_s=30.0, lin_acc_m_s2=0.5, rest_windows=((10.0, 4.0),))
+    imu = _noisy(sim.simulate(spec, seed=9)[4], gyr_bias=np.radians([0.5, -0.3, 0.4]))
+    t = imu.t_s + np.random.default_rng(2).uniform(-3e-3, 3e-3, len(imu))  # jittered stamps
+    t[2000:] += 0.7
+    ok = np.ones(len(t), bool)
+    ok[700:730] = False
+    ok[1250] = False  # inside the rest window
+    imu = ImuSeq(t_s=t, sample_timing="end", gyr_rad_s=imu.gyr_rad_s, acc_m_s2=imu.acc_m_s2, gyr_valid=ok)
+    fast = estimators.make("smoother_fixed_lag", values)
+    fast.initialise(imu)
+    q_fast, b_fast, c_fast = fast._step(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, ok, None)
+    slow = estimators.make("smoother_fixed_lag", values)
+    slow.initialise(imu)
+    e = slow._engine
+    rows = list(zip(t.tolist(), *imu.gyr_rad_s.T.tolist(), *imu.acc_m_s2.T.tolist(), ok.tolist(), [True] * len(t)))
+    q_slow, b_slow, c_slow = [], [], []
+    for r in rows:
+        q_slow.append(e.push(*r))
+        b_slow.append(e.b)
+        c_slow.append(e.cov_key)
+    assert fast._engine.n_rest > 0 and fast._engine.nk == e.nk
+    assert np.array_equal(q_fast, np.array(q_slow)) and np.array_equal(b_fast, np.array(b_slow))
+    if c_fast is not None:
+        assert np.array_equal(c_fast, np.array(c_slow))
+    if fast.params.output == "lagged":
+        lf, ls = fast.lagged_rows(finish=True), slow.lagged_rows(finish=True)
+        assert len(lf.t_s) == len(t) and np.array_equal(lf.t_s, ls.t_s)
+        assert np.array_equal(lf.quat_wxyz, ls.quat_wxyz) and np.array_equal(lf.bias_rad_s, ls.bias_rad_s)
+
+
 def test_fixed_lag_finds_the_batch_rest_intervals_causally():
     """The fixed lag applies the batch smoother's rest test to running sums of its newest blocks: the still time it
     gives zero-rotation factors to matches the batch smoother's within one keyframe interval per rest window."""
