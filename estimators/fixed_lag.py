@@ -81,6 +81,10 @@ class FixedLagParams(GraphParams):
     lag_s: float = 3.0  # fixed-lag window, s
     relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
+    # ... checked only down the Bayes tree from the cliques the new factors touch, stopping at a clique none of whose
+    # variables exceeds the threshold (gtsam's enablePartialRelinearizationCheck); off: every variable is checked.
+    # On: 1.4 x the updates per second, BROAD 2.94 against 2.91 (docs/tuning/smoother_fixed_lag_corpora_relin.md)
+    relin_partial: bool = False
     # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (each sample's estimate from the samples up
     # to it: no latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
     # filtered estimate has only the accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes
@@ -156,7 +160,8 @@ class _Engine:
         self.gravity = not self.nav or p.velocity_acc_sigma_scale is not None
         self.lowpass = self.gravity and p.tau_acc_s is not None
         self.at_rest = at_rest  # the initial window was at rest (zero initial velocity)
-        self.fl = (ga.NavFixedLag if self.nav else ga.FixedLag)(p.lag_s, p.relin_threshold_rad, p.relin_skip)
+        self.fl = (ga.NavFixedLag if self.nav else ga.FixedLag)(p.lag_s, p.relin_threshold_rad, p.relin_skip,
+                                                                 p.relin_partial)
         self.imu_factors = ImuFactors(g_rest, acc_density_m_s2) if self.nav else None  # density m/s^2/sqrt(Hz)
         self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
         self.nk = 0  # keyframes so far; the newest is nk - 1

@@ -265,11 +265,12 @@ class FixedLag:
     recording: heading RMSE 3.67 deg vs the batch 1.75); threshold 1e-3 every update reaches it (1.73).
     """
 
-    def __init__(self, lag_s: float, relin_threshold: float = 1e-3, relin_skip: int = 1):
+    def __init__(self, lag_s: float, relin_threshold: float = 1e-3, relin_skip: int = 1, relin_partial: bool = False):
         p = gtsam.ISAM2Params()
         p.setFactorization("QR")
         p.setRelinearizeThreshold(float(relin_threshold))
         p.relinearizeSkip = int(relin_skip)
+        p.enablePartialRelinearizationCheck = bool(relin_partial)
         self.smoother = gtsam.IncrementalFixedLagSmoother(float(lag_s), p)
 
     def update(self, g: Graph, stamps: dict[int, float]) -> None:

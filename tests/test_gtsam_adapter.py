@@ -74,9 +74,16 @@ def test_fixed_lag_smoother_api():
 
 
 def test_fixed_lag_relinearisation_settings_reach_isam2():
-    """The relinearisation threshold and skip are set on the ISAM2 parameters (not silently ignored)."""
+    """The relinearisation threshold, skip and partial check are set on the ISAM2 parameters (not silently
+    ignored), from the estimator's parameters too."""
     import re
+    from orientrack import estimators
     text = str(ga.FixedLag(1.0, relin_threshold=2.5e-3, relin_skip=3).smoother.params())
     assert float(re.search(r"relinearizeThreshold:\s*([0-9.e-]+)", text).group(1)) == 2.5e-3
     assert int(re.search(r"relinearizeSkip:\s*([0-9]+)", text).group(1)) == 3
     assert re.search(r"factorization:\s*QR", text)
+    assert re.search(r"enablePartialRelinearizationCheck:\s*0", text)
+    for model in ("attitude", "velocity"):
+        est = estimators.make("smoother_fixed_lag", {"relin_partial": True, "motion_model": model})
+        est.reset()
+        assert re.search(r"enablePartialRelinearizationCheck:\s*1", str(est._engine.fl.smoother.params()))
