@@ -262,7 +262,9 @@ class FixedLag:
     factors (a quiet gyro) meet the weak yaw prior; QR solves the same problem. Relinearisation: iSAM2's
     defaults (a variable is relinearised once its update exceeds 0.1 rad, checked every 10th update) leave the
     solution away from the batch optimum of the same factors (ESE650 dataset 3, one window over the whole
-    recording: heading RMSE 3.67 deg vs the batch 1.75); threshold 1e-3 every update reaches it (1.73).
+    recording: heading RMSE 3.67 deg vs the batch 1.75); threshold 1e-3 every update reaches it (1.73). New
+    factors take the slots of marginalised ones (iSAM2Params.h recommends it for fixed-lag smoothing): otherwise
+    iSAM2's factor list grows by every factor ever added, and its update slows with the recording's length.
     """
 
     def __init__(self, lag_s: float, relin_threshold: float = 1e-3, relin_skip: int = 1, relin_partial: bool = False):
@@ -271,6 +273,7 @@ class FixedLag:
         p.setRelinearizeThreshold(float(relin_threshold))
         p.relinearizeSkip = int(relin_skip)
         p.enablePartialRelinearizationCheck = bool(relin_partial)
+        p.findUnusedFactorSlots = True  # marginalised factors free their slots: the graph stays the window's size
         self.smoother = gtsam.IncrementalFixedLagSmoother(float(lag_s), p)
 
     def update(self, g: Graph, stamps: dict[int, float]) -> None:

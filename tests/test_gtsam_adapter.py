@@ -83,7 +83,20 @@ def test_fixed_lag_relinearisation_settings_reach_isam2():
     assert int(re.search(r"relinearizeSkip:\s*([0-9]+)", text).group(1)) == 3
     assert re.search(r"factorization:\s*QR", text)
     assert re.search(r"enablePartialRelinearizationCheck:\s*0", text)
+    assert re.search(r"findUnusedFactorSlots:\s*1", text)
     for model in ("attitude", "velocity"):
         est = estimators.make("smoother_fixed_lag", {"relin_partial": True, "motion_model": model})
         est.reset()
         assert re.search(r"enablePartialRelinearizationCheck:\s*1", str(est._engine.fl.smoother.params()))
+
+
+@pytest.mark.parametrize("model", ["attitude", "velocity"])
+def test_fixed_lag_factor_slots_stay_bounded(model):
+    """Marginalised factors free their slots in iSAM2: after 60 s (1200 keyframes) its factor list holds about
+    one lag's factors (3 s), not every factor ever added."""
+    from orientrack import estimators
+    from orientrack.benchmarks.speed import make_seq
+    est = estimators.make("smoother_fixed_lag", {"motion_model": model})
+    est.run(make_seq(60.0, 100.0))
+    factors = est._engine.fl.smoother.getFactors()
+    assert est._engine.nk > 1000 and factors.size() < 2 * factors.nrFactors() < 1000, (factors.size(), factors.nrFactors())
