@@ -98,17 +98,20 @@ def resolve_scale_std(param: float | None, stated: float | None, default: float)
     return float(default)
 
 
-def scaled_gyro_density2(gyr_density: float, kappa: float, b0, w, ok):
+def scaled_gyro_density2(gyr_density: float, kappa: float, b0, w, ok, axes: str = "each"):
     """A keyframe interval's rates w (m, 3) rad/s with the samples without rate (ok False) held at the bias b0,
-    and its gyro density squared ((rad/s)^2/Hz): gyr_density plus the scale uncertainty kappa times the mean
-    squared bias-corrected rate (the interval's rotation is less certain the faster it turns)."""
+    and its gyro density squared per body axis ((3,), (rad/s)^2/Hz): gyr_density squared plus the relative scale
+    uncertainty kappa squared times the mean squared bias-corrected rate, axes="each": about that axis (a scale
+    error per axis: the rotation about an axis is less certain the faster it turns about it, and no less certain
+    about the others), axes="all": the whole rate on every axis."""
     if not ok.all():
         w = np.where(ok[:, None], w, b0)
-    d2 = gyr_density ** 2
-    if kappa > 0:
-        s2 = ((w - b0) ** 2).sum(axis=1)
-        d2 += kappa ** 2 * float(s2.sum() / len(s2))  # np.mean's arithmetic without its overhead
-    return w, d2
+    if kappa <= 0:
+        return w, np.full(3, gyr_density ** 2)
+    if axes == "each":
+        return w, gyr_density ** 2 + kappa ** 2 * ((w - b0) ** 2).mean(axis=0)
+    s2 = ((w - b0) ** 2).sum(axis=1)
+    return w, np.full(3, gyr_density ** 2 + kappa ** 2 * float(s2.sum() / len(s2)))  # np.mean's arithmetic
 
 
 def white_noise_density(x: np.ndarray, rate_hz: float, floor: float) -> float | None:

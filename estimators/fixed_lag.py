@@ -58,11 +58,12 @@ class FixedLagParams(GraphParams):
     leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora*.md; the second grid's
     cost prefers acc_sigma_rad 0.3, 0.991 vs 1.029 at a scale uncertainty of 0.02, but with it the fixed lag
     falls below the gyro-only floor on simulated violent motion, 2.10 vs 2.04 deg, tests/test_timing.py, so 1.0,
-    the first grid's choice; at the default 0.05 every fold chooses 1.0 among 0.5 / 1 / 2,
-    smoother_fixed_lag_corpora_acc_sigma.md). The motion model: the gravity-direction one scores 0.978 across the
-    corpora against 1.012 for the velocity model with the batch smoother's random walks at 0.2 s keyframes
-    (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_corpora_scale_b.md,
-    smoother_fixed_lag_velocity_scale.md, smoother_fixed_lag_velocity_key_dt.md)."""
+    the first grid's choice; at a scale uncertainty of 0.05 every fold chooses 1.0 among 0.5 / 1 / 2,
+    smoother_fixed_lag_corpora_acc_sigma.md; these grids widened all three axes by the scale term, the per-axis
+    model widens each axis by its own rate). The motion model: the gravity-direction one scores 0.927 across the
+    corpora (smoother_fixed_lag_corpora_scale_axis.md) against 1.014 for the velocity model with the batch smoother's random walks at 0.2 s
+    keyframes (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_velocity_scale_axis.md,
+    smoother_fixed_lag_velocity_key_dt.md)."""
     motion_model: str = "attitude"
     # the velocity model without gravity-direction factors: BROAD's mean inclination 1.10 deg against 1.45 with 0.3
     # (the other defaults here), and 4.67 with 0.3 and the batch's acc_sigma_rad, gate and robust_k
@@ -83,7 +84,7 @@ class FixedLagParams(GraphParams):
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
     # ... checked only down the Bayes tree from the cliques the new factors touch, stopping at a clique none of whose
     # variables exceeds the threshold (gtsam's enablePartialRelinearizationCheck); off: every variable is checked.
-    # On: 1.4 x the updates per second, BROAD 2.94 against 2.91 (docs/tuning/smoother_fixed_lag_corpora_relin.md)
+    # On: 1.2-1.4 x faster, BROAD 2.80 against 2.79 (docs/tuning/smoother_fixed_lag_corpora_relin_partial.md)
     relin_partial: bool = False
     # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (each sample's estimate from the samples up
     # to it: no latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
@@ -355,7 +356,7 @@ class _Engine:
         gyr, acc, valid = held_over_step("end" if self.end else "start", arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0)
         dts = np.diff(t)
         w, d2 = interval_gyro(self.gyr_density, self.kappa, p.unknown_rate_rad_sqrt_s, self.b0, gyr[:-1], valid[:-1],
-                              dts)
+                              dts, p.gyr_scale_axes)
         pim = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2)
         g.insert_predicted(i + 1, *self.fl.predict(i, pim, bias_hat))
         keyframe_priors(g, p, i + 1)
@@ -510,8 +511,9 @@ class FixedLagSmoother(Estimator):
     name = "smoother_fixed_lag"
     Params = FixedLagParams
     streaming = True
-    # leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora_scale_b.md)
-    default_gyr_scale_std = 0.05
+    # per gyro axis; leave-one-recording-out across ESE650 and BROAD, 29 of 29 folds among 0.05 / 0.07 / 0.087 / 0.1
+    # (docs/tuning/smoother_fixed_lag_corpora_scale_axis.md); 0.12 and 0.15 score BROAD 3.10 and 3.83
+    default_gyr_scale_std = 0.087
     _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
     def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True,

@@ -62,9 +62,16 @@ def bias_key(j: int) -> int:
     return gtsam.symbol("b", j)
 
 
-def ahrs_params(gyr_density_rad_s_sqrt_hz: float) -> "gtsam.PreintegratedRotationParams":
+def _diag_cov(density) -> np.ndarray:
+    """3x3 diagonal covariance of a white-noise density (one value, or one per body axis)."""
+    return np.diag(np.broadcast_to(np.asarray(density, float) ** 2, (3,)))
+
+
+def ahrs_params(gyr_density_rad_s_sqrt_hz) -> "gtsam.PreintegratedRotationParams":
+    """Gyro-only preintegration parameters with a white-noise density (rad/s/sqrt(Hz)): one value or one per
+    body axis."""
     p = gtsam.PreintegratedRotationParams()
-    p.setGyroscopeCovariance(np.eye(3) * gyr_density_rad_s_sqrt_hz ** 2)
+    p.setGyroscopeCovariance(_diag_cov(gyr_density_rad_s_sqrt_hz))
     return p
 
 
@@ -81,12 +88,13 @@ def pim_delta(pim) -> tuple[np.ndarray, float, np.ndarray]:
     return quat_of(pim.deltaRij()), float(pim.deltaTij()), np.asarray(pim.preintMeasCov())
 
 
-def imu_params(gravity_m_s2: float, acc_density_m_s2_sqrt_hz: float, gyr_density_rad_s_sqrt_hz: float,
+def imu_params(gravity_m_s2: float, acc_density_m_s2_sqrt_hz: float, gyr_density_rad_s_sqrt_hz,
                integration_std: float = 1e-3) -> "gtsam.PreintegrationParams":
-    """Preintegration parameters with gravity along world -z (z up), white-noise densities (continuous time)."""
+    """Preintegration parameters with gravity along world -z (z up), white-noise densities (continuous time; the
+    gyro's one value or one per body axis)."""
     p = gtsam.PreintegrationParams.MakeSharedU(float(gravity_m_s2))
     p.setAccelerometerCovariance(np.eye(3) * acc_density_m_s2_sqrt_hz ** 2)
-    p.setGyroscopeCovariance(np.eye(3) * gyr_density_rad_s_sqrt_hz ** 2)
+    p.setGyroscopeCovariance(_diag_cov(gyr_density_rad_s_sqrt_hz))
     p.setIntegrationCovariance(np.eye(3) * integration_std ** 2)
     return p
 

@@ -59,7 +59,10 @@ class GraphParams(Params):
     init_tilt_std_rad: float = 0.05  # prior on the initial tilt, rad
     init_yaw_std_rad: float = 1.0  # prior on the initial heading (the world yaw's gauge), rad
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over a keyframe interval without gyro rate
-    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
+    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else tuned
+    # what a scale uncertainty widens (base.scaled_gyro_density2): "each" axis by its own rate, or "all" axes by the
+    # whole rate
+    gyr_scale_axes: str = "each"
     # rest: where the gyro and the specific force stay still for rest_min_s, the rig does not turn: those
     # keyframe intervals get a zero-rotation factor. Thresholds a priori (VQF-like), on rest_block_s block means
     # so that they do not depend on the sample rate
@@ -92,7 +95,8 @@ class GraphParams(Params):
                 "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz", "acc_noise_scale", "pos_prior_std_m",
                 "vel_prior_std_m_s", "rest_vel_std_m_s", "acc_bias_prior_std_m_s2", "acc_bias_rw_m_s3_sqrt_hz")
     NONNEGATIVE = ("gyr_scale_std",)
-    CHOICES = {"robust": ("none", "huber", "cauchy", "gm"), "motion_model": ("attitude", "velocity")}
+    CHOICES = {"robust": ("none", "huber", "cauchy", "gm"), "motion_model": ("attitude", "velocity"),
+               "gyr_scale_axes": ("each", "all")}
 
     def check(self):
         if self.rest_min_s < 3 * self.rest_block_s:
@@ -106,6 +110,9 @@ class SmootherParams(GraphParams):
     pos/vel priors, velocity_acc_sigma_scale and bias_rw, were chosen leave-one-recording-out across ESE650 and
     BROAD with it: docs/tuning/README.md) and the solver's settings."""
     max_iter: int = 50  # Levenberg-Marquardt iterations at most
+    # its default scale uncertainty is 0; with the ESE650 seed's stated 10 %, "all" scores 5.64 deg total against
+    # 7.37 with "each" (docs/results.md, the seed row)
+    gyr_scale_axes: str = "all"
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol")
 
@@ -257,8 +264,8 @@ def interval_factors(ga, g, p: SmootherParams, gyr_density: float, kappa: float,
     accelerometer, yaw is not: it is held), q_i being keyframe i's current estimate. Returns the preintegration
     (bias b0)."""
     # samples without rate hold the orientation (zero bias-corrected rate) in the mean
-    gyr, d2 = scaled_gyro_density2(gyr_density, kappa, b0, gyr, valid)
-    pim = ga.preintegrate(ga.ahrs_params(math.sqrt(d2)), b0, gyr, dts)
+    gyr, d2 = scaled_gyro_density2(gyr_density, kappa, b0, gyr, valid, p.gyr_scale_axes)
+    pim = ga.preintegrate(ga.ahrs_params(np.sqrt(d2)), b0, gyr, dts)
     if valid.all():
         g.ahrs(i, i + 1, seg, pim)
     else:

@@ -56,27 +56,29 @@ def imu_bias_link(g, p, j: int) -> None:
                        p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s))
 
 
-def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts):
+def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts, axes: str):
     """base.scaled_gyro_density2 of one keyframe interval's rates (each held over dts (m,) s), the density squared
-    also widened by unknown_rate (rad/sqrt(s)) over the time without rate."""
-    w, d2 = scaled_gyro_density2(gyr_density, kappa, b0, w, ok)
+    per axis also widened by unknown_rate (rad/sqrt(s)) over the time without rate."""
+    w, d2 = scaled_gyro_density2(gyr_density, kappa, b0, w, ok, axes)
     if not ok.all():
         d2 += unknown_rate ** 2 * float(dts[~ok].sum() / dts.sum())
     return w, d2
 
 
 class ImuFactors:
-    """Preintegrated IMU factors between keyframes, one preintegration parameter set per gyro density."""
+    """Preintegrated IMU factors between keyframes, one preintegration parameter set per gyro density (per axis)."""
 
     def __init__(self, g_mag: float, acc_d: float):
         self.g_mag, self.acc_d = g_mag, acc_d
         self.params_of: dict = {}
 
-    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: float):
-        """ImuFactor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts; its pim."""
-        params = self.params_of.get(d2)
+    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray):
+        """ImuFactor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
+        density squared d2 per axis; its pim."""
+        key = tuple(d2.tolist())
+        params = self.params_of.get(key)
         if params is None:
-            params = self.params_of.setdefault(d2, ga.imu_params(self.g_mag, self.acc_d, math.sqrt(d2)))
+            params = self.params_of.setdefault(key, ga.imu_params(self.g_mag, self.acc_d, np.sqrt(d2)))
         pim = ga.preintegrate_imu(params, bias_hat, acc, gyr, dts)
         g.imu(i, i + 1, seg, pim)
         return pim
@@ -139,7 +141,8 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     for i in range(nk - 1):
         a, b = int(k_idx[i]), int(k_idx[i + 1])
         dts = np.diff(t[a:b + 1])
-        w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, gyr_h[a:b], valid_h[a:b], dts)
+        w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, gyr_h[a:b], valid_h[a:b], dts,
+                              p.gyr_scale_axes)
         imu_factors.add(g, i, int(L.seg_of_interval[i]), bias_hat, acc_h[a:b], w, dts, d2)
         if p.rest_factors and rest[a:b + 1].all():
             rest_nav_factors(g, p, i, float(t[b] - t[a]))

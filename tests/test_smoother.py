@@ -456,3 +456,20 @@ def test_fixed_lag_lagged_output_streams_as_run_gives_it():
     t4, q4, _, _ = b.lagged_rows(finish=True)
     assert np.array_equal(np.r_[t1, t2, t3, t4], imu.t_s)
     assert np.allclose(np.vstack([x for x in (q1, q2, q3, q4) if len(x)]), ref.quat_wxyz, atol=1e-12, rtol=0)
+
+
+def test_gyro_scale_uncertainty_widens_only_the_axis_that_turns():
+    """A relative scale error kappa per gyro axis: an interval turning at omega about body z only is kappa omega
+    less certain about z (density squared density^2 + kappa^2 omega^2) and exactly as certain as at rest about x
+    and y (axes="all" widens every axis by the whole rate); samples without rate are held at the bias."""
+    from orientrack.estimators.base import scaled_gyro_density2
+    b0 = np.array([0.01, -0.02, 0.03])
+    w = np.tile(b0 + [0.0, 0.0, 3.0], (10, 1))
+    ok = np.ones(10, bool)
+    ok[4] = False
+    held, d2 = scaled_gyro_density2(0.002, 0.05, b0, w, ok)
+    assert np.array_equal(held[4], b0) and np.array_equal(held[3], w[3])
+    assert np.allclose(d2, [0.002 ** 2, 0.002 ** 2, 0.002 ** 2 + 0.05 ** 2 * 9.0 * 0.9], rtol=1e-12)
+    assert np.allclose(scaled_gyro_density2(0.002, 0.0, b0, w, ok)[1], 0.002 ** 2)
+    every = scaled_gyro_density2(0.002, 0.05, b0, w, ok, axes="all")[1]  # the whole rate on every axis
+    assert np.allclose(every, 0.002 ** 2 + 0.05 ** 2 * 9.0 * 0.9, rtol=1e-12)
