@@ -173,7 +173,6 @@ class _Engine:
         self.lagged = p.output == "lagged"
         self.delay = p.lag_s if p.delay_s is None else p.delay_s
         self.pending: list[tuple[int, float, int]] = []  # lagged: (keyframe, stamp, bias segment) not yet taken
-        self.key_sample: dict[int, int] = {}  # lagged: sample index of each keyframe not yet written out
         self.lag_q: dict[int, np.ndarray] = {}  # lagged: keyframe j delay s after its stamp (or leaving the window)
         self.lag_b: dict[int, np.ndarray] = {}  # lagged: bias of the interval that ends at keyframe j
         self.lag_c: dict[int, np.ndarray] = {}  # lagged, output_cov: keyframe j's world-frame marginal when taken
@@ -221,7 +220,7 @@ class _Engine:
                     self.lp, self.lp_body = K.world_lowpass_tuple(self.q, a0, a1, a2, dt, self.p.tau_acc_s, self.lp)
             self.buf.append(s)
             if t - self.t_key >= self.p.key_dt_s - 0.5 * dt:
-                self._keyframe(self.n)
+                self._keyframe()
         self.n += 1
         return self.q
 
@@ -257,7 +256,7 @@ class _Engine:
             self.q, self.lp, self.lp_body = tuple(q.tolist()), tuple(lp.tolist()), tuple(lpb.tolist())
             self.n += last - k
             if code == 1:
-                self._keyframe(self.n - 1)
+                self._keyframe()
                 out_q[j] = self.q
         if code == 2:
             out_q[j] = self.push(*rows[j])
@@ -278,17 +277,16 @@ class _Engine:
         self.fl.update(g, dict([ga.FixedLag.stamp_rot(0, s[0]), ga.FixedLag.stamp_bias(0, s[0])]))
         if self.rest_on:
             self.recent_keys.append((0, s[0]))
-        self._newest(0, 0, s[0], 0)
+        self._newest(0, s[0], 0)
 
-    def _newest(self, i: int, sample: int, t: float, seg: int) -> None:
-        """Keyframe i (at sample, stamp t, its interval in bias segment seg) has just been estimated."""
+    def _newest(self, i: int, t: float, seg: int) -> None:
+        """Keyframe i (stamp t, its interval in bias segment seg) has just been estimated."""
         self.nk, self.t_key = i + 1, t
         self.q_key, self.b = self.fl.rot(i), self.fl.bias(seg)
         if self.p.output_cov:
             R = quat.to_matrix(self.q_key)
             self.cov_key = R @ self.fl.rot_cov(i) @ R.T
         if self.lagged:
-            self.key_sample[i] = sample
             self.pending.append((i, t, seg))
             while self.delay < self.p.lag_s and self.pending and self.pending[0][1] <= t - self.delay:
                 self._capture_lagged()
@@ -333,9 +331,9 @@ class _Engine:
         self.fl.update(g, {**ga.NavFixedLag.stamp_nav(0, s[0]), **ga.NavFixedLag.stamp_imu_bias(0, s[0])})
         if self.rest_on:
             self.recent_keys.append((0, s[0]))
-        self._newest(0, 0, s[0], 0)
+        self._newest(0, s[0], 0)
 
-    def _keyframe_nav(self, sample: int) -> None:
+    def _keyframe_nav(self) -> None:
         ga, p = self.ga, self.p
         i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
         arr = np.array(self.buf, float)
@@ -360,17 +358,17 @@ class _Engine:
         pim = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2)
         g.insert_predicted(i + 1, *self.fl.predict(i, pim, bias_hat))
         keyframe_priors(g, p, i + 1)
-        self._close_keyframe(g, i + 1, sample, t_new, seg, stamps, arr)
+        self._close_keyframe(g, i + 1, t_new, seg, stamps, arr)
 
     def _step_rates(self, gyr: np.ndarray, valid: np.ndarray):
         """Buffered rates (m, 3) and flags re-indexed so that entry k holds over the step after sample k."""
         gyr, valid = held_over_step("end" if self.end else "start", gyr, valid)
         return np.ascontiguousarray(gyr), valid
 
-    def _keyframe(self, sample: int) -> None:
+    def _keyframe(self) -> None:
         ga, p = self.ga, self.p
         if self.nav:
-            return self._keyframe_nav(sample)
+            return self._keyframe_nav()
         i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
         arr = np.array(self.buf, float)
         t, gyr, valid = arr[:, 0], arr[:, 1:4], arr[:, 7].astype(bool)
@@ -390,9 +388,9 @@ class _Engine:
         interval_factors(ga, g, p, self.gyr_density, self.kappa, self.b0, gyr[:-1], np.diff(t), valid[:-1], i, seg,
                          self.q_key)
         g.insert_rot(i + 1, np.array(self.q))
-        self._close_keyframe(g, i + 1, sample, t_new, seg, stamps, arr)
+        self._close_keyframe(g, i + 1, t_new, seg, stamps, arr)
 
-    def _close_keyframe(self, g, k: int, sample: int, t_new: float, seg: int, stamps: dict, arr) -> None:
+    def _close_keyframe(self, g, k: int, t_new: float, seg: int, stamps: dict, arr) -> None:
         """Keyframe k's gravity-direction and rest factors, then the update with them; the buffer restarts at it."""
         self._attitude(g, k, arr)
         if self.lagged:
@@ -403,7 +401,7 @@ class _Engine:
         while self.pending and self.pending[0][1] < t_new - self.p.lag_s:
             self._capture_lagged()
         self.fl.update(g, stamps)
-        self._newest(k, sample, t_new, seg)
+        self._newest(k, t_new, seg)
         self.buf = [self.buf[-1]]
 
     def _block(self, t: float) -> int:
@@ -464,16 +462,15 @@ class _Engine:
         """Lagged rows of the samples from keyframe i up to (not including) keyframe i + 1: forward from i and
         backward from i + 1 with that interval's bias, blended in time, and the covariance of the keyframe at or
         after each sample (as the batch smoother)."""
-        a, b = self.key_sample.pop(i), self.key_sample[i + 1]
-        rows = self.key_rows.pop(i + 1)  # samples a to b
+        rows = self.key_rows.pop(i + 1)  # keyframe i's sample to keyframe i + 1's
+        m = len(rows) - 1
         bias = self.lag_b[i + 1]
         q = np.empty((len(rows), 4))
         gyr, valid = self._step_rates(rows[:, 1:4], rows[:, 7] > 0)
         blend_between_keys(rows[:, 0], gyr, valid,
-                           np.array([0, b - a], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
+                           np.array([0, m], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
                            bias[None, :].copy(), q)
         ci, cn = self.lag_c.pop(i, None), self.lag_c.get(i + 1)
-        m = b - a
         self.out_rows.extend(zip(rows[:m, 0].tolist(), q[:m], [bias] * m, [ci] + [cn] * (m - 1)))
         del self.lag_b[i]
 
@@ -483,7 +480,7 @@ class _Engine:
         if self.finished or self.n == 0:
             return
         if len(self.buf) > 1:
-            self._keyframe(self.n - 1)
+            self._keyframe()
         while self.pending:
             self._capture_lagged()
         if self.lagged:
