@@ -197,71 +197,56 @@ class _Engine:
 
     # --- per sample
     def push(self, t, g0, g1, g2, a0, a1, a2, gv, av) -> tuple:
-        if self.finished:
-            raise InputError("smoother_fixed_lag: the lagged stream was finished; start a new estimator")
+        """One sample (push_rows of one row); the filtered orientation at its stamp."""
         s = (t, g0, g1, g2, a0, a1, a2, gv, av)
-        if self.n == 0:
-            self.t_first = t
-        if self.rest_on:
-            self._rest_sums(t, g0, g1, g2, a0, a1, a2, gv)
-        if self.n == 0:
-            self._first(s)
-        else:
-            tp, p0, p1, p2, _, _, _, pv, _ = self.buf[-1]
-            if self.end:
-                p0, p1, p2, pv = g0, g1, g2, gv
-            dt = t - tp
-            if pv:  # the step's rate; a sample without rate holds the orientation
-                self.q = K.strapdown_tuple(self.q, p0 - self.b[0], p1 - self.b[1], p2 - self.b[2], dt)
-            if self.lowpass:
-                if not pv:  # the held frame is not quasi-inertial: restart after the spell
-                    self.lp = self.lp_body = _NO_LP
-                else:
-                    self.lp, self.lp_body = K.world_lowpass_tuple(self.q, a0, a1, a2, dt, self.p.tau_acc_s, self.lp)
-            self.buf.append(s)
-            if t - self.t_key >= self.p.key_dt_s - 0.5 * dt:
-                self._keyframe()
-        self.n += 1
+        self.push_rows(np.array([s], float), [s], 0, np.empty((1, 4)))
         return self.q
 
     def push_rows(self, arr: np.ndarray, rows: list, k: int, out_q: np.ndarray) -> int:
-        """push() of rows[k], rows[k + 1], ... (arr: the same rows as an (n, 9) float array) with the per-sample step
-        compiled (kernels.fixed_lag_advance, the same arithmetic), up to and including the first sample that closes
-        a keyframe; out_q[k:] the filtered orientation of each. Returns the index of the next row to push."""
-        if self.finished or self.n == 0:
-            out_q[k] = self.push(*rows[k])
+        """Samples rows[k], rows[k + 1], ... (t, gyr xyz, acc xyz, gyr_valid, acc_valid; arr: the same rows as an
+        (n, 9) float array) through the compiled per-sample step (kernels.fixed_lag_advance), up to and including
+        the first that closes a keyframe (then closed); out_q[k:] the filtered orientation at each. Returns the
+        index of the next row to push."""
+        if self.finished:
+            raise InputError("smoother_fixed_lag: the lagged stream was finished; start a new estimator")
+        if self.n == 0:
+            self._start(rows[k])
+            out_q[k] = self.q
             return k + 1
-        scr = self.block_scr
-        if self.rest_on:
-            scr[0] = self.blocks[-1]
-        p = self.p
-        q, lp, lpb = np.array(self.q), np.array(self.lp), np.array(self.lp_body)
-        j, code, nbl = K.fixed_lag_advance(arr, k, np.array(self.buf[-1], float), q, self.b, lp, lpb, self.end,
-                                           self.lowpass, p.tau_acc_s if self.lowpass else 0.0, p.key_dt_s, self.t_key,
-                                           self.rest_on, self.t_first, p.rest_block_s, scr, out_q)
-        last = j + 1 if code == 1 else j  # rows[k:last] were stepped
-        if last > k:
-            chunk = rows[k:last]
-            self.buf.extend(chunk)
+        p, scr = self.p, self.block_scr
+        while True:
             if self.rest_on:
-                bl = self.blocks
-                for r, row in enumerate(scr[:nbl].tolist()):
-                    e = [int(row[0]), int(row[1]), *row[2:8], row[8] != 0]
-                    if r == 0:
-                        bl[-1] = e
-                    else:
-                        bl.append(e)
-                        if len(bl) > self.rest_w + 3:
-                            bl.popleft()
-            self.q, self.lp, self.lp_body = tuple(q.tolist()), tuple(lp.tolist()), tuple(lpb.tolist())
-            self.n += last - k
-            if code == 1:
-                self._keyframe()
-                out_q[j] = self.q
-        if code == 2:
-            out_q[j] = self.push(*rows[j])
-            return j + 1
-        return last
+                scr[0] = self.blocks[-1]
+            q, lp, lpb = np.array(self.q), np.array(self.lp), np.array(self.lp_body)
+            j, code, nbl = K.fixed_lag_advance(arr, k, np.array(self.buf[-1], float), q, self.b, lp, lpb, self.end,
+                                               self.lowpass, p.tau_acc_s if self.lowpass else 0.0, p.key_dt_s,
+                                               self.t_key, self.rest_on, self.t_first, p.rest_block_s, scr, out_q)
+            last = j + 1 if code == 1 else j  # rows[k:last] were stepped
+            if last > k:
+                self.buf.extend(rows[k:last])
+                if self.rest_on:
+                    self.blocks[-1] = self._block_row(scr[0])
+                    for row in scr[1:nbl]:
+                        self._append_block(self._block_row(row))
+                self.q, self.lp, self.lp_body = tuple(q.tolist()), tuple(lp.tolist()), tuple(lpb.tolist())
+                self.n += last - k
+                if code == 1:
+                    self._keyframe()
+                    out_q[j] = self.q
+            if code != 2:
+                return last
+            # rows[j] starts a block beyond the next one (a gap) or beyond the scratch rows: open those before it
+            self._open_blocks(self._block(rows[j][0]) - 1)
+            k = j
+
+    def _start(self, s) -> None:
+        """The first sample: the clock origin of the rest blocks, its own block, the first keyframe."""
+        t, g0, g1, g2, a0, a1, a2, gv, _ = s
+        self.t_first = t
+        if self.rest_on:
+            self.blocks.append([self._block(t), 1, 0.0 + g0, 0.0 + g1, 0.0 + g2, 0.0 + a0, 0.0 + a1, 0.0 + a2, not gv])
+        self._first(s)
+        self.n = 1
 
     def _first(self, s) -> None:
         ga, p = self.ga, self.p
@@ -407,22 +392,22 @@ class _Engine:
     def _block(self, t: float) -> int:
         return int(math.floor((t - self.t_first) / self.p.rest_block_s + 1e-9))
 
-    def _rest_sums(self, t, g0, g1, g2, a0, a1, a2, gv) -> None:
-        """Add one sample to its rest block (blocks as the batch smoother's rest_mask, from the first stamp)."""
-        bid, bl = self._block(t), self.blocks
-        while not bl or bl[-1][0] < bid:  # a gap leaves empty blocks, as in the batch
-            bl.append([bl[-1][0] + 1 if bl else bid, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False])
-            if len(bl) > self.rest_w + 3:
-                bl.popleft()
-        e = bl[-1]
-        e[1] += 1
-        e[2] += g0
-        e[3] += g1
-        e[4] += g2
-        e[5] += a0
-        e[6] += a1
-        e[7] += a2
-        e[8] = e[8] or not gv
+    @staticmethod
+    def _block_row(row) -> list:
+        """A rest block [block, count, gyro sums xyz, acc sums xyz, any without rate] from fixed_lag_advance's row."""
+        b, c, g0, g1, g2, a0, a1, a2, bad = row.tolist()
+        return [int(b), int(c), g0, g1, g2, a0, a1, a2, bad != 0]
+
+    def _append_block(self, e: list) -> None:
+        """A new newest rest block; the newest rest_w + 3 are kept."""
+        self.blocks.append(e)
+        if len(self.blocks) > self.rest_w + 3:
+            self.blocks.popleft()
+
+    def _open_blocks(self, bid: int) -> None:
+        """Empty rest blocks after the newest up to block bid: a gap leaves empty blocks, as in the batch."""
+        while self.blocks[-1][0] < bid:
+            self._append_block([self.blocks[-1][0] + 1, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False])
 
     def _rest(self, g, newest: int, t_new: float) -> None:
         """Zero-rotation factors for the recent keyframe intervals whose blocks the newest blocks show inside a

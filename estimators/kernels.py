@@ -116,18 +116,6 @@ def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
 
 
 @jit
-def world_lowpass_tuple(q, a0, a1, a2, dt, tau, lp):
-    """world_lowpass on tuples, for per-sample Python loops: returns (lp, lp in q's body frame), each a 3-tuple;
-    lp (NaN, NaN, NaN) restarts the low-pass."""
-    l = np.array(lp)
-    R = np.empty((3, 3))
-    aw = np.empty(3)
-    out = np.empty(3)
-    world_lowpass(np.array(q), np.array((a0, a1, a2)), dt, tau, l, R, aw, out)
-    return (l[0], l[1], l[2]), (out[0], out[1], out[2])
-
-
-@jit
 def hold_rate(tw, gyr, valid, k):
     """tw[1:5] = sample k's rate (3) and its validity (1.0 / 0.0): the rate a step integrates."""
     tw[1] = gyr[k, 0]
@@ -145,16 +133,6 @@ def strapdown_step(q, w0, w1, w2, dt, dq, tmp, normalize):
     q[:] = tmp
     if normalize:
         qnormalize(q)
-
-
-@jit
-def strapdown_tuple(q, w0, w1, w2, dt):
-    """strapdown_step (normalised) on a (w, x, y, z) tuple, returning the new tuple: for per-sample Python loops."""
-    a = np.array(q)
-    dq = np.empty(4)
-    tmp = np.empty(4)
-    strapdown_step(a, w0, w1, w2, dt, dq, tmp, True)
-    return (a[0], a[1], a[2], a[3])
 
 
 @jit

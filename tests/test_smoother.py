@@ -207,9 +207,10 @@ def test_rest_factors_recover_a_bias_that_moved(name):
 
 @pytest.mark.parametrize("values", [{}, {"output": "filtered", "output_cov": True}, {"motion_model": "velocity"}])
 def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
-    """run() steps the samples between keyframes compiled (push_rows); pushing each sample through the engine's
-    plain Python push gives the same filtered estimate, bias and lagged rows bit for bit, across a 0.7 s gap (empty
-    rest blocks), jittered stamps, frozen-gyro spells and rest windows."""
+    """run() steps the samples up to each keyframe in one compiled call (push_rows); pushing each sample alone (push,
+    one row a call, so every state hand-over between Python and the kernel falls at a sample) gives the same
+    filtered estimate, bias and lagged rows bit for bit, across a 0.7 s gap (empty rest blocks), jittered stamps,
+    frozen-gyro spells and rest windows."""
     spec = dataclasses.replace(SHORT.clean(), duration_s=30.0, lin_acc_m_s2=0.5, rest_windows=((10.0, 4.0),))
     imu = _noisy(sim.simulate(spec, seed=9)[4], gyr_bias=np.radians([0.5, -0.3, 0.4]))
     t = imu.t_s + np.random.default_rng(2).uniform(-3e-3, 3e-3, len(imu))  # jittered stamps
