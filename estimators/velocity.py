@@ -66,19 +66,20 @@ def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, 
 
 
 class ImuFactors:
-    """Preintegrated IMU factors between keyframes, one preintegration parameter set per gyro density (per axis)."""
+    """Preintegrated IMU factors between keyframes. The preintegration parameters of the last gyro density are
+    reused while it repeats (no scale uncertainty); a stream keeps only those."""
 
     def __init__(self, g_mag: float, acc_d: float):
         self.g_mag, self.acc_d = g_mag, acc_d
-        self.params_of: dict = {}
+        self._key, self._params = None, None
 
     def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray):
         """ImuFactor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
         density squared d2 per axis; its pim."""
         key = tuple(d2.tolist())
-        params = self.params_of.get(key)
-        if params is None:
-            params = self.params_of.setdefault(key, ga.imu_params(self.g_mag, self.acc_d, np.sqrt(d2)))
+        if key != self._key:
+            self._key, self._params = key, ga.imu_params(self.g_mag, self.acc_d, np.sqrt(d2))
+        params = self._params
         pim = ga.preintegrate_imu(params, bias_hat, acc, gyr, dts)
         g.imu(i, i + 1, seg, pim)
         return pim
