@@ -106,12 +106,16 @@ class GraphParams(Params):
 
 @dataclasses.dataclass(frozen=True)
 class SmootherParams(GraphParams):
-    """The batch smoother: GraphParams' defaults (its velocity model's weights, gyr_noise_scale, acc_noise_scale,
-    pos/vel priors, velocity_acc_sigma_scale and bias_rw, were chosen leave-one-recording-out across ESE650 and
-    BROAD with it: docs/tuning/README.md) and the solver's settings."""
+    """The batch smoother: GraphParams' defaults (its velocity model's weights, acc_noise_scale, pos/vel priors,
+    velocity_acc_sigma_scale and bias_rw were chosen leave-one-recording-out across ESE650 and BROAD with it:
+    docs/tuning/README.md), its own gyr_noise_scale and the solver's settings."""
     max_iter: int = 50  # Levenberg-Marquardt iterations at most
-    # its default scale uncertainty is 0; with the ESE650 seed's stated 10 %, "all" scores 5.64 deg total against
-    # 7.37 with "each" (docs/results.md, the seed row)
+    # with the class default scale uncertainty (0.0015), leave-one-recording-out across the corpora
+    # (docs/tuning/smoother_corpora_gyr_noise.md)
+    gyr_noise_scale: float = 2.0
+    # the scale term widens every axis by the whole rate: chosen with it (per axis the cost prefers 0.003 and BROAD
+    # scores 2.51 against 2.37: docs/tuning/smoother_corpora_gyr_noise_each.md), and with the ESE650 seed's stated
+    # 10 % it scores better than per axis (docs/results.md, the seed row)
     gyr_scale_axes: str = "all"
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol")
@@ -474,7 +478,8 @@ class Smoother(Estimator):
     name = "smoother"
     Params = SmootherParams
     streaming = False
-    default_gyr_scale_std = 0.0  # leave-one-recording-out across the corpora (docs/tuning/smoother_corpora_scale.md)
+    # leave-one-recording-out across the corpora with gyr_noise_scale (docs/tuning/smoother_corpora_gyr_noise.md)
+    default_gyr_scale_std = 0.0015
 
     def _init_state(self, q0, b0):
         return {}

@@ -82,7 +82,8 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     batch = estimators.make("smoother", {"motion_model": "attitude", "key_dt_s": 0.1}).run(imu)
     like_batch = {"motion_model": "attitude", "acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
-                  "bias_rw_rad_s2_sqrt_hz": estimators.make_params("smoother", {}).bias_rw_rad_s2_sqrt_hz,
+                  **{k: getattr(estimators.make_params("smoother", {}), k)
+                     for k in ("bias_rw_rad_s2_sqrt_hz", "gyr_noise_scale", "gyr_scale_axes")},
                   "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
     ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
     err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
@@ -101,7 +102,8 @@ def test_fixed_lag_velocity_model_over_the_whole_recording_reaches_the_batch_opt
     like_batch = {"motion_model": "velocity", "velocity_acc_sigma_scale": None, "init_yaw_std_rad": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
                   "key_dt_s": sp.key_dt_s, "bias_rw_rad_s2_sqrt_hz": sp.bias_rw_rad_s2_sqrt_hz,
-                  "unknown_rate_rad_sqrt_s": sp.unknown_rate_rad_sqrt_s,
+                  "unknown_rate_rad_sqrt_s": sp.unknown_rate_rad_sqrt_s, "gyr_noise_scale": sp.gyr_noise_scale,
+                  "gyr_scale_axes": sp.gyr_scale_axes,
                   "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
     fixed = estimators.make("smoother_fixed_lag", like_batch).run(imu)
     err = score(fixed, Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz))[1]
@@ -182,7 +184,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     """A z-gyro bias that changed after the initial window cannot be seen from the accelerometer while the rig is
     level, so the heading drifts. A later still window shows the rig not turning: its zero-rotation factors
     expose the bias, which corrects the heading (the fixed lag causally, from the rest seen so far) and holds it
-    (measured: heading error late in the rest 1.2 -> 0.30 deg batch, 3.7 -> 1.3 fixed lag). The bias random walk
+    (measured: heading error late in the rest 0.74 -> 0.17 deg batch, 3.7 -> 1.3 fixed lag). The bias random walk
     is the fixed lag's 0.0016 for both: the batch default (1e-5, cross-corpus) cannot follow a 5.2 mrad/s step in
     seconds."""
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((18.0, 7.0),))
@@ -201,7 +203,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
         drift[on] = abs(yaw[late][-20:].mean() - yaw[late][:20].mean())
         if on:
             assert tr.info["rest_intervals"] > 0
-    assert err[False] > 1.0 and err[True] < 0.6 * err[False], err
+    assert err[False] > 0.5 and err[True] < 0.6 * err[False], err
     assert drift[True] < 0.06, drift
 
 
@@ -277,7 +279,8 @@ def test_hand_held_translation_keeps_the_error_small():
     assert s.inclination_rmse_deg < 1.0 and s.total_rmse_deg < 2.0, s
 
 
-ATTITUDE = {"motion_model": "attitude", "bias_rw_rad_s2_sqrt_hz": 0.0004, "acc_noise_scale": 10.0}
+# the gravity-direction model with the fixed lag's gyro weight (gyr_noise_scale 10)
+ATTITUDE = {"motion_model": "attitude", "bias_rw_rad_s2_sqrt_hz": 0.0004, "acc_noise_scale": 10.0, "gyr_noise_scale": 10.0}
 CART = {"velocity_acc_sigma_scale": None, "vel_prior_std_m_s": 30.0, "pos_prior_std_m": 1000.0, "gyr_noise_scale": 1.0}
 
 
@@ -300,14 +303,16 @@ def test_sustained_translation_with_the_velocity_model():
     """The velocity model integrates the cart's acceleration instead of reading it as tilt: with priors that let
     it travel (a cart, not the default hand-held belief of staying within pos_prior_std_m and vel_prior_std_m_s)
     and the gyro at its measured density, it keeps under half of the gravity-direction model's inclination error
-    (measured: 0.68 vs 1.51 deg). With the default hand-held priors it is worse (5.6 deg: the cart travels 10 m/s
-    and far; docs/results.md, known limits)."""
+    (measured: 0.66 vs 1.51 deg). With the default hand-held priors it is level with the gravity-direction model
+    (measured: 1.50 deg; the cart reaches 7 m/s, the default's estimate 5 m/s: docs/results.md, known limits)."""
     imu, gt, _ = _translating(0.3, 2.0)
     attitude = score(estimators.make("smoother", {**ATTITUDE, "gyr_scale_std": 0.0}).run(imu), gt)[0]
     cart = estimators.make("smoother", CART).run(imu)
     s = score(cart, gt)[0]
     assert cart.info["max_speed_m_s"] > 3.0
     assert s.inclination_rmse_deg < 1.0 and s.inclination_rmse_deg < 0.5 * attitude.inclination_rmse_deg, (s, attitude)
+    default = score(estimators.make("smoother").run(imu), gt)[0]
+    assert default.inclination_rmse_deg < 1.2 * attitude.inclination_rmse_deg, (default, attitude)
 
 
 @pytest.mark.parametrize("name, output", [("smoother", None), ("smoother_fixed_lag", "lagged"),
