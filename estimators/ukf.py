@@ -72,8 +72,13 @@ class UkfCommonParams(Params):
     output_cov: bool = True  # output the world-frame attitude covariance, rad^2
     heading_std_cap_rad: float | None = 0.2  # the heading error's std is kept at most this, rad; None: unbounded
     tau_acc_s: float | None = 1.0  # low-pass of the specific force in the estimated world frame, s; None: per sample
+    # R_acc *= 1 + v / gate^2, v (m^2/s^4) the specific force's mean squared deviation from its low-pass (same
+    # tau_acc_s, world frame): the low-passed direction is trusted less while the specific force changes (linear
+    # acceleration, a lever arm in fast rotation); None: off. Leave-one-recording-out across ESE650 and BROAD with
+    # acc_noise_m_s2 (docs/tuning/ukf_corpora_spread.md, ukf_bias_corpora_spread.md)
+    acc_spread_gate_m_s2: float | None = 2.0
     POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "acc_gate_m_s2", "mean_iter", "mean_tol_rad",
-                "heading_std_cap_rad", "tau_acc_s")
+                "heading_std_cap_rad", "tau_acc_s", "acc_spread_gate_m_s2")
     NONNEGATIVE = ("unknown_rate_rad_sqrt_s", "init_att_std_rad", "gyr_scale_std")
     CHOICES = {"sigma_scale": ("n", "kraft"), "mean": ("gradient", "eigen")}
 
@@ -82,7 +87,9 @@ class UkfCommonParams(Params):
 class UkfParams(UkfCommonParams):
     """omega_process and the scale uncertainty: leave-one-dataset-out tuning on ESE650 1-9 with the refined rig fit
     (docs/tuning/ukf_joint_edge.md); acc_noise, acc_gate, tau_acc_s and heading_std_cap_rad: leave-one-recording-out
-    across ESE650 and BROAD (docs/tuning/ukf_corpora*.md). plain=True is the paper's filter exactly (no heading cap,
+    across ESE650 and BROAD (docs/tuning/ukf_corpora*.md); acc_spread_gate: the one point of its grid that keeps the
+    filter above `gyro` on every recording and within 1 deg of offline VQF with the seed calibration
+    (docs/tuning/ukf_corpora_spread.md: the cost alone prefers acc_noise 2.4, which breaks both). plain=True is the paper's filter exactly (no heading cap,
     no low-pass), for the cross-check tests."""
     omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
@@ -104,7 +111,7 @@ class UkfBiasParams(UkfCommonParams):
     (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s
     and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD (docs/tuning/ukf_bias_corpora*.md).
     The attitude's process noise is the gyro's white noise (times gyr_noise_scale when measured at rest)."""
-    acc_noise_m_s2: float = 19.2
+    acc_noise_m_s2: float = 9.6  # with acc_spread_gate_m_s2 (docs/tuning/ukf_bias_corpora_spread.md, 29 of 29 folds)
     heading_std_cap_rad: float | None = 0.05
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
@@ -124,15 +131,16 @@ class UkfBiasParams(UkfCommonParams):
 # ------------------------------------------------------------------ kernel configuration: one named slot each
 
 KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
-               "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc", "end_timed")
+               "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc", "end_timed", "spread_gate")
 BIAS_SLOTS = ("q_proc2", "b_proc2", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
               "sigma_scale", "unknown2", "kappa2", "end_timed", "maha2", "learn_gyr", "learn_acc", "heading_cap2",
-              "tau_acc")
+              "tau_acc", "spread_gate")
 (KR_Q_PROC2, KR_W_PROC2, KR_R_GYR, KR_R_ACC, KR_GATE, KR_G_REST, KR_EIGEN, KR_MEAN_ITER, KR_MEAN_TOL, KR_WANT_COV,
- KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED) = range(len(KRAFT_SLOTS))
+ KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED, KR_SPREAD_GATE) = \
+    range(len(KRAFT_SLOTS))
 (BI_Q_PROC2, BI_B_PROC2, BI_R_ACC, BI_GATE, BI_G_REST, BI_EIGEN, BI_MEAN_ITER, BI_MEAN_TOL, BI_WANT_COV, BI_SIGMA_SCALE,
- BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC) = \
-    range(len(BIAS_SLOTS))
+ BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC,
+ BI_SPREAD_GATE) = range(len(BIAS_SLOTS))
 
 
 def pack(slots: tuple, **values) -> np.ndarray:
@@ -531,20 +539,29 @@ def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, 
 
 
 @jit_inline
-def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, wk, Z):
+def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, spread_gate, wk, Z):
     """The measured gravity direction into wk.zm[0:3] (returns its variance) and each sigma point's predicted one
     into Z[:, 0:3] (wk.Z, or a 3-column measurement's own).
 
     The specific force acc (m/s^2, body) is low-passed in the estimated world frame with tau_acc (s; lp holds the
-    world-frame state, restarted after a step without rate, when the frame the filter holds is not quasi-inertial);
+    world-frame state, restarted after a step without rate, when the frame the filter holds is not quasi-inertial;
+    lp[3] the mean squared deviation from it, m^2/s^4, which spread_gate > 0 turns into a variance factor);
     tau_acc <= 0 measures each sample's own direction. An invalid (saturated) accelerometer sample measures nothing."""
     for i in range(3):
         wk.acc_use[i] = acc[i]
     if tau_acc > 0.0 and not rate_known:
         lp[0] = np.nan
+        lp[3] = np.nan
     elif tau_acc > 0.0:
         K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
+        d2 = (wk.acc_w[0] - lp[0]) ** 2 + (wk.acc_w[1] - lp[1]) ** 2 + (wk.acc_w[2] - lp[2]) ** 2
+        if math.isnan(lp[3]):
+            lp[3] = d2
+        else:
+            lp[3] += (1.0 - math.exp(-dt / tau_acc)) * (d2 - lp[3])
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
+    if spread_gate > 0.0 and tau_acc > 0.0 and not math.isnan(lp[3]):
+        r_a *= 1.0 + lp[3] / (spread_gate * spread_gate)
     if not acc_valid:
         r_a = 1e8
     for s in range(N_SIG):
@@ -599,8 +616,8 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
         return False
     if cfg[KR_HEADING_CAP2] > 0.0:
         cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
-    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:5], cfg[KR_G_REST],
-                              cfg[KR_R_ACC], cfg[KR_GATE], wk, wk3.Z)
+    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:6], cfg[KR_G_REST],
+                              cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], wk, wk3.Z)
     measurement_moments(wk3.Z, wk.Wp, wk3.zbar, wk3.Pzz, wk3.Pxz)
     for i in range(3):
         wk3.Pzz[i, i] += r_a
@@ -638,8 +655,8 @@ def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
     if cfg[KR_HEADING_CAP2] > 0.0:
         cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
     # --- measurement: gravity direction in the body frame, and omega
-    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:5], cfg[KR_G_REST],
-                              cfg[KR_R_ACC], cfg[KR_GATE], wk, wk.Z)
+    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:6], cfg[KR_G_REST],
+                              cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], wk, wk.Z)
     for i in range(3):
         wk.zm[3 + i] = gyr[k, i]
     for s in range(N_SIG):
@@ -735,7 +752,8 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             if heading_cap2 > 0.0:
                 cap_heading_variance(wk.qbar, P, heading_cap2)
             # --- accelerometer update with the transformed sigma points
-            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:8], g_rest, r_acc, gate, wk, wk.Z)
+            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:9], g_rest, r_acc, gate,
+                                       cfg[BI_SPREAD_GATE], wk, wk.Z)
             measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
             for i in range(3):
                 wk.Pzz[i, i] += r_a
@@ -818,7 +836,8 @@ class _UkfBase(Estimator):
                     mean_iter=p.mean_iter, mean_tol=p.mean_tol_rad, want_cov=p.output_cov, sigma_scale=self._scale(),
                     unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
                     heading_cap2=0.0 if plain or p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
-                    tau_acc=0.0 if plain or p.tau_acc_s is None else p.tau_acc_s)
+                    tau_acc=0.0 if plain or p.tau_acc_s is None else p.tau_acc_s,
+                    spread_gate=0.0 if plain or p.acc_spread_gate_m_s2 is None else p.acc_spread_gate_m_s2)
 
 
 class Ukf(_UkfBase):
@@ -839,7 +858,7 @@ class Ukf(_UkfBase):
     def _init_state(self, q0, b0):
         p = self.params
         P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_rate_std_rad_s ** 2] * 3)
-        return {"q": q0.copy(), "w": np.zeros(3), "P": P, "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan]),
+        return {"q": q0.copy(), "w": np.zeros(3), "P": P, "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan, np.nan]),
                 "b0": b0.copy(), "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
@@ -870,7 +889,7 @@ class UkfBias(_UkfBase):
         p = self.params
         P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_bias_std_rad_s ** 2] * 3)
         return {"q": q0.copy(), "b": b0.copy(), "P": P,
-                "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan]),
+                "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan]),
                 "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):

@@ -187,3 +187,39 @@ def test_kernel_configuration_is_packed_by_name():
         U.pack(U.BIAS_SLOTS, **{k: 0 for k in U.BIAS_SLOTS[1:]})
     with pytest.raises(ValueError, match="unknown"):
         U.pack(U.KRAFT_SLOTS, **{k: 0 for k in U.KRAFT_SLOTS}, typo=1)
+
+
+def test_spread_gate_on_a_still_constant_input_changes_nothing():
+    """The spread gate scales R_acc by 1 + v / gate^2, v the specific force's mean squared deviation from its
+    world-frame low-pass: a constant specific force with no rotation has v = 0, so the gate changes nothing (bit for
+    bit), and the kernel's state keeps v at 0 (to rounding, as the filter's tilt settles)."""
+    n = 400
+    t = 1e9 + np.arange(n) / 100.0
+    acc = np.tile([0.3, -0.2, 9.79], (n, 1))
+    imu = ImuSeq(t_s=t, gyr_rad_s=np.zeros((n, 3)), acc_m_s2=acc, sample_timing="start")
+    for name in ("ukf", "ukf_bias"):
+        on = estimators.make(name, {"acc_spread_gate_m_s2": 2.0})
+        a = on.run(imu)
+        b = estimators.make(name, {"acc_spread_gate_m_s2": None}).run(imu)
+        assert np.array_equal(a.quat_wxyz, b.quat_wxyz), name
+        lp = on.state["tprev" if name == "ukf" else "tw"][-4:]
+        assert lp[3] < 1e-12 and np.allclose(lp[:3], [0.0, 0.0, np.linalg.norm(acc[0])], atol=1e-6), (name, lp)
+
+
+@pytest.mark.parametrize("name", ["ukf", "ukf_bias"])
+def test_spread_gate_keeps_linear_acceleration_out_of_the_tilt(name):
+    """3 m/s^2 RMS of linear acceleration (hand-held) while turning: with the spread gate the low-passed direction
+    is trusted less while the specific force changes, and the tilt error is smaller than without it (same
+    accelerometer noise; measured: ukf 1.30 against 2.22 deg, ukf_bias 2.81 against 4.47)."""
+    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=3.0, duration_s=30.0)
+    truth = sim.simulate(spec, seed=4)[4]
+    rng = np.random.default_rng(2)
+    n = len(truth.t_s)
+    imu = ImuSeq(t_s=truth.t_s, sample_timing="start", gyr_rad_s=truth.gyr_rad_s + rng.normal(size=(n, 3)) * 0.003,
+                 acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.05)
+    err = {}
+    for gate in (2.0, None):
+        tr = estimators.make(name, {"acc_spread_gate_m_s2": gate}).run(imu)
+        _, incl = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
+        err[gate] = float(np.degrees(np.sqrt(np.mean(incl[tr.t_s > tr.t_s[0] + 2.0] ** 2))))
+    assert err[2.0] < 0.8 * err[None], err
