@@ -89,8 +89,8 @@ class UkfParams(UkfCommonParams):
     (docs/tuning/ukf_joint_edge.md); acc_noise, acc_gate, tau_acc_s and heading_std_cap_rad: leave-one-recording-out
     across ESE650 and BROAD (docs/tuning/ukf_corpora*.md); acc_spread_gate: the one point of its grid that keeps the
     filter above `gyro` on every recording and within 1 deg of offline VQF with the seed calibration
-    (docs/tuning/ukf_corpora_spread.md: the cost alone prefers acc_noise 2.4, which breaks both). plain=True is the paper's filter exactly (no heading cap,
-    no low-pass), for the cross-check tests."""
+    (docs/tuning/ukf_corpora_spread.md: the cost alone prefers acc_noise 2.4, which breaks both). plain=True is the
+    paper's filter exactly (no heading cap, no low-pass, no spread gate), for the cross-check tests."""
     omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
@@ -686,8 +686,8 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     _kraft_step).
 
     State arrays q (4), w (3), P (6, 6) and tprev = [t_prev, gyr_prev_valid, low-passed specific force (3, world
-    frame)] are updated in place. Returns -1 on success or the index of the sample where P + Q lost
-    positive-definiteness.
+    frame), its mean squared deviation (m^2/s^4)] are updated in place. Returns -1 on success or the index of the
+    sample where P + Q lost positive-definiteness.
     """
     want_cov = cfg[KR_WANT_COV] > 0.5
     end = cfg[KR_END_TIMED] > 0.5  # a gyro sample measures the rate of the step that ends at it
@@ -714,9 +714,9 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     """UKF with gyro bias: state (q, b), gyro as control input, accelerometer measurement.
 
     cfg: the vector pack(BIAS_SLOTS, ...) builds (one named slot each); tw = [t_prev, gyr_prev (3),
-    gyr_prev_valid, low-passed specific force (3, world frame)]. Over a step whose gyro sample is invalid the
-    rotation is unknown: no rotation is applied and the tilt variance grows with the unknown-rate density instead
-    (yaw stays put: nothing observes it).
+    gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4)]. Over a step
+    whose gyro sample is invalid the rotation is unknown: no rotation is applied and the tilt variance grows with the
+    unknown-rate density instead (yaw stays put: nothing observes it).
     """
     n = t.shape[0]
     qproc2, bproc2, r_acc, gate, g_rest = cfg[BI_Q_PROC2], cfg[BI_B_PROC2], cfg[BI_R_ACC], cfg[BI_GATE], cfg[BI_G_REST]
@@ -733,7 +733,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     learn_acc = cfg[BI_LEARN_ACC]  # ... and ||acc| - g_rest| < learn_acc (m/s^2); <= 0: always
     heading_cap2 = cfg[BI_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[BI_TAU_ACC]  # > 0: the specific force is low-passed with this time constant (s) in the estimated world
-    # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:8] holds it
+    # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:9] holds it
     wk = work_buffers(3)
     for k in range(n):
         if end:
