@@ -99,11 +99,13 @@ def rotate_inv(q, v, out):
 @jit
 def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
     """lp (3,, world frame, NaN to restart) += (1 - exp(-dt / tau)) (R(q) acc - lp); out = lp in q's body frame.
-    acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays. Linear acceleration
-    averages out in a quasi-inertial frame over tau; gravity does not."""
+    acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays (acc_w: R(q) acc).
+    Linear acceleration averages out in a quasi-inertial frame over tau; gravity does not. Returns the step's gain
+    (1 on a restart)."""
     qmatrix(q, R)
     for i in range(3):
         acc_w[i] = R[i, 0] * acc[0] + R[i, 1] * acc[1] + R[i, 2] * acc[2]
+    alpha = 1.0
     if math.isnan(lp[0]):
         for i in range(3):
             lp[i] = acc_w[i]
@@ -113,6 +115,7 @@ def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
             lp[i] += alpha * (acc_w[i] - lp[i])
     for i in range(3):
         out[i] = R[0, i] * lp[0] + R[1, i] * lp[1] + R[2, i] * lp[2]
+    return alpha
 
 
 @jit

@@ -553,12 +553,9 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
         lp[0] = np.nan
         lp[3] = np.nan
     elif tau_acc > 0.0:
-        K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
+        gain = K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
         d2 = (wk.acc_w[0] - lp[0]) ** 2 + (wk.acc_w[1] - lp[1]) ** 2 + (wk.acc_w[2] - lp[2]) ** 2
-        if math.isnan(lp[3]):
-            lp[3] = d2
-        else:
-            lp[3] += (1.0 - math.exp(-dt / tau_acc)) * (d2 - lp[3])
+        lp[3] = d2 if math.isnan(lp[3]) else lp[3] + gain * (d2 - lp[3])
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
     if spread_gate > 0.0 and tau_acc > 0.0 and not math.isnan(lp[3]):
         r_a *= 1.0 + lp[3] / (spread_gate * spread_gate)
@@ -858,7 +855,8 @@ class Ukf(_UkfBase):
     def _init_state(self, q0, b0):
         p = self.params
         P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_rate_std_rad_s ** 2] * 3)
-        return {"q": q0.copy(), "w": np.zeros(3), "P": P, "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan, np.nan]),
+        return {"q": q0.copy(), "w": np.zeros(3), "P": P,
+                "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan, np.nan]),
                 "b0": b0.copy(), "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
