@@ -9,7 +9,7 @@ rate), the bias random-walk link when a new ``bias_dt_s`` segment starts, an Att
 force low-passed in the estimated world frame (or the interval's trailing mean), and zero-rotation factors for the
 recent intervals that its newest rest blocks show inside a still window (the batch smoother's ``rest_blocks`` test
 on running block sums of what has been seen). The velocity model (``motion_model="velocity"``, as the batch
-smoother's, estimators/velocity.py): a NavState keyframe with an ImuFactor from the preintegrated gyro and
+smoother's, estimators/velocity.py): a NavState keyframe with an IMU factor from the preintegrated gyro and
 specific force, its initial value predicted from the previous keyframe's estimate, the position and velocity
 priors at every keyframe, a 6-D bias segment, and rest as zero rotation and zero velocity. Between keyframes the
 output is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses

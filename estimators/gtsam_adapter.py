@@ -3,8 +3,11 @@
 Known differences handled here (gtsam 4.3): ``Rot3AttitudeFactor`` is now ``AttitudeFactorRot3``;
 ``PreintegratedRotationParams`` starts with an identity gyro covariance, which is a continuous-time
 density (rad^2/s^2/Hz), so it must always be set; ``Rot3.toQuaternion().coeffs()`` is (x, y, z, w) -- we
-go through rotation matrices instead. tests/test_gtsam_adapter.py exercises each function so a changed
-signature fails loudly.
+go through rotation matrices instead; ``PreintegratedImuMeasurements`` (what ``ImuFactor`` takes) integrates
+in the tangent space of the interval's start, which loses accuracy as the interval's rotation grows (0.18 deg
+over 0.2 s at 14 rad/s, tens of degrees as it nears a full turn), so the IMU factors are ``GalileanImuFactor``
+over ``PreintegratedImuMeasurementsG``, exact for rates and specific forces held over each step.
+tests/test_gtsam_adapter.py exercises each function so a changed signature fails loudly.
 """
 from __future__ import annotations
 
@@ -104,8 +107,8 @@ def imu_bias(acc_bias_m_s2: np.ndarray, gyr_bias_rad_s: np.ndarray) -> "gtsam.im
 
 
 def preintegrate_imu(params, bias_hat, acc_m_s2: np.ndarray, gyr_rad_s: np.ndarray, dt_s: np.ndarray):
-    """PreintegratedImuMeasurements of samples (acc, gyr) (m, 3) each held for dt (m,)."""
-    pim = gtsam.PreintegratedImuMeasurements(params, bias_hat)
+    """Preintegrated measurements of samples (acc, gyr) (m, 3) each held for dt (m,), exact on SGal(3)."""
+    pim = gtsam.PreintegratedImuMeasurementsG(params, bias_hat)
     for a, w, dt in zip(acc_m_s2, gyr_rad_s, np.asarray(dt_s, float).tolist()):
         pim.integrateMeasurement(a, w, dt)
     return pim
@@ -214,7 +217,8 @@ class NavGraph(Graph):
                                                        imu_bias(np.zeros(3), np.zeros(3)), n))
 
     def imu(self, i: int, j: int, b: int, pim) -> None:
-        self.graph.add(gtsam.ImuFactor(pose_key(i), vel_key(i), pose_key(j), vel_key(j), imu_bias_key(b), pim))
+        self.graph.add(gtsam.GalileanImuFactor(pose_key(i), vel_key(i), pose_key(j), vel_key(j), imu_bias_key(b),
+                                               pim))
 
     def between_rotation_only(self, i: int, j: int, sigma_rad: float) -> None:
         """No rotation between poses i and j (sigma rad); their translation is left free."""

@@ -14,8 +14,9 @@ Sample timing: each sample's rate and specific force apply to the interval its r
 
 Graph (all gtsam calls through estimators/gtsam_adapter.py):
 - Pose3 x_i and velocity v_i every ``key_dt_s``; one 6-D IMU bias per ``bias_dt_s`` segment with random-walk links;
-- an ImuFactor between consecutive keyframes; samples without rate hold the orientation (bias-corrected rate zero)
-  and the interval's gyro density grows with ``unknown_rate_rad_sqrt_s`` over their time;
+- an IMU factor between consecutive keyframes (preintegrated exactly, whatever the interval's rotation:
+  gtsam_adapter); samples without rate hold the orientation (bias-corrected rate zero) and the interval's gyro
+  density grows with ``unknown_rate_rad_sqrt_s`` over their time;
 - priors: the initial tilt and a weak yaw, position zero, the initial rest's velocity (zero) and bias;
 - at every keyframe a position prior (``pos_prior_std_m``) and a velocity prior (``vel_prior_std_m_s``) about zero;
 - inside still windows: zero rotation between keyframes and zero velocity (``rest_vel_std_m_s``).
@@ -74,7 +75,7 @@ class ImuFactors:
         self._key, self._params = None, None
 
     def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray):
-        """ImuFactor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
+        """The IMU factor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
         density squared d2 per axis; its pim."""
         key = tuple(d2.tolist())
         if key != self._key:

@@ -100,3 +100,27 @@ def test_fixed_lag_factor_slots_stay_bounded(model):
     est.run(make_seq(60.0, 100.0))
     factors = est._engine.fl.smoother.getFactors()
     assert est._engine.nk > 1000 and factors.size() < 2 * factors.nrFactors() < 1000, (factors.size(), factors.nrFactors())
+
+
+def test_imu_preintegration_is_exact_over_a_fast_turn():
+    """0.4 s of coning at up to 16 rad/s (most of a turn): the preintegrated rotation is the product of the steps'
+    exponentials and the velocity and position those of the specific force held over each step."""
+    n, dt = 114, 1 / 286
+    k = np.arange(n)[:, None]
+    w = 14.0 * np.c_[0.3 + 0.3 * np.sin(7 * k / 286), 0.5 + 0.3 * np.cos(5 * k / 286), np.full((n, 1), 0.8)]
+    acc = np.tile([0.0, 0.0, 9.81], (n, 1)) + np.random.default_rng(0).normal(size=(n, 3))
+    pim = ga.preintegrate_imu(ga.imu_params(9.81, 0.01, 0.001), ga.imu_bias(np.zeros(3), np.zeros(3)), acc, w,
+                              np.full(n, dt))
+    R, v, p, sub = np.eye(3), np.zeros(3), np.zeros(3), 50
+    for wk, ak in zip(w, acc):  # each step in sub pieces: the rotation exact, the specific force rotating with it
+        dR = quat.to_matrix(quat.exp(wk * dt / sub))
+        for _ in range(sub):
+            h = dt / sub
+            f = R @ ak
+            p, v, R = p + v * h + 0.5 * f * h * h, v + f * h, R @ dR
+    ref = np.eye(3)
+    for wk in w:
+        ref = ref @ quat.to_matrix(quat.exp(wk * dt))
+    assert np.allclose(pim.deltaRij().matrix(), ref, atol=1e-9)
+    assert np.allclose(pim.deltaVij(), v, atol=1e-3)
+    assert np.allclose(pim.deltaPij(), p, atol=1e-4)

@@ -132,3 +132,15 @@ def test_gyro_holds_the_orientation_where_the_rate_is_unknown():
     assert np.degrees(held.max()) < 1e-9  # no rotation at all inside the spell
     after = quat.angle(quat.mul(batch[inside[-1] + 51], quat.conj(batch[inside[-1]])))
     assert abs(after - 0.51 * 0.49) < 1e-6  # 51 samples of (0.5 - 0.01) rad/s again after it
+
+
+@pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
+@pytest.mark.parametrize("key_dt", [0.1, 0.2, 0.4])
+def test_keyframe_spacing_keeps_the_integration_exact(fast_rotation, name, key_dt):
+    """Exact samples of fast rotation (a turn per 0.5 s): the smoothers follow the truth whatever the keyframe
+    spacing, so the preintegration over a keyframe interval is as exact as stepping the samples one by one."""
+    truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
+    tr = estimators.make(name, {"key_dt_s": key_dt}).run(_as(fast_rotation, "start"))
+    err = quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz))  # world frame: the heading's gauge is a constant
+    e = quat.angle(quat.mul(err, quat.conj(err[0])))
+    assert np.degrees(e.max()) < 0.1, np.degrees(e.max())
