@@ -111,7 +111,8 @@ class UkfBiasParams(UkfCommonParams):
     (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s
     and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD (docs/tuning/ukf_bias_corpora*.md).
     The attitude's process noise is the gyro's white noise (times gyr_noise_scale when measured at rest)."""
-    acc_noise_m_s2: float = 9.6  # with acc_spread_gate_m_s2 (docs/tuning/ukf_bias_corpora_spread.md, 29 of 29 folds)
+    # with acc_spread_gate_m_s2 and the class's scale uncertainty (docs/tuning/ukf_bias_corpora_scale_noise*.md)
+    acc_noise_m_s2: float = 4.8
     heading_std_cap_rad: float | None = 0.05
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
@@ -872,8 +873,8 @@ class UkfBias(_UkfBase):
 
     name = "ukf_bias"
     Params = UkfBiasParams
-    # leave-one-recording-out across the corpora (docs/tuning/ukf_bias_corpora_c.md)
-    default_gyr_scale_std = 0.04
+    # leave-one-recording-out across the corpora with acc_noise_m_s2 (docs/tuning/ukf_bias_corpora_scale_noise*.md)
+    default_gyr_scale_std = 0.02
 
     def _noise(self, rate_hz, dens, g):
         p = self.params

@@ -210,7 +210,7 @@ def test_spread_gate_on_a_still_constant_input_changes_nothing():
 def test_spread_gate_keeps_linear_acceleration_out_of_the_tilt(name):
     """3 m/s^2 RMS of linear acceleration (hand-held) while turning: with the spread gate the low-passed direction
     is trusted less while the specific force changes, and the tilt error is smaller than without it (same
-    accelerometer noise; measured: ukf 1.30 against 2.22 deg, ukf_bias 2.81 against 4.47)."""
+    accelerometer noise; measured: ukf 1.30 against 2.22 deg, ukf_bias 3.19 against 4.85)."""
     spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=3.0, duration_s=30.0)
     truth = sim.simulate(spec, seed=4)[4]
     rng = np.random.default_rng(2)
