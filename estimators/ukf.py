@@ -108,8 +108,9 @@ class UkfParams(UkfCommonParams):
 @dataclasses.dataclass(frozen=True)
 class UkfBiasParams(UkfCommonParams):
     """bias_rw and the scale uncertainty: leave-one-dataset-out tuning with the refined rig fit
-    (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s
-    and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD (docs/tuning/ukf_bias_corpora*.md).
+    (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s,
+    the spread gate and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD
+    (docs/tuning/ukf_bias_corpora*.md).
     The attitude's process noise is the gyro's white noise (times gyr_noise_scale when measured at rest)."""
     # with acc_spread_gate_m_s2 and the class's scale uncertainty (docs/tuning/ukf_bias_corpora_scale_noise*.md)
     acc_noise_m_s2: float = 4.8
@@ -119,9 +120,12 @@ class UkfBiasParams(UkfCommonParams):
     # squared Mahalanobis distance of the accelerometer innovation beyond which its noise is inflated in proportion
     # (11.34: 99 % for 3 degrees of freedom); None: off
     innovation_gate: float | None = None
-    # the bias is learned only where it is observable: |gyr - b| below this (rad/s) and ||acc| - g| below
-    # bias_learn_acc_m_s2; elsewhere only the attitude is corrected (the bias is a considered state); None: always
-    bias_learn_gyr_rad_s: float | None = 0.2
+    # a learning gate: the bias is corrected only while |gyr - b| is below this (rad/s) and ||acc| - g| below
+    # bias_learn_acc_m_s2; elsewhere only the attitude is (the bias a considered state); None: everywhere, its gain
+    # set by the filter's covariance and the accelerometer weighted down by the spread gate while the specific force
+    # changes. None is what leave-one-recording-out across ESE650 and BROAD chooses, and with the gate the filter
+    # falls below `gyro` on BROAD 32 and 34 (docs/tuning/ukf_bias_corpora_learn_gate*.md)
+    bias_learn_gyr_rad_s: float | None = None
     bias_learn_acc_m_s2: float = 0.5
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
     POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
