@@ -263,3 +263,33 @@ def test_tune_corpora_smoke(sim_root, broad_sim, tmp_path, capsys):
     assert len(res["folds"]) == 4 and res["chosen"]["acc_noise_m_s2"] in (9.6, 19.2)
     assert tune_corpora.main(["--estimator", "ukf_bias", "--grid", "acc_noise_m_s2=9.6"]) == 2
     assert "give --ese650 and/or --broad" in capsys.readouterr().err
+
+
+def test_scale_observability_on_broad_trials(broad_sim, capsys):
+    """The scale diagnostic reads a BROAD folder: one row per trial with the heading drift, the truth-chosen z scale
+    among those asked for and the self-estimated passes; an unknown trial or a bad scale list is a one-line error."""
+    from orientrack.benchmarks import scale_observability
+    assert scale_observability.main(["--data-root", str(broad_sim), "--datasets", "1", "--passes", "2",
+                                     "--z-scales", "1,1.01"]) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| 1 |")]
+    assert len(rows) == 1 and rows[0].count("->") == 1
+    assert rows[0].split("|")[4].strip() in ("+0.00 %", "+1.00 %")
+    for bad, what in ((["--datasets", "7"], "--datasets"), (["--z-scales", "1,x"], "--z-scales"),
+                      (["--z-scales", "0"], "--z-scales"), (["--passes", "0"], "--passes")):
+        assert scale_observability.main(["--data-root", str(broad_sim), *bad]) == 2
+        err = capsys.readouterr().err
+        assert what in err and len(err.strip().splitlines()) == 1
+
+
+def test_heading_drift_fits_a_line_in_time_and_in_yaw():
+    """A heading error that grows 0.1 deg/s is a line in time (R^2 1); while the truth turns at a steady rate it is a
+    line in yaw too, and while the truth swings back and forth it is not."""
+    from orientrack.benchmarks.scale_observability import heading_drift
+    from orientrack.data import quat
+    t = np.linspace(0.0, 60.0, 3001)
+    h = np.radians(0.1) * t
+    for yaw, r2_yaw in ((0.5 * t, 1.0), (np.sin(t), None)):
+        q_gt = quat.exp(np.column_stack([np.zeros_like(t), np.zeros_like(t), yaw]))
+        slope, r2_t, r2_y = heading_drift({"heading": h, "t_s": t, "q_gt": q_gt})
+        assert abs(slope - 0.1) < 1e-9 and abs(r2_t - 1.0) < 1e-9
+        assert abs(r2_y - 1.0) < 1e-9 if r2_yaw else r2_y < 0.05
