@@ -14,6 +14,9 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
 - a prior that fixes the tilt from the rest window and anchors yaw only weakly;
 - a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``rest_mask``: gyro and specific
   force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
+Either graph (this one or the velocity model's, estimators/velocity.py) can fit the gyro's scale on named body axes
+to the recording itself (``gyr_scale_fit``, off by default): the graph solved at a few scales, the minimum of its
+final error plus a prior on the scale.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -118,7 +121,25 @@ class SmootherParams(GraphParams):
     # 10 % it scores better than per axis (docs/results.md, the seed row)
     gyr_scale_axes: str = "all"
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
-    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol")
+    # the gyro's scale on the body axes named here ("z", "xyz", ...; "none": off) fitted to the recording itself, a
+    # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step, the parabola through them
+    # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved
+    # and kept if its error with the prior is the lowest. Across ESE650 and BROAD the cost prefers "z" with 0.003
+    # (docs/tuning/smoother_corpora_scale_fit.md: BROAD 2.16 against 2.83); it stays off because it then falls
+    # below `gyro` on BROAD 32 and 36 and takes four solves (docs/results.md)
+    gyr_scale_fit: str = "none"
+    gyr_scale_fit_std: float = 0.003
+    gyr_scale_fit_step: float = 0.005
+    gyr_scale_fit_max: float = 0.02
+    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
+                                       "gyr_scale_fit_max")
+
+    def check(self):
+        super().check()
+        if self.gyr_scale_fit != "none" and (not self.gyr_scale_fit or set(self.gyr_scale_fit) - set("xyz")
+                                             or len(set(self.gyr_scale_fit)) != len(self.gyr_scale_fit)):
+            raise InputError(f"{type(self).__name__}.gyr_scale_fit: 'none' or body axes from x, y, z (e.g. 'z', "
+                             f"'xyz'), got {self.gyr_scale_fit!r}")
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -409,7 +430,9 @@ class _GraphBuilder:
     its buffered samples with the module's functions)."""
 
     def __init__(self, p: SmootherParams, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray,
-                 default_scale_std: float = 0.02):
+                 default_scale_std: float = 0.02, like: "_GraphBuilder | None" = None):
+        """``like``: a builder whose gyro density, scale uncertainty and still windows this one takes over (the
+        same recording with its gyro rescaled)."""
         from . import gtsam_adapter as ga
         self.ga = ga
         self.p = p
@@ -436,6 +459,9 @@ class _GraphBuilder:
         self.half = half
         self.rest = (rest_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
                      else np.zeros(len(imu), bool))
+        if like is not None:
+            self.gyr_density, self.kappa, self.rest = like.gyr_density, like.kappa, like.rest
+            self.bias_prior_std, self.g_rest = like.bias_prior_std, like.g_rest
 
     def priors(self, g) -> None:
         p = self.p
@@ -499,7 +525,63 @@ class Smoother(Estimator):
             # the gravity-direction graph holds each sample over the step after it
             gyr_h, acc_h, valid_h = held_over_step("end", imu.gyr_rad_s, imu.acc_m_s2, imu.gyr_valid_or_all())
             imu = dataclasses.replace(imu, gyr_rad_s=gyr_h, acc_m_s2=acc_h, gyr_valid=valid_h, sample_timing="start")
-        t0, q0, b0, at_rest, gb = self._prepare(imu)
+        if p.gyr_scale_fit == "none":
+            return self._solve(imu, *self._prepare(imu))
+        return self._fit_scale(imu)
+
+    def _scaled(self, imu: ImuSeq, scale: np.ndarray, gb0: "_GraphBuilder"):
+        """_prepare on the gyro times scale (3,), with the noise densities, scale term and still windows of the
+        unscaled recording's builder gb0, so that the graph errors at different scales compare."""
+        t0 = time.perf_counter()
+        x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
+        q0, b0, at_rest = initial_window(x, self.params.init_s)
+        gb = _GraphBuilder(self.params, x, q0, b0, self.default_gyr_scale_std, like=gb0)
+        return x, t0, q0, b0, at_rest, gb
+
+    def _fit_scale(self, imu: ImuSeq) -> Track:
+        """The smoother at the gyro scales (gyr_scale_fit's axes) that minimise its own final graph error plus the
+        scales' prior (gtsam's error: half the whitened squares)."""
+        p = self.params
+        t0 = time.perf_counter()
+        base = self._prepare(imu)
+        gb0 = base[-1]
+        w = 1.0 / p.gyr_scale_fit_std ** 2
+
+        def cost(tr, sc):
+            return tr.info["final_error"] + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
+
+        scale = np.ones(3)
+        best = self._solve(imu, *base)
+        best_cost, solves = cost(best, scale), 1
+
+        def attempt(trial):
+            nonlocal best, best_cost, scale, solves
+            tr = self._solve(*self._scaled(imu, trial, gb0))
+            solves += 1
+            if cost(tr, trial) < best_cost:
+                best, best_cost, scale = tr, cost(tr, trial), trial
+            return tr.info["final_error"]
+
+        h = p.gyr_scale_fit_step
+        for axis in ("xyz".index(c) for c in p.gyr_scale_fit):
+            s0, e0 = scale[axis], best.info["final_error"]
+            e = {}
+            for d in (-h, h):
+                trial = scale.copy()
+                trial[axis] = s0 + d
+                e[d] = attempt(trial)
+            slope, curv = (e[h] - e[-h]) / (2 * h), max((e[h] - 2.0 * e0 + e[-h]) / h ** 2, 0.0)
+            # minimum of e0 + slope (s - s0) + curv (s - s0)^2 / 2 + w (s - 1)^2 / 2
+            trial = scale.copy()
+            trial[axis] = float(np.clip((curv * s0 - slope + w) / (curv + w), 1.0 - p.gyr_scale_fit_max,
+                                        1.0 + p.gyr_scale_fit_max))
+            if abs(trial[axis] - scale[axis]) > 1e-9:
+                attempt(trial)
+        best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, run_s=time.perf_counter() - t0)
+        return best
+
+    def _solve(self, imu: ImuSeq, t0, q0, b0, at_rest, gb) -> Track:
+        p = self.params
         if p.motion_model == "velocity":
             from .velocity import run_velocity
             return run_velocity(self, imu, q0, b0, at_rest, gb)

@@ -479,3 +479,32 @@ def test_gyro_scale_uncertainty_widens_only_the_axis_that_turns():
     assert np.allclose(scaled_gyro_density2(0.002, 0.0, b0, w, ok)[1], 0.002 ** 2)
     every = scaled_gyro_density2(0.002, 0.05, b0, w, ok, axes="all")[1]  # the whole rate on every axis
     assert np.allclose(every, 0.002 ** 2 + 0.05 ** 2 * 9.0 * 0.9, rtol=1e-12)
+
+
+@pytest.mark.parametrize("true_scale", [0.99, 1.0])
+def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale):
+    """A gyro whose body-z channel reads true_scale times the rate (noiseless samples, 40 s of turning and tilting):
+    the smoother's own graph error finds the scale that undoes it, 1 / true_scale within 0.1 %, and the track is then
+    closer to the truth than without the fit; with no scale error the fit stays at 1."""
+    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=40.0)
+    truth = sim.simulate(spec, seed=3)[4]
+    imu = imu_from_truth(truth)
+    imu = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, true_scale]))
+    fitted = estimators.make("smoother", {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}).run(imu)
+    plain = estimators.make("smoother").run(imu)
+    s = np.asarray(fitted.info["gyr_scale_fit"])
+    assert abs(s[2] - 1.0 / true_scale) < 1e-3 and s[0] == s[1] == 1.0
+    assert fitted.info["scale_fit_solves"] <= 4  # the unscaled solve, two probes, the minimum
+    err_fit = max_err_deg(fitted.quat_wxyz, _aligned_truth(fitted, truth))
+    err_plain = max_err_deg(plain.quat_wxyz, _aligned_truth(plain, truth))
+    if true_scale != 1.0:
+        assert err_fit < 0.25 * err_plain
+    else:
+        assert err_fit < err_plain + 0.01
+
+
+def test_gyro_scale_fit_names_body_axes():
+    for bad in ("", "w", "zz", "x,y"):
+        with pytest.raises(InputError, match="gyr_scale_fit"):
+            estimators.make_params("smoother", {"gyr_scale_fit": bad})
+    assert estimators.make_params("smoother", {"gyr_scale_fit": "xz"}).gyr_scale_fit == "xz"
