@@ -216,9 +216,20 @@ class NavGraph(Graph):
         self.graph.add(gtsam.BetweenFactorConstantBias(imu_bias_key(j0), imu_bias_key(j1),
                                                        imu_bias(np.zeros(3), np.zeros(3)), n))
 
-    def imu(self, i: int, j: int, b: int, pim) -> None:
+    def imu(self, i: int, j: int, b: int, pim) -> int:
+        """The IMU factor from keyframe i to j with bias segment b; returns its slot in the graph."""
         self.graph.add(gtsam.GalileanImuFactor(pose_key(i), vel_key(i), pose_key(j), vel_key(j), imu_bias_key(b),
                                                pim))
+        return int(self.graph.size()) - 1
+
+    def replace_imu(self, slot: int, i: int, j: int, b: int, pim) -> None:
+        """The IMU factor in graph slot ``slot`` (from imu()) preintegrated anew."""
+        self.graph.replace(slot, gtsam.GalileanImuFactor(pose_key(i), vel_key(i), pose_key(j), vel_key(j),
+                                                         imu_bias_key(b), pim))
+
+    def start_from(self, values) -> None:
+        """Start the next optimize() from ``values`` (a solution of this graph's keys)."""
+        self.values = values
 
     def between_rotation_only(self, i: int, j: int, sigma_rad: float) -> None:
         """No rotation between poses i and j (sigma rad); their translation is left free."""

@@ -125,8 +125,9 @@ class SmootherParams(GraphParams):
     # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step, the parabola through them
     # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved
     # and kept if its error with the prior is the lowest. Across ESE650 and BROAD the cost prefers "z" with 0.003
-    # (docs/tuning/smoother_corpora_scale_fit.md: BROAD 2.16 against 2.83); it stays off because it then falls
-    # below `gyro` on BROAD 32 and 36 and takes four solves (docs/results.md)
+    # (docs/tuning/smoother_corpora_scale_fit.md: BROAD 2.19 against 2.83); it stays off: with it the smoother falls
+    # below `gyro` on BROAD 36 at every bias random walk of smoother_corpora_scale_fit_rw.md, held out it scores
+    # BROAD 2.47, and it costs three preintegrations and solves more (docs/results.md)
     gyr_scale_fit: str = "none"
     gyr_scale_fit_std: float = 0.003
     gyr_scale_fit_step: float = 0.005
@@ -544,27 +545,52 @@ class Smoother(Estimator):
         p = self.params
         t0 = time.perf_counter()
         base = self._prepare(imu)
-        gb0 = base[-1]
         w = 1.0 / p.gyr_scale_fit_std ** 2
+        if p.motion_model == "velocity":
+            # only the IMU factors change with the scale, and every solve starts from the unscaled solution
+            from .velocity import VelocityGraph
+            vg = VelocityGraph(self, imu, *base[1:])
+            res0, iters0, err0 = vg.optimize()
+            start = res0
 
-        def cost(tr, sc):
-            return tr.info["final_error"] + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
+            def error_at(sc):
+                vg.rescale(sc)
+                res, iters, err = vg.optimize(start)
+                return err, (res, iters, err)
 
-        scale = np.ones(3)
-        best = self._solve(imu, *base)
-        best_cost, solves = cost(best, scale), 1
+            def track_at(sc, sol):
+                if not np.array_equal(vg.scale, sc):
+                    vg.rescale(sc)
+                return vg.track(*sol, time.perf_counter() - t0)
+        else:
+            first = self._solve(imu, *base)
+            err0 = first.info["final_error"]
+
+            def error_at(sc):
+                tr = first if not np.any(sc != 1.0) else self._solve(*self._scaled(imu, sc, base[-1]))
+                return tr.info["final_error"], tr
+
+            def track_at(sc, sol):
+                return sol
+        sol0 = (res0, iters0, err0) if p.motion_model == "velocity" else first
+
+        def cost(err, sc):
+            return err + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
+
+        scale, best_sol, best_cost, solves = np.ones(3), sol0, cost(err0, np.ones(3)), 1
 
         def attempt(trial):
-            nonlocal best, best_cost, scale, solves
-            tr = self._solve(*self._scaled(imu, trial, gb0))
+            nonlocal scale, best_sol, best_cost, solves
+            err, sol = error_at(trial)
             solves += 1
-            if cost(tr, trial) < best_cost:
-                best, best_cost, scale = tr, cost(tr, trial), trial
-            return tr.info["final_error"]
+            if cost(err, trial) < best_cost:
+                scale, best_sol, best_cost = trial, sol, cost(err, trial)
+            return err
 
         h = p.gyr_scale_fit_step
         for axis in ("xyz".index(c) for c in p.gyr_scale_fit):
-            s0, e0 = scale[axis], best.info["final_error"]
+            s0 = scale[axis]
+            e0 = best_cost - 0.5 * w * float(np.sum((scale - 1.0) ** 2))
             e = {}
             for d in (-h, h):
                 trial = scale.copy()
@@ -577,6 +603,7 @@ class Smoother(Estimator):
                                         1.0 + p.gyr_scale_fit_max))
             if abs(trial[axis] - scale[axis]) > 1e-9:
                 attempt(trial)
+        best = track_at(scale, best_sol)
         best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, run_s=time.perf_counter() - t0)
         return best
 

@@ -74,16 +74,18 @@ class ImuFactors:
         self.g_mag, self.acc_d = g_mag, acc_d
         self._key, self._params = None, None
 
-    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray):
-        """The IMU factor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
-        density squared d2 per axis; its pim."""
+    def params(self, d2: np.ndarray):
+        """Preintegration parameters for the gyro density squared d2 per axis."""
         key = tuple(d2.tolist())
         if key != self._key:
             self._key, self._params = key, ga.imu_params(self.g_mag, self.acc_d, np.sqrt(d2))
-        params = self._params
-        pim = ga.preintegrate_imu(params, bias_hat, acc, gyr, dts)
-        g.imu(i, i + 1, seg, pim)
-        return pim
+        return self._params
+
+    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray):
+        """The IMU factor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
+        density squared d2 per axis; (its pim, its graph slot)."""
+        pim = ga.preintegrate_imu(self.params(d2), bias_hat, acc, gyr, dts)
+        return pim, g.imu(i, i + 1, seg, pim)
 
 
 def nav_priors(g, p, q0, b0, at_rest: bool, bias_std: float) -> None:
@@ -112,53 +114,92 @@ def rest_nav_factors(g, p, i: int, span_s: float) -> None:
 def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb) -> Track:
     """The batch smoother with the velocity model. ``sm`` is the Smoother (its params), ``gb`` its graph builder
     (layout, initial values, densities, rest mask: shared with the gravity-direction model)."""
-    from .smoother import keyframe_outputs
-    p = sm.params
-    t0 = time.perf_counter()
-    t, gyr, acc = imu.t_s, imu.gyr_rad_s, imu.acc_m_s2
-    valid = gb.valid
-    L = gb.L
-    k_idx = L.key_idx
-    nk = len(k_idx)
-    g = ga.NavGraph()
-    acc_d = acc_density(p, imu, at_rest, gb.g_rest)
-    zero3 = np.zeros(3)
-    nav_priors(g, p, q0, b0, at_rest, gb.bias_prior_std)
-    for j in range(L.n_seg):
-        g.insert_imu_bias(j, zero3, b0)
-        if j > 0:
-            imu_bias_link(g, p, j - 1)
-    for i in range(nk):
-        g.insert_nav(i, gb.q_init[k_idx[i]], zero3, zero3)
-        if i > 0:
-            keyframe_priors(g, p, i)
-        m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
-        if m is not None:
-            g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
-    bias_hat = ga.imu_bias(zero3, b0)
-    imu_factors = ImuFactors(gb.g_rest, acc_d)
-    n_rest = 0
-    rest = gb.rest
-    gyr_h, acc_h, valid_h = held_over_step(imu.sample_timing, gyr, acc, valid)  # entry k holds over [t_k, t_k+1]
-    for i in range(nk - 1):
-        a, b = int(k_idx[i]), int(k_idx[i + 1])
-        dts = np.diff(t[a:b + 1])
-        w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, gyr_h[a:b], valid_h[a:b], dts,
-                              p.gyr_scale_axes)
-        imu_factors.add(g, i, int(L.seg_of_interval[i]), bias_hat, acc_h[a:b], w, dts, d2)
-        if p.rest_factors and rest[a:b + 1].all():
-            rest_nav_factors(g, p, i, float(t[b] - t[a]))
-            n_rest += 1
-    t_build = time.perf_counter() - t0
-    res, iters, err = g.optimize(p.max_iter, p.rel_tol)
-    key_q = ga.pose_rots_of(res, nk)
-    acc_b, gyr_b = ga.imu_biases_of(res, L.n_seg)
-    covs = ga.marginal_pose_rot_covs(g, res, nk) if p.output_cov else None
-    out, bias, cov = keyframe_outputs(t, gyr_h, valid_h, L, key_q, gyr_b, covs)
-    vel = ga.velocities_of(res, nk)
-    info = {"motion_model": "velocity", "keyframes": nk, "bias_segments": L.n_seg, "iterations": iters,
-            "final_error": err, "build_s": t_build, "run_s": time.perf_counter() - t0, "init_at_rest": at_rest,
-            "gyr_density_rad_s_sqrt_hz": gb.gyr_density, "acc_density_m_s2_sqrt_hz": acc_d,
-            "bias_prior_std_rad_s": gb.bias_prior_std, "factors": int(g.graph.size()), "rest_intervals": n_rest,
-            "acc_bias_m_s2": acc_b[-1].tolist(), "max_speed_m_s": float(np.linalg.norm(vel, axis=1).max())}
-    return Track(t_s=t.copy(), quat_wxyz=out, name=sm.name, bias_rad_s=bias, cov_rad2=cov, info=info)
+    return VelocityGraph(sm, imu, q0, b0, at_rest, gb).solve()
+
+
+class VelocityGraph:
+    """The velocity model's graph over one recording (run_velocity), which can be solved again with the gyro
+    rescaled: rescale() preintegrates the IMU factors anew (the densities and every other factor stay), solve()
+    may start from an earlier solution."""
+
+    def __init__(self, sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb):
+        p = self.p = sm.params
+        self.name, self.gb, self.at_rest = sm.name, gb, at_rest
+        self.t0 = time.perf_counter()
+        t, gyr, acc = imu.t_s, imu.gyr_rad_s, imu.acc_m_s2
+        valid = gb.valid
+        L = gb.L
+        k_idx = L.key_idx
+        nk = len(k_idx)
+        g = self.g = ga.NavGraph()
+        acc_d = self.acc_d = acc_density(p, imu, at_rest, gb.g_rest)
+        zero3 = np.zeros(3)
+        nav_priors(g, p, q0, b0, at_rest, gb.bias_prior_std)
+        for j in range(L.n_seg):
+            g.insert_imu_bias(j, zero3, b0)
+            if j > 0:
+                imu_bias_link(g, p, j - 1)
+        for i in range(nk):
+            g.insert_nav(i, gb.q_init[k_idx[i]], zero3, zero3)
+            if i > 0:
+                keyframe_priors(g, p, i)
+            m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
+            if m is not None:
+                g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
+        self.bias_hat = ga.imu_bias(zero3, b0)
+        self.imu_factors = ImuFactors(gb.g_rest, acc_d)
+        self.n_rest = 0
+        rest = gb.rest
+        self.t = t
+        self.gyr_h, self.acc_h, self.valid_h = held_over_step(imu.sample_timing, gyr, acc, valid)  # k over [t_k, t_k+1]
+        self.intervals = []  # (graph slot, keyframe, bias segment, first sample, rates, dts, preintegration params)
+        for i in range(nk - 1):
+            a, b = int(k_idx[i]), int(k_idx[i + 1])
+            dts = np.diff(t[a:b + 1])
+            w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, self.gyr_h[a:b],
+                                  self.valid_h[a:b], dts, p.gyr_scale_axes)
+            seg = int(L.seg_of_interval[i])
+            _, slot = self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2)
+            self.intervals.append((slot, i, seg, a, w, dts, self.imu_factors.params(d2)))
+            if p.rest_factors and rest[a:b + 1].all():
+                rest_nav_factors(g, p, i, float(t[b] - t[a]))
+                self.n_rest += 1
+        self.scale = np.ones(3)
+        self.t_build = time.perf_counter() - self.t0
+
+    def rescale(self, scale: np.ndarray) -> None:
+        """The IMU factors preintegrated from the rates times scale (3,), per body axis."""
+        self.scale = np.asarray(scale, float)
+        for slot, i, seg, a, w, dts, params in self.intervals:
+            pim = ga.preintegrate_imu(params, self.bias_hat, self.acc_h[a:a + len(dts)], w * self.scale, dts)
+            self.g.replace_imu(slot, i, i + 1, seg, pim)
+
+    def optimize(self, start=None):
+        """(solution values, iterations, final error), from ``start`` (a solution's values) or the initial values."""
+        if start is not None:
+            self.g.start_from(start)
+        return self.g.optimize(self.p.max_iter, self.p.rel_tol)
+
+    def track(self, res, iters: int, err: float, run_s: float) -> Track:
+        """The per-sample track of solution ``res`` at the current scale."""
+        from .smoother import keyframe_outputs
+        p, gb, g = self.p, self.gb, self.g
+        L = gb.L
+        nk = len(L.key_idx)
+        key_q = ga.pose_rots_of(res, nk)
+        acc_b, gyr_b = ga.imu_biases_of(res, L.n_seg)
+        covs = ga.marginal_pose_rot_covs(g, res, nk) if p.output_cov else None
+        out, bias, cov = keyframe_outputs(self.t, self.gyr_h * self.scale, self.valid_h, L, key_q, gyr_b, covs)
+        vel = ga.velocities_of(res, nk)
+        info = {"motion_model": "velocity", "keyframes": nk, "bias_segments": L.n_seg, "iterations": iters,
+                "final_error": err, "build_s": self.t_build, "run_s": run_s, "init_at_rest": self.at_rest,
+                "gyr_density_rad_s_sqrt_hz": gb.gyr_density, "acc_density_m_s2_sqrt_hz": self.acc_d,
+                "bias_prior_std_rad_s": gb.bias_prior_std, "factors": int(g.graph.size()),
+                "rest_intervals": self.n_rest, "acc_bias_m_s2": acc_b[-1].tolist(),
+                "max_speed_m_s": float(np.linalg.norm(vel, axis=1).max())}
+        return Track(t_s=self.t.copy(), quat_wxyz=out, name=self.name, bias_rad_s=bias, cov_rad2=cov, info=info)
+
+    def solve(self) -> Track:
+        """Optimise from the initial values; the per-sample track."""
+        res, iters, err = self.optimize()
+        return self.track(res, iters, err, time.perf_counter() - self.t0)

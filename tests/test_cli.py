@@ -282,13 +282,15 @@ def test_speed_smoke_with_parameter_variants(capsys):
 
 def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):
     """data/configs/fixed_lag_velocity.toml: bench runs it on simulated data and the fixed lag runs the velocity
-    model with the batch smoother's weights and its own keyframe spacing (0.2 s, the one it was tuned with)."""
+    model with the shared bias random walk and rate-gap walk (GraphParams') and its own keyframe spacing (0.2 s), the
+    values it was tuned with."""
+    from orientrack.estimators.smoother import GraphParams
     cfg = REPO / "data" / "configs" / "fixed_lag_velocity.toml"
     p = estimators.make_params("smoother_fixed_lag", estimators.load_config(str(cfg))["estimators"]["smoother_fixed_lag"])
-    batch = estimators.make_params("smoother")
+    shared = GraphParams()
     assert p.motion_model == "velocity"
     assert (p.bias_rw_rad_s2_sqrt_hz, p.unknown_rate_rad_sqrt_s) == (
-        batch.bias_rw_rad_s2_sqrt_hz, batch.unknown_rate_rad_sqrt_s)
+        shared.bias_rw_rad_s2_sqrt_hz, shared.unknown_rate_rad_sqrt_s)
     assert p.key_dt_s == 0.2
     monkeypatch.chdir(tmp_path)
     assert bench_main(["--config", str(cfg), "--set", "bench.sim_datasets=1", "--no-plots", "--out", "run"]) == 0

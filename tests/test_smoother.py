@@ -79,10 +79,12 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
     gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
     imu, truth = _scaled_noisy_30s()
-    batch = estimators.make("smoother", {"motion_model": "attitude", "key_dt_s": 0.1}).run(imu)
+    # the gravity-direction model with its own bias random walk and no scale fit (the fixed lag has none)
+    batch_p = {"motion_model": "attitude", "key_dt_s": 0.1, "gyr_scale_fit": "none", "bias_rw_rad_s2_sqrt_hz": 1e-5}
+    batch = estimators.make("smoother", batch_p).run(imu)
     like_batch = {"motion_model": "attitude", "acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
-                  **{k: getattr(estimators.make_params("smoother", {}), k)
+                  **{k: getattr(estimators.make_params("smoother", batch_p), k)
                      for k in ("bias_rw_rad_s2_sqrt_hz", "gyr_noise_scale", "gyr_scale_axes")},
                   "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
     ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
@@ -97,7 +99,7 @@ def test_fixed_lag_velocity_model_over_the_whole_recording_reaches_the_batch_opt
     batch smoother's weights, noisy data with scale errors and linear acceleration; the fixed lag finds the batch
     solution (constant heading offset aside)."""
     imu, truth = _scaled_noisy_30s()
-    batch = estimators.make("smoother", {"velocity_acc_sigma_scale": None}).run(imu)
+    batch = estimators.make("smoother", {"velocity_acc_sigma_scale": None, "gyr_scale_fit": "none"}).run(imu)
     sp = estimators.make_params("smoother")
     like_batch = {"motion_model": "velocity", "velocity_acc_sigma_scale": None, "init_yaw_std_rad": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
