@@ -124,10 +124,11 @@ class SmootherParams(GraphParams):
     # the gyro's scale on the body axes named here ("z", "xyz", ...; "none": off) fitted to the recording itself, a
     # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step, the parabola through them
     # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved
-    # and kept if its error with the prior is the lowest. Across ESE650 and BROAD the cost prefers "z" with 0.003
-    # (docs/tuning/smoother_corpora_scale_fit.md: BROAD 2.19 against 2.83); it stays off: with it the smoother falls
-    # below `gyro` on BROAD 36 at every bias random walk of smoother_corpora_scale_fit_rw.md, held out it scores
-    # BROAD 2.47, and it costs three preintegrations and solves more (docs/results.md)
+    # and kept if its error with the prior is the lowest; the axes one after another, in the order named. Across
+    # ESE650 and BROAD the cost prefers "zxy" with 0.003 (docs/tuning/smoother_corpora_scale_fit*.md: BROAD 1.94
+    # against 2.83); it stays off: "zxy" falls below `gyro` on BROAD 15 and "z" on 32 and 36 (at every bias random
+    # walk of smoother_corpora_scale_fit_rw.md), and each axis costs three preintegrations and solves more
+    # (docs/results.md)
     gyr_scale_fit: str = "none"
     gyr_scale_fit_std: float = 0.003
     gyr_scale_fit_step: float = 0.005
