@@ -119,8 +119,8 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
 
 class VelocityGraph:
     """The velocity model's graph over one recording (run_velocity), which can be solved again with the gyro
-    rescaled: rescale() preintegrates the IMU factors anew (the densities and every other factor stay), solve()
-    may start from an earlier solution."""
+    rescaled: rescale() preintegrates the IMU factors anew (the densities and every other factor stay),
+    optimize() may start from an earlier solution, track() turns a solution into the per-sample track."""
 
     def __init__(self, sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb):
         p = self.p = sm.params
