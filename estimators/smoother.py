@@ -551,29 +551,28 @@ class Smoother(Estimator):
             # only the IMU factors change with the scale, and every solve starts from the unscaled solution
             from .velocity import VelocityGraph
             vg = VelocityGraph(self, imu, *base[1:])
-            res0, iters0, err0 = vg.optimize()
-            start = res0
+            sol0 = vg.optimize()  # (values, iterations, final error)
+            err0 = sol0[2]
 
             def error_at(sc):
                 vg.rescale(sc)
-                res, iters, err = vg.optimize(start)
-                return err, (res, iters, err)
+                sol = vg.optimize(sol0[0])
+                return sol[2], sol
 
             def track_at(sc, sol):
                 if not np.array_equal(vg.scale, sc):
                     vg.rescale(sc)
                 return vg.track(*sol, time.perf_counter() - t0)
         else:
-            first = self._solve(imu, *base)
-            err0 = first.info["final_error"]
+            sol0 = self._solve(imu, *base)  # the track
+            err0 = sol0.info["final_error"]
 
             def error_at(sc):
-                tr = first if not np.any(sc != 1.0) else self._solve(*self._scaled(imu, sc, base[-1]))
+                tr = self._solve(*self._scaled(imu, sc, base[-1]))
                 return tr.info["final_error"], tr
 
             def track_at(sc, sol):
                 return sol
-        sol0 = (res0, iters0, err0) if p.motion_model == "velocity" else first
 
         def cost(err, sc):
             return err + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
