@@ -293,3 +293,55 @@ def test_heading_drift_fits_a_line_in_time_and_in_yaw():
         slope, r2_t, r2_y = heading_drift({"heading": h, "t_s": t, "q_gt": q_gt})
         assert abs(slope - 0.1) < 1e-9 and abs(r2_t - 1.0) < 1e-9
         assert abs(r2_y - 1.0) < 1e-9 if r2_yaw else r2_y < 0.05
+
+
+def _motion_bias_recording(scale_err, b_rest, change, rate_hz=200.0, seed=3):
+    """60 s: rest, 40 s of smooth three-axis turning, rest. The truth integrates the true rate exactly (each sample
+    over the interval that ends at it); the gyro reads (1 + scale_err) times it, plus b_rest, plus change while moving."""
+    from orientrack.data.model import ImuSeq
+    from orientrack.estimators.base import end_timed
+    from orientrack.estimators.kernels import dead_reckon
+    rng = np.random.default_rng(seed)
+    t = np.arange(int(60 * rate_hz) + 1) / rate_hz
+    moving = (t > 10.0) & (t < 50.0)
+    env = np.clip(np.minimum(t - 10.0, 50.0 - t), 0.0, 1.0)
+    f, ph = rng.uniform(0.1, 0.6, (3, 3)), rng.uniform(0, 2 * np.pi, (3, 3))
+    w = np.stack([np.sin(2 * np.pi * f[a] * t[:, None] + ph[a]).sum(axis=1) for a in range(3)], axis=1) * 0.6
+    w *= env[:, None]
+    q = dead_reckon(t, np.ascontiguousarray(end_timed(w)), np.zeros_like(w), np.array([1.0, 0.0, 0.0, 0.0]))
+    gyr = w * (1.0 + np.asarray(scale_err)) + np.asarray(b_rest) + np.outer(moving, change)
+    acc = np.tile([0.0, 0.0, 9.81], (len(t), 1))
+    imu = ImuSeq(t_s=t, gyr_rad_s=gyr, acc_m_s2=acc, name="motion_bias_sim")
+    return imu, Track(t_s=t, quat_wxyz=q, name="truth"), moving
+
+
+def test_motion_bias_recovers_a_bias_change_and_scale_errors():
+    from orientrack.benchmarks.motion_bias import motion_bias
+    s, b, c = np.array([0.002, -0.003, 0.004]), np.array([0.01, -0.02, 0.005]), np.array([0.002, -0.001, 0.0015])
+    imu, truth, moving = _motion_bias_recording(s, b, c)
+    m = motion_bias(imu, truth, moving, 2.0)
+    np.testing.assert_allclose(m.rest_rad_s, b, atol=1e-6)
+    np.testing.assert_allclose(m.change_rad_s, c, atol=5e-5)
+    np.testing.assert_allclose(m.scale_error, s, atol=3e-4)
+    assert m.n_rest >= 8 and m.n_motion >= 15
+    # without any change or scale error there is none to find, whatever the rest bias
+    m0 = motion_bias(*_motion_bias_recording(np.zeros(3), b, np.zeros(3)), 2.0)
+    assert np.abs(m0.change_rad_s).max() < 2e-5 and np.abs(m0.scale_error).max() < 2e-4
+    assert abs(m0.coning_vertical_rad_s) < 1e-3
+
+
+def test_motion_bias_cli_on_broad_trials(broad_sim, sim_root, capsys):
+    from orientrack.benchmarks import motion_bias
+    args = ["--data-root", str(broad_sim), "--datasets", "1", "--bias-rw", "1e-5"]
+    assert motion_bias.main([*args, "--window-s", "0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "| 1 | " in out and "smoother's change, bias rw 1e-05" in out and "n/a" not in out
+    assert motion_bias.main(args) == 0  # 2 s windows: too few at rest in the simulated trial, said in its row
+    assert "| 1 | n/a: 2 rest and 7 motion windows of 2 s" in capsys.readouterr().out
+    for bad, msg in ((["--window-s", "0"], "--window-s"), (["--bias-rw", "x"], "--bias-rw"),
+                     (["--datasets", "9"], "--datasets")):
+        assert motion_bias.main(["--data-root", str(broad_sim), *bad]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err
+    assert motion_bias.main(["--data-root", str(sim_root)]) == 2
+    assert "not a folder of BROAD trials" in capsys.readouterr().err
