@@ -69,7 +69,8 @@ def _self_passes(imu, score_of, passes: int) -> tuple[np.ndarray, list[float]]:
     before: the final scale (x, y, z) and each run's total (deg, from ``score_of(track)``)."""
     scale, totals = np.ones(3), []
     p = SmootherParams()
-    key_idx = keyframe_layout(imu.t_s, p.key_dt_s, p.bias_dt_s).key_idx  # the smoother's keyframes
+    key_idx = keyframe_layout(imu.t_s, p.key_dt_s, p.bias_dt_s, ~imu.gyr_valid_or_all(),
+                              p.unknown_rate_key_dt_s).key_idx  # the smoother's keyframes
     for _ in range(passes):
         x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
         tr = estimators.make("smoother").run(x)

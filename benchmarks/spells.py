@@ -2,12 +2,14 @@
 (the fixed-lag smoother's two outputs against the batch smoother).
 
 For each dataset with frozen-gyro spells (leave-one-out calibration and clock offset, as `bench --calibration
-loo`), the inclination RMS (deg) inside the spells and in the second after each, for the batch smoother, the
-fixed-lag smoother's filtered output (output="filtered") and its lagged output (output="lagged",
---delay), and the UKF. "acc only" is the tilt of the trailing mean of the specific-force direction over w
-seconds, scored the same way, with the w in --windows that does best on that spell (chosen against the truth:
-a bound for an estimate that has only the accelerometer there, not a method). Also: which share of each output's
-inclination mean square over the whole scored recording falls inside the spells and the second after.
+loo`), the inclination RMS (deg) inside the spells and in the second after each, for the batch smoother (also with
+its keyframes every key_dt_s there too: unknown_rate_key_dt_s none), the fixed-lag smoother's filtered output
+(output="filtered") and its lagged output (output="lagged", --delay), and the UKF. "acc only" is the tilt of the
+trailing mean of the specific-force direction over w seconds, scored the same way, with the w in --windows that does
+best on that spell (chosen against the truth: a bound for an estimate that has only the accelerometer there, not a
+method). Also: which share of each output's inclination mean square over the whole scored recording falls inside the
+spells and the second after, and each output's heading step across each spell (the yaw turned while the gyro read
+nothing, which no 6-axis estimate observes).
 
     python -m orientrack.benchmarks.spells --data-root ../shared/data/ese650 --datasets 1-9
 """
@@ -38,6 +40,17 @@ def acc_only_tilt(t_s: np.ndarray, acc_m_s2: np.ndarray, window_s: float) -> np.
     return quat.tilt_from_acc(mean / np.linalg.norm(mean, axis=1, keepdims=True))
 
 
+def heading_step(t_s: np.ndarray, heading_rad: np.ndarray, lo: float, hi: float) -> float:
+    """The mean heading error (deg) in the AFTER_S after the span lo..hi minus that in the AFTER_S before it (the
+    0.1 s next to the span left out); NaN where either side has no scored sample."""
+    h = np.degrees(np.unwrap(heading_rad))
+    before = (t_s > lo - AFTER_S) & (t_s < lo - 0.1)
+    after = (t_s > hi + 0.1) & (t_s < hi + AFTER_S)
+    if not before.any() or not after.any():
+        return float("nan")
+    return float(h[after].mean() - h[before].mean())
+
+
 def _ms(x: np.ndarray, m: np.ndarray) -> float:
     return float(np.mean(np.square(x[m]))) if m.any() else float("nan")
 
@@ -61,9 +74,11 @@ def main(argv=None) -> int:
     root = DataRoot(a.data_root)
     ns = parse_datasets(a.datasets, "--datasets") or [n for n in range(1, 10) if root.has_vicon(n)]
     calib_for, clock_for = select.provider("loo", root, ns)
-    runs = [("smoother", {}), ("smoother_fixed_lag", {"output": "filtered"}),
+    runs = [("smoother", {}), ("smoother", {"unknown_rate_key_dt_s": None}),
+            ("smoother_fixed_lag", {"output": "filtered"}),
             ("smoother_fixed_lag", {"output": "lagged", "delay_s": a.delay}), ("ukf", {})]
-    labels = ["smoother", "fixed lag, no latency", f"fixed lag, lagged {a.delay:g} s", "ukf"]
+    labels = ["smoother", "smoother, regular keyframes", "fixed lag, no latency", f"fixed lag, lagged {a.delay:g} s",
+              "ukf"]
     print(f"Inclination RMS in the spells / in the {AFTER_S:g} s after (deg), and the share of the whole "
           "recording's inclination mean square in those spans")
     print("| dataset | spells (start s, length s) | " + " | ".join(labels) + " | acc only (best w) |")
@@ -71,6 +86,7 @@ def main(argv=None) -> int:
     from orientrack import estimators
     sums = np.zeros((len(runs) + 1, 2))
     count = 0
+    steps = []  # per dataset with spells: (dataset, the heading step across each spell per run, deg)
     for n in ns:
         if not root.has_vicon(n):
             raise InputError(f"dataset {n}: no Vicon file, nothing to score against")
@@ -80,10 +96,11 @@ def main(argv=None) -> int:
             print(f"| {n} | none | " + " | ".join("-" for _ in range(len(labels) + 1)) + " |")
             continue
         off = clock_for(n, ds)
-        cells = []
+        cells, step = [], []
         for k, (name, extra) in enumerate(runs):
             r = evaluate(name, ds.imu, ds.gt, estimators.make_params(name, extra), clock_offset_s=off, warm=False)
             t, inc = r.errors["t_s"], r.errors["inclination"]
+            step.append([heading_step(t, r.errors["heading"], lo, hi) for lo, hi in spells])
             inside = np.zeros(len(t), bool)
             after = np.zeros(len(t), bool)
             for lo, hi in spells:
@@ -105,6 +122,7 @@ def main(argv=None) -> int:
                 best = (rin, w)
         sums[-1, 0] += best[0]
         count += 1
+        steps.append((n, step))
         t0 = ds.imu.t_s[0]
         where = ", ".join(f"{lo - t0:.1f}, {hi - lo:.2f}" for lo, hi in spells)
         print(f"| {n} | {where} | " + " | ".join(cells) + f" | {best[0]:.2f} (w {best[1]:g}) |")
@@ -112,6 +130,15 @@ def main(argv=None) -> int:
         m = sums / count
         print(f"| mean over {count} | | " + " | ".join(f"{x:.2f} / {y:.2f}" for x, y in m[:-1])
               + f" | {m[-1, 0]:.2f} |")
+        print(f"\nHeading step across each spell (deg): the mean heading error in the {AFTER_S:g} s after it minus that "
+              f"in the {AFTER_S:g} s before (the yaw turned while the gyro read nothing, which no 6-axis estimate "
+              "observes)")
+        print("| dataset | " + " | ".join(labels) + " |")
+        print("|---|" + "---|" * len(labels))
+        for n, step in steps:
+            print(f"| {n} | " + " | ".join(", ".join(f"{x:+.2f}" for x in st) for st in step) + " |")
+        print("| mean abs | " + " | ".join(f"{np.nanmean(np.abs(np.concatenate([st[k] for _, st in steps]))):.2f}"
+                                          for k in range(len(labels))) + " |")
     return 0
 
 

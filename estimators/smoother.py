@@ -1,7 +1,8 @@
 """GTSAM factor-graph smoother: preintegrated gyro (AHRSFactor) + accelerometer gravity-direction factors + gyro bias.
 
 Graph (all gtsam calls in estimators/gtsam_adapter.py):
-- Rot3 keyframes every ``key_dt_s`` (rate independent), a Vector3 gyro bias per ``bias_dt_s`` segment with a
+- Rot3 keyframes every ``key_dt_s`` (rate independent; every ``unknown_rate_key_dt_s`` over runs of samples without
+  gyro rate, where only the accelerometer sees the rotation), a Vector3 gyro bias per ``bias_dt_s`` segment with a
   random-walk BetweenFactor chain and a prior at the rest-window bias;
 - an AHRSFactor between consecutive keyframes from the preintegrated bias-corrected gyro; where the gyro
   carries no information (frozen samples) a BetweenFactorRot3 that holds the orientation over those samples,
@@ -121,6 +122,10 @@ class SmootherParams(GraphParams):
     # 10 % it scores better than per axis (docs/results.md, the seed row)
     gyr_scale_axes: str = "all"
     rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
+    # keyframe spacing (s) over a run of samples without gyro rate (None: key_dt_s there too), where only the
+    # accelerometer sees the rotation; the gravity-direction factors and keyframe priors there are widened by
+    # sqrt(key_dt_s / this), so their weight per second stays that of the regular keyframes
+    unknown_rate_key_dt_s: float | None = 0.2
     # the gyro's scale on the body axes named here ("z", "xyz", ...; "none": off) fitted to the recording itself, a
     # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step, the parabola through them
     # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved
@@ -134,7 +139,7 @@ class SmootherParams(GraphParams):
     gyr_scale_fit_step: float = 0.005
     gyr_scale_fit_max: float = 0.02
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
-                                       "gyr_scale_fit_max")
+                                       "gyr_scale_fit_max", "unknown_rate_key_dt_s")
 
     def check(self):
         super().check()
@@ -225,8 +230,8 @@ def _mean_in_frame(inv, rel, acc, mean):
 
 @jit
 def keyframe_acc(t, acc, q_dr, key_idx, half):
-    """Mean specific force around each keyframe in its body frame (using dead-reckoned relative rotations)
-    and the RMS spread of the rotated samples about the mean."""
+    """Mean specific force around each keyframe (samples within half[i] of keyframe i) in its body frame (using
+    dead-reckoned relative rotations) and the RMS spread of the rotated samples about the mean."""
     nk = key_idx.shape[0]
     n = t.shape[0]
     mean = np.zeros((nk, 3))
@@ -234,8 +239,8 @@ def keyframe_acc(t, acc, q_dr, key_idx, half):
     inv = np.empty(4)
     for i in range(nk):
         c = key_idx[i]
-        lo = max(0, c - half)
-        hi = min(n - 1, c + half)
+        lo = max(0, c - half[i])
+        hi = min(n - 1, c + half[i])
         K.qconj(q_dr[c], inv)
         spread[i] = _mean_in_frame(inv, q_dr[lo:hi + 1], acc[lo:hi + 1], mean[i])
     return mean, spread
@@ -264,16 +269,33 @@ class _Layout:
     key_idx: np.ndarray  # sample index of each keyframe
     seg_of_interval: np.ndarray  # bias segment of each keyframe interval
     n_seg: int
+    dense: np.ndarray | None = None  # (n_key,) bool: keyframes of the denser spacing (None: none)
 
 
-def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float) -> _Layout:
+def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.ndarray | None = None,
+                    dense_dt: float | None = None) -> _Layout:
+    """Keyframes every key_dt (s), and every dense_dt over each run of samples without gyro rate (``unknown`` (N,)
+    True where the rate is unknown; from the sample before the run to the sample after it), where only the
+    accelerometer sees the rotation; a bias segment every bias_dt."""
     rate = (len(t) - 1) / (t[-1] - t[0])
     k = max(1, int(round(key_dt * rate)))
     idx = np.arange(0, len(t), k)
     if idx[-1] != len(t) - 1:
         idx = np.r_[idx, len(t) - 1]
+    dense = None
+    if dense_dt is not None and unknown is not None and unknown.any():
+        kd = max(1, int(round(dense_dt * rate)))
+        runs = np.flatnonzero(np.diff(np.r_[0, unknown.astype(np.int8), 0]))
+        spans = [(max(0, a - 1), min(len(t) - 1, b)) for a, b in zip(runs[::2], runs[1::2])]
+        inside = np.zeros(len(t), bool)
+        for a, b in spans:
+            inside[a:b + 1] = True
+        keys = [idx[~inside[idx]]] + [np.r_[np.arange(a, b, kd), b] for a, b in spans]
+        idx = np.unique(np.concatenate(keys))
+        dense = inside[idx]
     seg = np.floor((t[idx[:-1]] - t[0]) / bias_dt).astype(int)
-    return _Layout(key_idx=idx.astype(np.int64), seg_of_interval=seg, n_seg=int(seg.max()) + 1 if len(seg) else 1)
+    return _Layout(key_idx=idx.astype(np.int64), seg_of_interval=seg, n_seg=int(seg.max()) + 1 if len(seg) else 1,
+                   dense=dense)
 
 
 def acc_sigmas(p: SmootherParams, mean_acc, spread, g_rest):
@@ -449,15 +471,22 @@ class _GraphBuilder:
         # and gtsam.Marginals report an indeterminate system (seen at 2e-4 rad/s/sqrt(Hz))
         self.gyr_density = max(self.gyr_density, SMOOTHER_GYR_FLOOR)
         self.kappa = resolve_scale_std(p.gyr_scale_std, imu.gyr_scale_std, default_scale_std)
-        self.L = keyframe_layout(self.t, p.key_dt_s, p.bias_dt_s)
+        self.L = keyframe_layout(self.t, p.key_dt_s, p.bias_dt_s, ~self.valid, p.unknown_rate_key_dt_s)
         self.q0, self.b0 = q0, b0
         bias = np.broadcast_to(b0, (len(imu), 3)).copy()
         self.q_dr = K.dead_reckon(self.t, self.gyr, bias, q0)  # local rotations for averaging the accelerometer
         self.q_init = K.tilt_corrected_init(self.t, self.gyr, imu.acc_m_s2, bias, np.ones(len(imu), np.bool_), q0, 1.0)
         k = self.L.key_idx
-        half = max(1, int(np.median(np.diff(k))) // 2) if len(k) > 1 else 1
+        half = np.full(len(k), max(1, int(np.median(np.diff(k))) // 2) if len(k) > 1 else 1, np.int64)
+        # a dense keyframe averages over its own spacing, and each of its factors weighs its share of a regular one
+        self.widen = np.ones(len(k))
+        if self.L.dense is not None:
+            kd = max(1, int(round(p.unknown_rate_key_dt_s * imu.rate_hz)))
+            half[self.L.dense] = max(1, kd // 2)
+            self.widen[self.L.dense] = math.sqrt(p.key_dt_s / p.unknown_rate_key_dt_s)
         self.mean_acc, self.spread = keyframe_acc(self.t, imu.acc_m_s2, self.q_dr, k, half)
         self.acc_sigma, self.acc_norm = acc_sigmas(p, self.mean_acc, self.spread, self.g_rest)
+        self.acc_sigma = self.acc_sigma * self.widen
         self.half = half
         self.rest = (rest_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
                      else np.zeros(len(imu), bool))
@@ -489,7 +518,7 @@ class _GraphBuilder:
         """Keyframe i's measured gravity direction (body frame) and its sigma (rad), or None where a sample nearby
         is saturated or there is no specific force."""
         c = self.L.key_idx[i]
-        lo, hi = max(0, c - self.half), min(len(self.t) - 1, c + self.half)
+        lo, hi = max(0, c - self.half[i]), min(len(self.t) - 1, c + self.half[i])
         if self.sat[lo:hi + 1].any() or self.acc_norm[i] < 1e-6:
             return None
         return self.mean_acc[i] / self.acc_norm[i], float(self.acc_sigma[i])

@@ -13,7 +13,9 @@ Sample timing: each sample's rate and specific force apply to the interval its r
 (an SI recording's sample covers the interval that ends at its stamp; docs/conventions.md).
 
 Graph (all gtsam calls through estimators/gtsam_adapter.py):
-- Pose3 x_i and velocity v_i every ``key_dt_s``; one 6-D IMU bias per ``bias_dt_s`` segment with random-walk links;
+- Pose3 x_i and velocity v_i every ``key_dt_s`` (every ``unknown_rate_key_dt_s`` over runs of samples without gyro
+  rate, where the keyframe priors and gravity-direction factors widen to keep their weight per second); one 6-D IMU
+  bias per ``bias_dt_s`` segment with random-walk links;
 - an IMU factor between consecutive keyframes (preintegrated exactly, whatever the interval's rotation:
   gtsam_adapter); samples without rate hold the orientation (bias-corrected rate zero) and the interval's gyro
   density grows with ``unknown_rate_rad_sqrt_s`` over their time;
@@ -98,11 +100,12 @@ def nav_priors(g, p, q0, b0, at_rest: bool, bias_std: float) -> None:
     g.prior_imu_bias(0, zero3, b0, p.acc_bias_prior_std_m_s2, bias_std)
 
 
-def keyframe_priors(g, p, i: int) -> None:
-    """Keyframe i stays within pos_prior_std_m of the start and moves slower than vel_prior_std_m_s."""
+def keyframe_priors(g, p, i: int, widen: float = 1.0) -> None:
+    """Keyframe i stays within pos_prior_std_m of the start and moves slower than vel_prior_std_m_s (both times
+    widen)."""
     zero3 = np.zeros(3)
-    g.prior_position(i, zero3, p.pos_prior_std_m)
-    g.prior_velocity(i, zero3, p.vel_prior_std_m_s)
+    g.prior_position(i, zero3, p.pos_prior_std_m * widen)
+    g.prior_velocity(i, zero3, p.vel_prior_std_m_s * widen)
 
 
 def rest_nav_factors(g, p, i: int, span_s: float) -> None:
@@ -142,7 +145,7 @@ class VelocityGraph:
         for i in range(nk):
             g.insert_nav(i, gb.q_init[k_idx[i]], zero3, zero3)
             if i > 0:
-                keyframe_priors(g, p, i)
+                keyframe_priors(g, p, i, float(gb.widen[i]))
             m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
             if m is not None:
                 g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, p.robust, p.robust_k)

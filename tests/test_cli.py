@@ -246,7 +246,9 @@ def test_spells_diagnostic_smoke(tmp_path, capsys):
                         spec=dataclasses.replace(SHORT, gyro_freeze=((8.0, 1.0),)))
     assert spells.main(["--data-root", str(root), "--datasets", "1", "--windows", "0.05,0.2"]) == 0
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| 1 |")]
-    assert len(rows) == 1 and rows[0].count("%") == 4 and ("(w 0.05)" in rows[0] or "(w 0.2)" in rows[0]), rows
+    assert len(rows) == 2 and rows[0].count("%") == 5 and ("(w 0.05)" in rows[0] or "(w 0.2)" in rows[0]), rows
+    steps = rows[1].strip("| ").split(" | ")[1:]  # the heading step across the spell, one per output
+    assert len(steps) == 5 and all(np.isfinite(float(x)) for x in steps), rows
     assert spells.main(["--data-root", str(root), "--windows", "0,1"]) == 2
     assert "--windows" in capsys.readouterr().err
 
@@ -262,6 +264,14 @@ def test_acc_only_tilt_is_the_trailing_mean_direction():
         m = acc[max(0, k - 2):k + 1].mean(axis=0)
         up_b = quat.rotate(quat.conj(q[k]), np.array([0.0, 0.0, 1.0]))  # world up seen in the body frame
         assert np.allclose(up_b, m / np.linalg.norm(m), atol=1e-12)
+
+
+def test_heading_step_is_the_jump_across_the_spell():
+    from orientrack.benchmarks.spells import heading_step
+    t = np.arange(0, 10, 0.01)
+    h = np.radians(np.where(t < 5.0, 1.0, -2.5) + 0.1 * np.sin(40 * np.pi * t))  # noise averages out in 1 s
+    assert heading_step(t, h, 4.0, 5.5) == pytest.approx(-3.5, abs=0.01)
+    assert np.isnan(heading_step(t, h, 0.05, 1.0))  # nothing scored before it
 
 
 def test_speed_smoke_with_parameter_variants(capsys):

@@ -510,3 +510,42 @@ def test_gyro_scale_fit_names_body_axes():
         with pytest.raises(InputError, match="gyr_scale_fit"):
             estimators.make_params("smoother", {"gyr_scale_fit": bad})
     assert estimators.make_params("smoother", {"gyr_scale_fit": "xz"}).gyr_scale_fit == "xz"
+
+
+def test_keyframe_layout_is_denser_where_the_gyro_has_no_rate():
+    from orientrack.estimators.smoother import keyframe_layout
+    t = np.arange(1001) / 100.0
+    unknown = (t >= 4.0) & (t < 5.5)
+    reg = keyframe_layout(t, 0.4, 2.0)
+    assert reg.dense is None and np.array_equal(reg.key_idx, np.arange(0, 1001, 40))
+    assert keyframe_layout(t, 0.4, 2.0, np.zeros_like(unknown), 0.1).dense is None  # no unknown rate: unchanged
+    L = keyframe_layout(t, 0.4, 2.0, unknown, 0.1)
+    a, b = 399, 550  # the sample before the run and the one after it
+    inside = (L.key_idx >= a) & (L.key_idx <= b)
+    assert np.array_equal(L.dense, inside)
+    assert np.array_equal(L.key_idx[inside], np.r_[np.arange(a, b, 10), b])
+    assert np.array_equal(L.key_idx[~inside], reg.key_idx[(reg.key_idx < a) | (reg.key_idx > b)])
+    assert len(L.seg_of_interval) == len(L.key_idx) - 1 and L.n_seg == 5
+
+
+def test_denser_keyframes_where_the_gyro_has_no_rate_keep_the_tilt():
+    """The gyro reads nothing for 3 s while the rig turns (a frozen gyro): the accelerometer alone sees the tilt
+    there, and keyframes every 0.2 s use more of it than the regular 0.4 s ones; a recording whose gyro always has a
+    rate is solved as without them."""
+    spec = dataclasses.replace(SHORT, lin_acc_m_s2=0.2)
+    truth = sim.simulate(spec, seed=4)[4]
+    imu0 = imu_from_truth(truth)
+    t = imu0.t_s - imu0.t_s[0]
+    frozen = (t >= 6.0) & (t < 9.0)
+    imu = dataclasses.replace(imu0, gyr_rad_s=np.where(frozen[:, None], 0.0, imu0.gyr_rad_s), gyr_valid=~frozen)
+    gt = Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz, name="truth")
+    incl = {}
+    for dt in (None, 0.2):
+        tr = estimators.make("smoother", {"unknown_rate_key_dt_s": dt}).run(imu)
+        _, err = score(tr, gt, skip_s=0.0)
+        in_run = (err["t_s"] - imu.t_s[0] >= 6.0) & (err["t_s"] - imu.t_s[0] < 9.0)
+        incl[dt] = np.degrees(np.sqrt(np.mean(err["inclination"][in_run] ** 2)))
+    assert incl[0.2] < 0.6 * incl[None], incl
+    a = estimators.make("smoother", {"unknown_rate_key_dt_s": 0.2}).run(imu0)
+    b = estimators.make("smoother", {"unknown_rate_key_dt_s": None}).run(imu0)
+    assert np.array_equal(a.quat_wxyz, b.quat_wxyz)
