@@ -1,7 +1,9 @@
 """Adapters for peer packages (the ``peers`` extra): VQF (online and offline) and imufusion (Fusion AHRS).
 
 They are here so every benchmark shows where we stand against them in the same run. Their outputs are
-already body -> world quaternions in (w, x, y, z) with world z up (VQF: ENU; Fusion: NWU).
+already body -> world quaternions in (w, x, y, z) with world z up (VQF: ENU; Fusion: NWU). Both integrate each
+sample's rate over the period before it: a start-timed recording (the ESE650 rig, ``ImuSeq.sample_timing``) reaches
+them with its rates one sample later, in ``run`` and in a stream that ``initialise`` was given it.
 """
 from __future__ import annotations
 
@@ -24,6 +26,27 @@ def _uniform_period(imu: ImuSeq) -> float:
     return (imu.t_s[-1] - imu.t_s[0]) / (len(imu) - 1)
 
 
+def _end_timed_rates(state: dict, gyr: np.ndarray) -> np.ndarray:
+    """A stream's rates as the peers read them: for a start-timed recording (state["start_timed"], set by
+    initialise) each sample gets the one before it (the first its own; state["gyr_prev"] carries the last)."""
+    if not state.get("start_timed"):
+        return gyr
+    prev = gyr[:1] if state.get("gyr_prev") is None else state["gyr_prev"][None, :]
+    state["gyr_prev"] = gyr[-1].copy()
+    return np.concatenate([prev, gyr[:-1]])
+
+
+def end_timed_input(imu: ImuSeq) -> ImuSeq:
+    """The recording as the peers read it: each sample's rate over the interval that ends at its stamp (VQF and
+    imufusion integrate a sample over the period before it). A start-timed recording's rates move one sample later
+    (sample k gets sample k - 1's, the first keeps its own); the specific force stays at its stamp."""
+    if imu.sample_timing == "end":
+        return imu
+    g = np.concatenate([imu.gyr_rad_s[:1], imu.gyr_rad_s[:-1]])
+    v = None if imu.gyr_valid is None else np.concatenate([imu.gyr_valid[:1], imu.gyr_valid[:-1]])
+    return dataclasses.replace(imu, gyr_rad_s=g, gyr_valid=v, sample_timing="end")
+
+
 @dataclasses.dataclass(frozen=True)
 class VqfParams(Params):
     init_s: float = 1.0  # the head of a stream that initialise() is given (VQF takes its mean period from it), s
@@ -38,7 +61,7 @@ class Vqf(Estimator):
     Params = VqfParams
 
     def _init_state(self, q0, b0):
-        return {"filter": None, "ts": None, "b0": b0}
+        return {"filter": None, "ts": None, "b0": b0, "start_timed": False, "gyr_prev": None}
 
     def _make(self, ts: float):
         vqf = _require("vqf")
@@ -47,10 +70,13 @@ class Vqf(Estimator):
 
     def get_state(self):
         f = self.state.get("filter")
-        return {"ts": self.state.get("ts"), "vqf": None if f is None else f.state}
+        prev = self.state.get("gyr_prev")
+        return {"ts": self.state.get("ts"), "vqf": None if f is None else f.state,
+                "start_timed": self.state.get("start_timed", False), "gyr_prev": None if prev is None else prev.copy()}
 
     def set_state(self, state):
-        self.state = {"filter": None, "ts": state["ts"]}
+        self.state = {"filter": None, "ts": state["ts"], "start_timed": state.get("start_timed", False),
+                      "gyr_prev": state.get("gyr_prev")}
         if state["ts"] is not None:
             self.state["filter"] = self._make(state["ts"])
             self.state["filter"].state = state["vqf"]
@@ -60,6 +86,7 @@ class Vqf(Estimator):
         self.reset()
         self.state["ts"] = _uniform_period(imu)
         self.state["filter"] = self._make(self.state["ts"])
+        self.state["start_timed"] = imu.sample_timing == "start"
         return {"sample_period_s": self.state["ts"]}
 
     def run(self, imu: ImuSeq) -> Track:
@@ -77,7 +104,7 @@ class Vqf(Estimator):
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
         f = self.state["filter"]
-        out = f.updateBatch(np.ascontiguousarray(gyr), np.ascontiguousarray(acc))
+        out = f.updateBatch(np.ascontiguousarray(_end_timed_rates(self.state, gyr)), np.ascontiguousarray(acc))
         bias = out.get("bias")
         return out["quat6D"], (None if bias is None else np.asarray(bias)), None
 
@@ -104,6 +131,7 @@ class VqfOffline(Estimator):
     def run(self, imu: ImuSeq) -> Track:
         import time
         vqf = _require("vqf")
+        imu = end_timed_input(imu)
         t0 = time.perf_counter()
         ts = _uniform_period(imu)
         out = vqf.offlineVQF(np.ascontiguousarray(imu.gyr_rad_s), np.ascontiguousarray(imu.acc_m_s2), None, ts)
@@ -138,15 +166,20 @@ class Fusion(Estimator):
         s.sample_rate = 100.0
         s.rejection_timeout = self.params.rejection_timeout_samples
         a.set_settings(s)
-        return {"ahrs": a, "t_prev": None}
+        return {"ahrs": a, "t_prev": None, "start_timed": False, "gyr_prev": None}
 
     def get_state(self):
         raise InputError("fusion: imufusion does not expose its internal state, so it cannot be saved")
 
+    def initialise(self, imu: ImuSeq) -> dict:
+        info = super().initialise(imu)
+        self.state["start_timed"] = imu.sample_timing == "start"
+        return info
+
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
         a = self.state["ahrs"]
         out = np.empty((len(t_s), 4))
-        gd = np.degrees(gyr)
+        gd = np.degrees(_end_timed_rates(self.state, gyr))
         ag = acc / G
         tp = self.state["t_prev"]
         for k in range(len(t_s)):

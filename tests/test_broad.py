@@ -345,3 +345,34 @@ def test_motion_bias_cli_on_broad_trials(broad_sim, sim_root, capsys):
         assert msg in err and "Traceback" not in err
     assert motion_bias.main(["--data-root", str(sim_root)]) == 2
     assert "not a folder of BROAD trials" in capsys.readouterr().err
+
+
+def test_truth_lag_finds_a_track_half_a_sample_late(tmp_path, capsys):
+    """A track that is the truth half a sample late scores best paired with the truth half a sample earlier; the
+    command reads a bench folder's runs and says what is wrong with a bad one in one line."""
+    from orientrack.benchmarks import truth_lag
+    from orientrack.data import quat
+    t = np.arange(0, 20, 0.01)
+    w = np.stack([np.sin(3 * t), np.cos(2 * t), 0.5 * np.sin(5 * t)], axis=1) * 3.0
+    q = [np.array([1.0, 0, 0, 0])]
+    for k in range(len(t) - 1):
+        q.append(quat.mul(q[-1], quat.exp(w[k] * 0.01)))
+    q = np.array(q)
+    truth = Track(t_s=t, quat_wxyz=q, name="truth")
+    late = Track(t_s=t, quat_wxyz=quat.slerp(t, q, np.clip(t - 0.005, 0, None)), name="late")
+    scores = truth_lag.shifted_scores(late, truth, [-0.5, 0.0, 0.5, 1.0])
+    assert int(np.argmin([s[1] for s in scores])) == 2 and scores[2][1] < 0.05 * scores[1][1]  # slerped twice
+    for n, track in ((1, late), (2, truth)):
+        d = tmp_path / "run" / "runs" / f"{n}-est"
+        d.mkdir(parents=True)
+        write_track(d / "track.tum", track)
+        write_track(d / "truth.tum", truth)
+    assert truth_lag.main([str(tmp_path / "run"), "--shifts", "0,0.5"]) == 0
+    out = capsys.readouterr().out
+    assert "| est |" in out and "1: +0.5, 2: +0" in out
+    for bad, msg in (([str(tmp_path / "run"), "--shifts", "x"], "--shifts"),
+                     ([str(tmp_path / "run"), "--estimators", "nope"], "--estimators"),
+                     ([str(tmp_path)], "no runs/N-EST")):
+        assert truth_lag.main(bad) == 2
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err

@@ -62,6 +62,27 @@ def test_kraft_order_is_kept_where_asked(fast_rotation):
         assert timed.total_rmse_deg < 0.5 * kraft.total_rmse_deg, (values, timed, kraft)
 
 
+@pytest.mark.parametrize("name", ["vqf", "vqf_offline", "fusion"])
+def test_peers_read_a_start_timed_recording_one_sample_later(fast_rotation, name):
+    """The peers integrate each sample over the period before it: a start-timed recording reaches them with its rates
+    one sample later, so the same motion sampled either way gives them the same track, where the start-timed rates
+    read as they are lead the motion by one sample."""
+    if name not in estimators.available():
+        pytest.skip(f"{name} not installed")
+    truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
+    start, end = _as(fast_rotation, "start"), _as(fast_rotation, "end")
+    a, b = estimators.make(name).run(start), estimators.make(name).run(end)
+    assert np.allclose(np.abs(np.sum(a.quat_wxyz * b.quat_wxyz, axis=1)), 1.0, atol=1e-9)
+    right = score(a, truth)[0]
+    wrong = score(estimators.make(name).run(dataclasses.replace(start, sample_timing="end")), truth)[0]
+    assert right.total_rmse_deg < 0.5 * wrong.total_rmse_deg, (right, wrong)
+    if name != "vqf_offline":  # a stream initialised with the recording reads it the same way
+        est = estimators.make(name)
+        est.initialise(start)
+        q = np.array([est.update(t, g, acc) for t, g, acc in zip(start.t_s, start.gyr_rad_s, start.acc_m_s2)])
+        assert np.allclose(np.abs(np.sum(q * a.quat_wxyz, axis=1)), 1.0, atol=1e-12)
+
+
 @pytest.mark.parametrize("name", ["gyro", "ukf", "ukf_bias"])
 def test_streaming_follows_the_initialised_timing(fast_rotation, name):
     """update() after initialise() integrates as run() does, for an end-timed recording."""

@@ -1,0 +1,89 @@
+"""How far in time is each estimate from the truth it is scored against? A diagnostic behind docs/results.md.
+
+For each run of a bench result folder (``runs/N-EST/track.tum`` and ``truth.tum``, the truth at the scored stamps),
+the inclination and total RMSE (deg, the heading offset fitted as in scoring) with each estimate paired with the
+truth ``--shifts`` samples away: the estimate slerped to t + shift * dt (dt the run's median step) against the truth
+at t. A minimum at shift > 0 means the estimate lags the truth it is scored against. Shift 0 gives the bench's
+scores. A minimum away from 0 that every estimator shares is the recording's timing between the IMU and the truth,
+not an estimator's; nothing here changes how a run is scored.
+
+    python -m orientrack.benchmarks.truth_lag results/RUN [--estimators smoother,vqf_offline] [--shifts -1,0,0.5,1]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from orientrack.data import quat
+from orientrack.data.cli import guarded
+from orientrack.data.io import read_track
+from orientrack.data.model import InputError, Track
+from .metrics import errors, rms_deg
+
+
+def shifted_scores(track: Track, truth: Track, shifts: list[float]) -> list[tuple[float, float]]:
+    """(inclination, total) RMSE in deg for each shift (in the track's median steps) of the estimate against the
+    truth: the track slerped to each truth stamp plus the shift, truth stamps whose shifted time leaves the track
+    left out."""
+    dt = float(np.median(np.diff(track.t_s)))
+    out = []
+    for s in shifts:
+        t = truth.t_s + s * dt
+        ok = (t >= track.t_s[0]) & (t <= track.t_s[-1])
+        if not ok.any():
+            raise InputError(f"{track.name or 'track'}: no truth stamp within the track at shift {s:g}")
+        e = errors(quat.slerp(track.t_s, track.quat_wxyz, t[ok]), truth.quat_wxyz[ok])
+        out.append((rms_deg(e["inclination"]), rms_deg(e["total"])))
+    return out
+
+
+def _runs(run: Path, names: list[str] | None) -> dict[str, dict[int, Path]]:
+    """{estimator: {dataset: its run folder}} of a bench result folder."""
+    found: dict[str, dict[int, Path]] = {}
+    for d in sorted((run / "runs").glob("*-*"), key=lambda d: (d.name.partition("-")[2], d.name.zfill(40))):
+        n, _, est = d.name.partition("-")
+        if n.isdigit() and (d / "track.tum").is_file() and (d / "truth.tum").is_file():
+            found.setdefault(est, {})[int(n)] = d
+    if not found:
+        raise InputError(f"{run}: no runs/N-EST folders with track.tum and truth.tum (a bench result folder?)")
+    if names:
+        missing = [e for e in names if e not in found]
+        if missing:
+            raise InputError(f"--estimators: {missing} not in {run} (it has {', '.join(sorted(found))})")
+        found = {e: found[e] for e in names}
+    return found
+
+
+@guarded(prog="truth_lag")
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.truth_lag", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("run", help="a bench result folder")
+    ap.add_argument("--estimators", default=None, help="comma-separated (default: every one in the folder)")
+    ap.add_argument("--shifts", default="-1,-0.5,0,0.25,0.5,0.75,1", help="samples, comma-separated")
+    a = ap.parse_args(argv)
+    try:
+        shifts = [float(v) for v in a.shifts.split(",")]
+    except ValueError:
+        raise InputError(f"--shifts must be numbers separated by commas, got {a.shifts!r}") from None
+    if not shifts or not all(np.isfinite(shifts)):
+        raise InputError(f"--shifts must be finite numbers, got {a.shifts!r}")
+    runs = _runs(Path(a.run), a.estimators.split(",") if a.estimators else None)
+    print("Inclination / total RMSE (deg) with each estimate paired with the truth SHIFT samples earlier (shift > 0: "
+          "the estimate lags)\n")
+    print("| estimator | " + " | ".join(f"shift {s:+g}" for s in shifts) + " | best shift per dataset |")
+    print("|---|" + "---|" * (len(shifts) + 1))
+    for est, ds in runs.items():
+        table = np.array([shifted_scores(read_track(d / "track.tum"), read_track(d / "truth.tum"), shifts)
+                          for d in ds.values()])  # (datasets, shifts, 2)
+        mean = table.mean(axis=0)
+        best = ", ".join(f"{n}: {shifts[int(np.argmin(row[:, 0]))]:+g}" for n, row in zip(ds, table))
+        print(f"| {est} | " + " | ".join(f"{i:.2f} / {t:.2f}" for i, t in mean) + f" | {best} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
