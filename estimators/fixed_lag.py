@@ -84,8 +84,9 @@ class FixedLagParams(GraphParams):
     relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
     # ... checked only down the Bayes tree from the cliques the new factors touch, stopping at a clique none of whose
     # variables exceeds the threshold (gtsam's enablePartialRelinearizationCheck); off: every variable is checked.
-    # On: 1.2-1.4 x faster, BROAD 2.80 against 2.79 (docs/tuning/smoother_fixed_lag_corpora_relin_partial.md)
-    relin_partial: bool = False
+    # On: 1.3-1.5 x faster at BROAD 2.80 against 2.79 (docs/tuning/smoother_fixed_lag_corpora_relin_partial.md, whose
+    # cost prefers off by 0.002): on, for the speed target (docs/results.md)
+    relin_partial: bool = True
     # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (each sample's estimate from the samples up
     # to it: no latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
     # filtered estimate has only the accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes

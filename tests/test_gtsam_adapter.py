@@ -85,9 +85,10 @@ def test_fixed_lag_relinearisation_settings_reach_isam2():
     assert re.search(r"enablePartialRelinearizationCheck:\s*0", text)
     assert re.search(r"findUnusedFactorSlots:\s*1", text)
     for model in ("attitude", "velocity"):
-        est = estimators.make("smoother_fixed_lag", {"relin_partial": True, "motion_model": model})
-        est.reset()
-        assert re.search(r"enablePartialRelinearizationCheck:\s*1", str(est._engine.fl.smoother.params()))
+        for values, flag in (({}, 1), ({"relin_partial": False}, 0)):  # on by default
+            est = estimators.make("smoother_fixed_lag", {**values, "motion_model": model})
+            est.reset()
+            assert re.search(rf"enablePartialRelinearizationCheck:\s*{flag}", str(est._engine.fl.smoother.params()))
 
 
 @pytest.mark.parametrize("model", ["attitude", "velocity"])
