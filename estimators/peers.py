@@ -27,24 +27,14 @@ def _uniform_period(imu: ImuSeq) -> float:
 
 
 def _end_timed_rates(state: dict, gyr: np.ndarray) -> np.ndarray:
-    """A stream's rates as the peers read them: for a start-timed recording (state["start_timed"], set by
-    initialise) each sample gets the one before it (the first its own; state["gyr_prev"] carries the last)."""
+    """Rates as the peers read them, each over the interval that ends at its stamp: for a start-timed recording
+    (state["start_timed"], set by initialise) each sample gets the one before it (the first its own;
+    state["gyr_prev"] carries the last into the next call of a stream)."""
     if not state.get("start_timed"):
         return gyr
     prev = gyr[:1] if state.get("gyr_prev") is None else state["gyr_prev"][None, :]
     state["gyr_prev"] = gyr[-1].copy()
     return np.concatenate([prev, gyr[:-1]])
-
-
-def end_timed_input(imu: ImuSeq) -> ImuSeq:
-    """The recording as the peers read it: each sample's rate over the interval that ends at its stamp (VQF and
-    imufusion integrate a sample over the period before it). A start-timed recording's rates move one sample later
-    (sample k gets sample k - 1's, the first keeps its own); the specific force stays at its stamp."""
-    if imu.sample_timing == "end":
-        return imu
-    g = np.concatenate([imu.gyr_rad_s[:1], imu.gyr_rad_s[:-1]])
-    v = None if imu.gyr_valid is None else np.concatenate([imu.gyr_valid[:1], imu.gyr_valid[:-1]])
-    return dataclasses.replace(imu, gyr_rad_s=g, gyr_valid=v, sample_timing="end")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,10 +121,10 @@ class VqfOffline(Estimator):
     def run(self, imu: ImuSeq) -> Track:
         import time
         vqf = _require("vqf")
-        imu = end_timed_input(imu)
+        gyr = _end_timed_rates({"start_timed": imu.sample_timing == "start"}, imu.gyr_rad_s)
         t0 = time.perf_counter()
         ts = _uniform_period(imu)
-        out = vqf.offlineVQF(np.ascontiguousarray(imu.gyr_rad_s), np.ascontiguousarray(imu.acc_m_s2), None, ts)
+        out = vqf.offlineVQF(np.ascontiguousarray(gyr), np.ascontiguousarray(imu.acc_m_s2), None, ts)
         return Track(t_s=imu.t_s.copy(), quat_wxyz=out["quat6D"], name=self.name,
                      bias_rad_s=np.asarray(out["bias"]) if "bias" in out else None,
                      info={"run_s": time.perf_counter() - t0, "sample_period_s": ts})
