@@ -270,6 +270,7 @@ class _Layout:
     seg_of_interval: np.ndarray  # bias segment of each keyframe interval
     n_seg: int
     dense: np.ndarray | None = None  # (n_key,) bool: keyframes of the denser spacing (None: none)
+    dense_step: int = 0  # the denser spacing, samples
 
 
 def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.ndarray | None = None,
@@ -282,7 +283,7 @@ def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.nd
     idx = np.arange(0, len(t), k)
     if idx[-1] != len(t) - 1:
         idx = np.r_[idx, len(t) - 1]
-    dense = None
+    dense, kd = None, 0
     if dense_dt is not None and unknown is not None and unknown.any():
         kd = max(1, int(round(dense_dt * rate)))
         runs = np.flatnonzero(np.diff(np.r_[0, unknown.astype(np.int8), 0]))
@@ -295,7 +296,7 @@ def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.nd
         dense = inside[idx]
     seg = np.floor((t[idx[:-1]] - t[0]) / bias_dt).astype(int)
     return _Layout(key_idx=idx.astype(np.int64), seg_of_interval=seg, n_seg=int(seg.max()) + 1 if len(seg) else 1,
-                   dense=dense)
+                   dense=dense, dense_step=kd)
 
 
 def acc_sigmas(p: SmootherParams, mean_acc, spread, g_rest):
@@ -481,8 +482,7 @@ class _GraphBuilder:
         # a dense keyframe averages over its own spacing, and each of its factors weighs its share of a regular one
         self.widen = np.ones(len(k))
         if self.L.dense is not None:
-            kd = max(1, int(round(p.unknown_rate_key_dt_s * imu.rate_hz)))
-            half[self.L.dense] = max(1, kd // 2)
+            half[self.L.dense] = max(1, self.L.dense_step // 2)
             self.widen[self.L.dense] = math.sqrt(p.key_dt_s / p.unknown_rate_key_dt_s)
         self.mean_acc, self.spread = keyframe_acc(self.t, imu.acc_m_s2, self.q_dr, k, half)
         self.acc_sigma, self.acc_norm = acc_sigmas(p, self.mean_acc, self.spread, self.g_rest)
