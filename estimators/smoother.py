@@ -31,6 +31,7 @@ import math
 import time
 
 import numpy as np
+from scipy.stats import chi2
 
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, Track
@@ -138,6 +139,9 @@ class SmootherParams(GraphParams):
     gyr_scale_fit_std: float = 0.003
     gyr_scale_fit_step: float = 0.005
     gyr_scale_fit_max: float = 0.02
+    # an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square) by more than half the
+    # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no test)
+    gyr_scale_fit_alpha: float | None = None
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
                                        "gyr_scale_fit_max", "unknown_rate_key_dt_s")
 
@@ -147,6 +151,9 @@ class SmootherParams(GraphParams):
                                              or len(set(self.gyr_scale_fit)) != len(self.gyr_scale_fit)):
             raise InputError(f"{type(self).__name__}.gyr_scale_fit: 'none' or body axes from x, y, z (e.g. 'z', "
                              f"'xyz'), got {self.gyr_scale_fit!r}")
+        if self.gyr_scale_fit_alpha is not None and not 0.0 < self.gyr_scale_fit_alpha < 1.0:
+            raise InputError(f"{type(self).__name__}.gyr_scale_fit_alpha: a significance level in (0, 1) or none, "
+                             f"got {self.gyr_scale_fit_alpha!r}")
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -606,34 +613,33 @@ class Smoother(Estimator):
         def cost(err, sc):
             return err + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
 
-        scale, best_sol, best_cost, solves = np.ones(3), sol0, cost(err0, np.ones(3)), 1
-
-        def attempt(trial):
-            nonlocal scale, best_sol, best_cost, solves
-            err, sol = error_at(trial)
-            solves += 1
-            if cost(err, trial) < best_cost:
-                scale, best_sol, best_cost = trial, sol, cost(err, trial)
-            return err
-
+        gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 1))
+        scale, err, sol, solves = np.ones(3), err0, sol0, 1
+        probes = [(scale.tolist(), float(err0))]
         h = p.gyr_scale_fit_step
         for axis in ("xyz".index(c) for c in p.gyr_scale_fit):
             s0 = scale[axis]
-            e0 = best_cost - 0.5 * w * float(np.sum((scale - 1.0) ** 2))
-            e = {}
+            tried = {}
             for d in (-h, h):
                 trial = scale.copy()
                 trial[axis] = s0 + d
-                e[d] = attempt(trial)
-            slope, curv = (e[h] - e[-h]) / (2 * h), max((e[h] - 2.0 * e0 + e[-h]) / h ** 2, 0.0)
-            # minimum of e0 + slope (s - s0) + curv (s - s0)^2 / 2 + w (s - 1)^2 / 2
+                tried[d] = (trial, *error_at(trial))
+            e_lo, e_hi = tried[-h][1], tried[h][1]
+            slope, curv = (e_hi - e_lo) / (2 * h), max((e_hi - 2.0 * err + e_lo) / h ** 2, 0.0)
+            # minimum of err + slope (s - s0) + curv (s - s0)^2 / 2 + w (s - 1)^2 / 2
             trial = scale.copy()
             trial[axis] = float(np.clip((curv * s0 - slope + w) / (curv + w), 1.0 - p.gyr_scale_fit_max,
                                         1.0 + p.gyr_scale_fit_max))
-            if abs(trial[axis] - scale[axis]) > 1e-9:
-                attempt(trial)
-        best = track_at(scale, best_sol)
-        best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, run_s=time.perf_counter() - t0)
+            if abs(trial[axis] - s0) > 1e-9:
+                tried[0] = (trial, *error_at(trial))
+            solves += len(tried)
+            probes += [(c[0].tolist(), float(c[1])) for c in tried.values()]
+            cand = min(tried.values(), key=lambda c: cost(c[1], c[0]))
+            if cost(cand[1], cand[0]) < cost(err, scale) and err - cand[1] > gain_min:
+                scale, err, sol = cand
+        best = track_at(scale, sol)
+        best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, scale_fit_probes=probes,
+                         run_s=time.perf_counter() - t0)
         return best
 
     def _solve(self, imu: ImuSeq, t0, q0, b0, at_rest, gb) -> Track:

@@ -505,6 +505,32 @@ def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale):
         assert err_fit < err_plain + 0.01
 
 
+def test_gyro_scale_fit_moves_an_axis_only_past_the_likelihood_ratio_test():
+    """gyr_scale_fit_alpha: an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square)
+    by more than half the chi-square(1) quantile at 1 - alpha. With the level set so that the quantile just exceeds
+    the gain the fit finds (body-z gyro 1 % low, as above), the scale stays 1 and the track is the unfitted one; at
+    a level whose quantile is below it the fit is the ungated one."""
+    from scipy.stats import chi2
+    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=40.0)
+    truth = sim.simulate(spec, seed=3)[4]
+    imu = imu_from_truth(truth)
+    imu = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, 0.99]))
+    kw = {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}
+    free = estimators.make("smoother", kw).run(imu)
+    gain = free.info["scale_fit_probes"][0][1] - free.info["final_error"]
+    assert gain > 1.0 and free.info["gyr_scale_fit"][2] > 1.005
+    strict = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": float(chi2.sf(2.0 * gain, 1)) / 10}).run(imu)
+    plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(imu)
+    assert strict.info["gyr_scale_fit"] == [1.0, 1.0, 1.0]
+    assert np.array_equal(strict.quat_wxyz, plain.quat_wxyz)
+    loose = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": float(chi2.sf(2.0 * gain, 1)) * 10}).run(imu)
+    assert loose.info["gyr_scale_fit"] == free.info["gyr_scale_fit"]
+    assert np.array_equal(loose.quat_wxyz, free.quat_wxyz)
+    for bad in (0.0, 1.0, -0.1):
+        with pytest.raises(InputError, match="gyr_scale_fit_alpha"):
+            estimators.make_params("smoother", {"gyr_scale_fit_alpha": bad})
+
+
 def test_gyro_scale_fit_names_body_axes():
     for bad in ("", "w", "zz", "x,y"):
         with pytest.raises(InputError, match="gyr_scale_fit"):
