@@ -282,14 +282,19 @@ class _Layout:
 
 def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.ndarray | None = None,
                     dense_dt: float | None = None) -> _Layout:
-    """Keyframes every key_dt (s), and every dense_dt over each run of samples without gyro rate (``unknown`` (N,)
+    """Keyframes every key_dt (s) (the last interval 0.5 to 1.5 of it), and every dense_dt over each run of samples without gyro rate (``unknown`` (N,)
     True where the rate is unknown; from the sample before the run to the sample after it), where only the
     accelerometer sees the rotation; a bias segment every bias_dt."""
     rate = (len(t) - 1) / (t[-1] - t[0])
     k = max(1, int(round(key_dt * rate)))
     idx = np.arange(0, len(t), k)
     if idx[-1] != len(t) - 1:
-        idx = np.r_[idx, len(t) - 1]
+        if len(idx) > 1 and len(t) - 1 - idx[-1] < k // 2:
+            # a remainder shorter than half a spacing joins the last interval: a factor over a sample or two is so
+            # stiff against the rest that gtsam's marginals find the system indeterminate
+            idx[-1] = len(t) - 1
+        else:
+            idx = np.r_[idx, len(t) - 1]
     dense, kd = None, 0
     if dense_dt is not None and unknown is not None and unknown.any():
         kd = max(1, int(round(dense_dt * rate)))

@@ -554,6 +554,21 @@ def test_keyframe_layout_is_denser_where_the_gyro_has_no_rate():
     assert len(L.seg_of_interval) == len(L.key_idx) - 1 and L.n_seg == 5
 
 
+def test_a_remainder_under_half_a_keyframe_spacing_joins_the_last_interval(exact_truth):
+    """A recording that ends a sample or two after a regular keyframe: the last interval takes the remainder (one
+    over a single sample made gtsam's marginals find the system indeterminate), and the covariance is there."""
+    from orientrack.estimators.smoother import keyframe_layout
+    t = np.arange(1002) / 100.0
+    assert np.array_equal(keyframe_layout(t, 0.4, 2.0).key_idx, np.r_[np.arange(0, 1000, 40), 1001])
+    t2 = np.arange(1021) / 100.0  # a remainder of half a spacing is an interval of its own
+    assert np.array_equal(keyframe_layout(t2, 0.4, 2.0).key_idx, np.r_[np.arange(0, 1001, 40), 1020])
+    imu = imu_from_truth(exact_truth)
+    k = int(round(0.4 * imu.rate_hz))
+    cut = imu.select(np.arange(len(imu)) < (len(imu) // k - 1) * k + 2)
+    tr = estimators.make("smoother", {"output_cov": True, "gyr_scale_fit": "none"}).run(cut)
+    assert tr.cov_rad2.shape == (len(cut), 3, 3) and np.all(np.linalg.eigvalsh(tr.cov_rad2) > 0)
+
+
 def test_denser_keyframes_where_the_gyro_has_no_rate_keep_the_tilt():
     """The gyro reads nothing for 3 s while the rig turns (a frozen gyro): the accelerometer alone sees the tilt
     there, and keyframes every 0.2 s use more of it than the regular 0.4 s ones; a recording whose gyro always has a
