@@ -602,7 +602,7 @@ class Smoother(Estimator):
 
             def track_at(sc, sol):
                 if not np.array_equal(vg.scale, sc):
-                    vg.rescale(sc)
+                    vg.rescale(sc, factors=p.output_cov)  # the marginals need the factors at sc
                 return vg.track(*sol, time.perf_counter() - t0)
         else:
             sol0 = self._solve(imu, *base)  # the track

@@ -170,9 +170,12 @@ class VelocityGraph:
         self.scale = np.ones(3)
         self.t_build = time.perf_counter() - self.t0
 
-    def rescale(self, scale: np.ndarray) -> None:
-        """The IMU factors preintegrated from the rates times scale (3,), per body axis."""
+    def rescale(self, scale: np.ndarray, factors: bool = True) -> None:
+        """The IMU factors preintegrated from the rates times scale (3,), per body axis (``factors`` False: only the
+        rates track() integrates, for a solution found at that scale)."""
         self.scale = np.asarray(scale, float)
+        if not factors:
+            return
         for slot, i, seg, a, w, dts, params in self.intervals:
             pim = ga.preintegrate_imu(params, self.bias_hat, self.acc_h[a:a + len(dts)], w * self.scale, dts)
             self.g.replace_imu(slot, i, i + 1, seg, pim)
