@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import re
 import sys
 from pathlib import Path
 
@@ -25,10 +26,12 @@ from orientrack.data.config import parse_datasets
 from orientrack.calibration import pipeline as cpipe
 from orientrack.calibration import select
 from orientrack.data.io import DataRoot, read_imu_raw, write_text
+from orientrack.data.model import InputError
 from orientrack.panorama import quality
 from orientrack.panorama.build import Result, build
 from orientrack.panorama.pipeline import load_frames, render_dataset, vicon_in_imu_clock
 from orientrack.panorama.render import read_texture
+from .speed import parse_entry, split_entries
 
 
 def _texture_result(tex: np.ndarray) -> Result:
@@ -52,12 +55,15 @@ def main(argv=None) -> int:
     ap.add_argument("--data-root", required=True)
     ap.add_argument("--texture", required=True)
     ap.add_argument("--datasets", default="1-9")
-    ap.add_argument("--estimators", default="ukf,smoother")
+    ap.add_argument("--estimators", default="ukf,smoother",
+                    help="comma-separated, each 'name' or 'name[key=value;...]' (as the speed benchmark's)")
     ap.add_argument("--cam-dir", default="results/rendered")
     ap.add_argument("--fps", type=float, default=15.0)
     ap.add_argument("--out", default="results/panorama.md")
     ap.add_argument("--png-dir", default="results/panorama-png")
     ap.add_argument("--png-datasets", default="8")
+    ap.add_argument("--png-estimators", default=None,
+                    help="the --estimators entries whose panoramas are written as PNGs (default: every one)")
     a = ap.parse_args(argv)
     from orientrack import estimators
     from orientrack.calibration.clock import estimate_offset
@@ -65,7 +71,11 @@ def main(argv=None) -> int:
     root = DataRoot(a.data_root)
     ds = parse_datasets(a.datasets, "--datasets") or [n for n in root.datasets() if root.has_vicon(n)]
     png_ds = set(parse_datasets(a.png_datasets, "--png-datasets") or [])
-    ests = [e for e in a.estimators.split(",") if e]
+    ests = split_entries(a.estimators)
+    specs = {e: parse_entry(e) for e in ests}  # unknown names and parameters fail here, before any rendering
+    png_ests = set(ests if a.png_estimators is None else split_entries(a.png_estimators))
+    if png_ests - set(ests):
+        raise InputError(f"--png-estimators: {sorted(png_ests - set(ests))} not among --estimators")
     tex = read_texture(a.texture)
     H, W = tex.shape[:2]
     texr = _texture_result(tex)
@@ -89,12 +99,12 @@ def main(argv=None) -> int:
         imu = cpipe.calibrate_raw(read_imu_raw(root.imu_path(n)), loo[0](n))
         off = estimate_offset(imu, gt)  # gt is already in the IMU clock: this is the residual, ~0
         for e in ests:
-            tr = estimators.make(e).run(imu)
+            tr = estimators.make(*specs[e]).run(imu)
             res = build(frames, t_cam, tr, W, H)
             s = quality.scores(res, ref)
             rows_est.append((n, e, s))
-            if n in png_ds:
-                cv2.imwrite(str(Path(a.png_dir) / f"pano_ds{n}_{e}.png"),
+            if n in png_ds and e in png_ests:
+                cv2.imwrite(str(Path(a.png_dir) / f"pano_ds{n}_{re.sub(r'[^A-Za-z0-9_]+', '_', e).strip('_')}.png"),
                             cv2.cvtColor(cv2.resize(res.image, (W // 2, H // 2)), cv2.COLOR_RGB2BGR))
         if n in png_ds:
             cv2.imwrite(str(Path(a.png_dir) / f"pano_ds{n}_vicon.png"),

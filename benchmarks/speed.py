@@ -65,7 +65,7 @@ def time_one(entry: str, imu: ImuSeq, repeat: int) -> float:
     return len(imu) / best
 
 
-def _split(spec: str) -> list[str]:
+def split_entries(spec: str) -> list[str]:
     """Comma-separated entries; commas inside [...] belong to the entry."""
     out, depth, cur = [], 0, ""
     for ch in spec:
@@ -134,7 +134,7 @@ def main(argv=None) -> int:
     if a.memory_child:
         _memory_child(a.memory_child, a.seq_file)
         return 0
-    names = [n for n in _split(a.estimators) if parse_entry(n)[0] in estimators.available()]
+    names = [n for n in split_entries(a.estimators) if parse_entry(n)[0] in estimators.available()]
     imu = make_seq(a.duration_s, a.rate_hz)
     import tempfile
     seq_file = os.path.join(tempfile.mkdtemp(prefix="speed-"), "seq.npz")

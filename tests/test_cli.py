@@ -278,7 +278,7 @@ def test_speed_smoke_with_parameter_variants(capsys):
     """benchmarks.speed times one estimator in two settings side by side ('name[key=value;...]', values as TOML or
     plain strings); an unknown parameter is a one-line error, exit 2."""
     from orientrack.benchmarks import speed
-    assert speed._split('gyro,a[x=1,2;y="b"],c') == ["gyro", 'a[x=1,2;y="b"]', "c"]
+    assert speed.split_entries('gyro,a[x=1,2;y="b"],c') == ["gyro", 'a[x=1,2;y="b"]', "c"]
     assert speed.parse_entry('smoother_fixed_lag[output=filtered;delay_s=0.5]') == (
         "smoother_fixed_lag", {"output": "filtered", "delay_s": 0.5})
     assert speed.main(["--duration-s", "3", "--repeat", "1", "--no-memory",

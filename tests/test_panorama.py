@@ -178,7 +178,9 @@ def test_rendered_stream_cache_key_follows_its_inputs():
 
 
 @pytest.mark.parametrize("args, msg", [(["--datasets", "0"], "--datasets"), (["--png-datasets", "x"], "--png-datasets"),
-                                       (["--texture", "nope.jpg"], "nope.jpg: no such file")])
+                                       (["--texture", "nope.jpg"], "nope.jpg: no such file"),
+                                       (["--estimators", "ukf,smoother[nope=1]"], "unknown parameter 'nope'"),
+                                       (["--png-estimators", "gyro"], "--png-estimators")])
 def test_panorama_report_bad_arguments_exit_2_one_line(sim_root, tmp_path, capsys, args, msg):
     from orientrack.benchmarks.panorama_report import main
     tex = tmp_path / "t.png"
