@@ -9,7 +9,8 @@ between the gyro's and the truth's frames), and b minus the rest error is the bi
 frame and about the world vertical (what drives a 6-axis heading); M's diagonal is the gyro's scale error against
 the truth per body axis (positive: it reads high). Printed beside them: the sample-by-sample
 integration's commutation (coning) term in motion, (1/12) w_k-1 x w_k dt, about the world vertical, and the
-smoother's own estimate of the change (its bias track in motion minus at rest) at each ``--bias-rw``.
+smoother's own estimate of the change (its bias track in motion minus at rest, without its gyro scale fit) at each
+``--bias-rw``.
 The truth is used throughout: a measurement of the data, not a method.
 
     python -m orientrack.benchmarks.motion_bias --data-root ../shared/data/broad [--datasets 1,4,32]
@@ -127,8 +128,9 @@ def motion_bias(imu: ImuSeq, truth: Track, moving: np.ndarray, window_s: float) 
 
 
 def smoother_change(imu: ImuSeq, moving: np.ndarray, values: dict) -> np.ndarray:
-    """The smoother's bias track (rad/s, body) in motion minus at rest, with parameters ``values``."""
-    b = estimators.make("smoother", values).run(imu).bias_rad_s
+    """The smoother's bias track (rad/s, body) in motion minus at rest, with parameters ``values`` (without its gyro
+    scale fit unless they name one)."""
+    b = estimators.make("smoother", {"gyr_scale_fit": "none", **values}).run(imu).bias_rad_s
     return b[moving].mean(axis=0) - b[~moving].mean(axis=0)
 
 

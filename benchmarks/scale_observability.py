@@ -9,7 +9,7 @@ For each ESE650 dataset (leave-one-out calibration, as `bench --calibration loo`
 For each BROAD trial (SI, no calibration to refit): the smoother's heading error as a line in time (its drift, with
 R^2) and in the truth's yaw (R^2: what a z-gyro scale error would give); `own` is the body-z gyro scale among
 `--z-scales` that gives the smoother its lowest total against the truth (again a bound), with the smoother's score
-there; `self` as above.
+there; `self` as above. The smoother runs without its own gyro scale fit (gyr_scale_fit "none") throughout.
 
     python -m orientrack.benchmarks.scale_observability --data-root ../shared/data/ese650 --datasets 3,5,8
     python -m orientrack.benchmarks.scale_observability --data-root ../shared/data/broad --passes 3
@@ -35,6 +35,10 @@ from orientrack.data.cli import guarded
 from orientrack.data.config import parse_datasets
 from .evaluate import load_broad
 from .metrics import score
+
+
+# the smoother whose scale these diagnostics probe: without its own gyro scale fit
+NO_FIT = {"gyr_scale_fit": "none"}
 
 
 def self_scale_step(imu, track, key_idx) -> np.ndarray:
@@ -73,7 +77,7 @@ def _self_passes(imu, score_of, passes: int) -> tuple[np.ndarray, list[float]]:
                               p.unknown_rate_key_dt_s).key_idx  # the smoother's keyframes
     for _ in range(passes):
         x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
-        tr = estimators.make("smoother").run(x)
+        tr = estimators.make("smoother", NO_FIT).run(x)
         totals.append(score_of(tr).total_rmse_deg)
         scale = scale * (1.0 + self_scale_step(x, tr, key_idx))
     return scale, totals
@@ -94,10 +98,10 @@ def _ese650_rows(root: DataRoot, ns: list[int], passes: int) -> None:
         gt, _ = vicon_track(read_vicon(root.vicon_path(n)))
         imu = calibrate_raw(raw, loo)
         off = estimate_offset(imu, gt)
-        s_loo = score(estimators.make("smoother").run(imu), gt, clock_offset_s=off)[0]
+        s_loo = score(estimators.make("smoother", NO_FIT).run(imu), gt, clock_offset_s=off)[0]
         try:
             own = cfit.fit(root, [n])
-            s_own = _fmt(score(estimators.make("smoother").run(calibrate_raw(raw, own)), gt,
+            s_own = _fmt(score(estimators.make("smoother", NO_FIT).run(calibrate_raw(raw, own)), gt,
                                clock_offset_s=off)[0])
             dz = f"{(_gain_zz(own) / _gain_zz(loo) - 1.0) * 100:+.2f} %"
         except InputError as e:  # e.g. no rest window to take the gyro offset from
@@ -134,7 +138,7 @@ def _broad_rows(root: BroadRoot, ns: list[int], passes: int, z_scales: list[floa
             return (s, err) if full else s
 
         def at_z(s, full=False):
-            return score_of(estimators.make("smoother").run(
+            return score_of(estimators.make("smoother", NO_FIT).run(
                 dataclasses.replace(ds.imu, gyr_rad_s=ds.imu.gyr_rad_s * np.array([1.0, 1.0, s]))), full)
 
         s_base, err = at_z(1.0, full=True)

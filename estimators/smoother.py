@@ -15,9 +15,10 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
 - a prior that fixes the tilt from the rest window and anchors yaw only weakly;
 - a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``rest_mask``: gyro and specific
   force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
-Either graph (this one or the velocity model's, estimators/velocity.py) can fit the gyro's scale on named body axes
-to the recording itself (``gyr_scale_fit``, off by default): the graph solved at a few scales, the minimum of its
-final error plus a prior on the scale.
+Either graph (this one or the velocity model's, estimators/velocity.py) fits the gyro's scale on named body axes
+to the recording itself (``gyr_scale_fit``, body z, x, y by default; no truth involved): the graph solved at a few
+scales, the minimum of its final error plus a prior on the scale, kept per axis where a likelihood-ratio test says
+the data ask for it.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -129,19 +130,20 @@ class SmootherParams(GraphParams):
     unknown_rate_key_dt_s: float | None = 0.2
     # the gyro's scale on the body axes named here ("z", "xyz", ...; "none": off) fitted to the recording itself, a
     # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step, the parabola through them
-    # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved
-    # and kept if its error with the prior is the lowest; the axes one after another, in the order named. Across
-    # ESE650 and BROAD the cost prefers "zxy" with 0.003 (docs/tuning/smoother_corpora_scale_fit*.md: BROAD 1.94
-    # against 2.83); it stays off: "zxy" falls below `gyro` on BROAD 15 and "z" on 32 and 36 (at every bias random
-    # walk of smoother_corpora_scale_fit_rw.md), and each axis costs three preintegrations and solves more
-    # (docs/results.md)
-    gyr_scale_fit: str = "none"
+    # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved,
+    # and the lowest of the three kept if its error with the prior is lower than the axis's scale had and the
+    # likelihood-ratio test below passes; the axes one after another, in the order named. Chosen leave-one-recording-
+    # out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_alpha.md): "zxy" with 0.003 costs 0.745
+    # against 0.886 off (BROAD 1.98 against 2.83, ESE650 1.85 against 1.93); without the test it falls below `gyro`
+    # on BROAD 15. It takes up to nine more preintegrations and solves (docs/results.md: the speed target)
+    gyr_scale_fit: str = "zxy"
     gyr_scale_fit_std: float = 0.003
     gyr_scale_fit_step: float = 0.005
     gyr_scale_fit_max: float = 0.02
     # an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square) by more than half the
-    # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no test)
-    gyr_scale_fit_alpha: float | None = None
+    # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no
+    # test). 0.5 is the grid's one level that holds the gyro floor on every recording at the ungated cost
+    gyr_scale_fit_alpha: float | None = 0.5
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
                                        "gyr_scale_fit_max", "unknown_rate_key_dt_s")
 

@@ -493,7 +493,7 @@ def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale):
     imu = imu_from_truth(truth)
     imu = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, true_scale]))
     fitted = estimators.make("smoother", {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}).run(imu)
-    plain = estimators.make("smoother").run(imu)
+    plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(imu)
     s = np.asarray(fitted.info["gyr_scale_fit"])
     assert abs(s[2] - 1.0 / true_scale) < 1e-3 and s[0] == s[1] == 1.0
     assert fitted.info["scale_fit_solves"] <= 4  # the unscaled solve, two probes, the minimum
@@ -516,7 +516,7 @@ def test_gyro_scale_fit_moves_an_axis_only_past_the_likelihood_ratio_test():
     imu = imu_from_truth(truth)
     imu = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, 0.99]))
     kw = {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}
-    free = estimators.make("smoother", kw).run(imu)
+    free = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None}).run(imu)
     gain = free.info["scale_fit_probes"][0][1] - free.info["final_error"]
     assert gain > 1.0 and free.info["gyr_scale_fit"][2] > 1.005
     strict = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": float(chi2.sf(2.0 * gain, 1)) / 10}).run(imu)
