@@ -133,8 +133,8 @@ class SmootherParams(GraphParams):
     # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved,
     # and the lowest of the three kept if its error with the prior is lower than the axis's scale had and the
     # likelihood-ratio test below passes; the axes one after another, in the order named. Chosen leave-one-recording-
-    # out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_alpha.md): "zxy" with 0.003 costs 0.745
-    # against 0.886 off (BROAD 1.98 against 2.83, ESE650 1.85 against 1.93); without the test it falls below `gyro`
+    # out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_alpha.md): "zxy" with 0.003 costs 0.746
+    # against 0.887 off (BROAD 1.99 against 2.84, ESE650 1.85 against 1.93); without the test it falls below `gyro`
     # on BROAD 15. It takes up to nine more preintegrations and solves (docs/results.md: the speed target)
     gyr_scale_fit: str = "zxy"
     gyr_scale_fit_std: float = 0.003
@@ -142,7 +142,7 @@ class SmootherParams(GraphParams):
     gyr_scale_fit_max: float = 0.02
     # an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square) by more than half the
     # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no
-    # test). 0.5 is the grid's one level that holds the gyro floor on every recording at the ungated cost
+    # test). 0.5 is the grid's lowest-cost level that holds the gyro floor on every recording (0.01-0.2 cost more)
     gyr_scale_fit_alpha: float | None = 0.5
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
                                        "gyr_scale_fit_max", "unknown_rate_key_dt_s")
@@ -284,9 +284,9 @@ class _Layout:
 
 def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.ndarray | None = None,
                     dense_dt: float | None = None) -> _Layout:
-    """Keyframes every key_dt (s) (the last interval 0.5 to 1.5 of it), and every dense_dt over each run of samples without gyro rate (``unknown`` (N,)
-    True where the rate is unknown; from the sample before the run to the sample after it), where only the
-    accelerometer sees the rotation; a bias segment every bias_dt."""
+    """Keyframes every key_dt (s) (the last interval 0.5 to 1.5 of it), and every dense_dt over each run of samples
+    without gyro rate (``unknown`` (N,) True where the rate is unknown; from the sample before the run to the sample
+    after it), where only the accelerometer sees the rotation; a bias segment every bias_dt."""
     rate = (len(t) - 1) / (t[-1] - t[0])
     k = max(1, int(round(key_dt * rate)))
     idx = np.arange(0, len(t), k)
