@@ -186,7 +186,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     """A z-gyro bias that changed after the initial window cannot be seen from the accelerometer while the rig is
     level, so the heading drifts. A later still window shows the rig not turning: its zero-rotation factors
     expose the bias, which corrects the heading (the fixed lag causally, from the rest seen so far) and holds it
-    (measured: heading error late in the rest 0.74 -> 0.17 deg batch, 3.7 -> 1.3 fixed lag). The bias random walk
+    (measured: heading error late in the rest 0.64 -> 0.26 deg batch, 4.2 -> 1.6 fixed lag). The bias random walk
     is the fixed lag's 0.0016 for both: the batch default (1e-5, cross-corpus) cannot follow a 5.2 mrad/s step in
     seconds."""
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((18.0, 7.0),))
