@@ -7,7 +7,8 @@ rad/s. Windows wholly outside the movement mask give the rest error (the bias ev
 Windows wholly inside it are fitted as error = b + M w (w the window's mean rate; M the scale and misalignment
 between the gyro's and the truth's frames), and b minus the rest error is the bias change in motion, in the body
 frame and about the world vertical (what drives a 6-axis heading); M's diagonal is the gyro's scale error against
-the truth per body axis (positive: it reads high). Printed beside them: the sample-by-sample
+the truth per body axis (positive: it reads high), and from the symmetric part of its off-diagonal the coupling of
+the gyro's axes. Printed beside them: the sample-by-sample
 integration's commutation (coning) term in motion, (1/12) w_k-1 x w_k dt, about the world vertical, and the
 smoother's own estimate of the change (its bias track in motion minus at rest, without its gyro scale fit) at each
 ``--bias-rw``.
@@ -40,11 +41,13 @@ MIN_WINDOWS = 3  # windows of each kind a trial needs for its figures
 class MotionBias:
     """One recording's measurement (rad/s; body frame unless named vertical): the rest error, the bias change in motion
     (b - rest, and about the world vertical), M's diagonal (the gyro's relative scale error against the truth, per
-    body axis), the coning term about the vertical, and the windows used."""
+    body axis) and the symmetric part of its off-diagonal (xy, xz, yz: the axes' coupling, which a rotation between
+    the gyro's and the truth's frames does not give), the coning term about the vertical, and the windows used."""
 
     rest_rad_s: np.ndarray
     change_rad_s: np.ndarray
     scale_error: np.ndarray
+    coupling: np.ndarray
     change_vertical_rad_s: float
     coning_vertical_rad_s: float
     n_rest: int
@@ -121,7 +124,9 @@ def motion_bias(imu: ImuSeq, truth: Track, moving: np.ndarray, window_s: float) 
     ok = moving & np.isfinite(q[:, 0])
     Rt = quat.to_matrix(q[ok])
     cw = np.einsum("nij,nj->ni", Rt, coning_rad_s(imu)[ok])
+    sym = 0.5 * (M + M.T)
     return MotionBias(rest_rad_s=rest_err, change_rad_s=change, scale_error=np.diag(M).copy(),
+                      coupling=np.array([sym[0, 1], sym[0, 2], sym[1, 2]]),
                       change_vertical_rad_s=float(np.mean(Rt[:, 2, :] @ change)),
                       coning_vertical_rad_s=float(cw[:, 2].mean()), n_rest=int(rest.sum()),
                       n_motion=int(motion.sum()))
@@ -165,7 +170,7 @@ def main(argv=None) -> int:
         raise InputError(f"--datasets: {unknown} not in {a.data_root}")
     print(f"Gyro error against the truth, {a.window_s:g} s windows, deg/s (body x, y, z unless vertical)\n")
     cols = ["trial", "windows rest / motion", "rest error", "change in motion", "change about the vertical",
-            "coning about the vertical", "scale error %"] + [f"smoother's change, bias rw {rw:g}" for rw in rws]
+            "coning about the vertical", "scale error %", "coupling % (xy, xz, yz)"] + [f"smoother's change, bias rw {rw:g}" for rw in rws]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     vert = []
@@ -179,7 +184,7 @@ def main(argv=None) -> int:
         vert.append(m.change_vertical_rad_s)
         cells = [str(n), f"{m.n_rest} / {m.n_motion}", _deg(m.rest_rad_s), _deg(m.change_rad_s),
                  f"{np.degrees(m.change_vertical_rad_s):+.3f}", f"{np.degrees(m.coning_vertical_rad_s):+.4f}",
-                 ", ".join(f"{x * 100:+.2f}" for x in m.scale_error)]
+                 ", ".join(f"{x * 100:+.2f}" for x in m.scale_error), ", ".join(f"{x * 100:+.2f}" for x in m.coupling)]
         cells += [_deg(smoother_change(ds.imu, ds.score_mask, {"bias_rw_rad_s2_sqrt_hz": rw})) for rw in rws]
         print("| " + " | ".join(cells) + " |", flush=True)
     if vert:

@@ -295,9 +295,10 @@ def test_heading_drift_fits_a_line_in_time_and_in_yaw():
         assert abs(r2_y - 1.0) < 1e-9 if r2_yaw else r2_y < 0.05
 
 
-def _motion_bias_recording(scale_err, b_rest, change, rate_hz=200.0, seed=3):
+def _motion_bias_recording(scale_err, b_rest, change, rate_hz=200.0, seed=3, coupling=(0.0, 0.0, 0.0)):
     """60 s: rest, 40 s of smooth three-axis turning, rest. The truth integrates the true rate exactly (each sample
-    over the interval that ends at it); the gyro reads (1 + scale_err) times it, plus b_rest, plus change while moving."""
+    over the interval that ends at it); the gyro reads (I + M) times it, M with diagonal scale_err and the symmetric
+    off-diagonal coupling (xy, xz, yz), plus b_rest, plus change while moving."""
     from orientrack.data.model import ImuSeq
     from orientrack.estimators.base import end_timed
     from orientrack.estimators.kernels import dead_reckon
@@ -309,7 +310,9 @@ def _motion_bias_recording(scale_err, b_rest, change, rate_hz=200.0, seed=3):
     w = np.stack([np.sin(2 * np.pi * f[a] * t[:, None] + ph[a]).sum(axis=1) for a in range(3)], axis=1) * 0.6
     w *= env[:, None]
     q = dead_reckon(t, np.ascontiguousarray(end_timed(w)), np.zeros_like(w), np.array([1.0, 0.0, 0.0, 0.0]))
-    gyr = w * (1.0 + np.asarray(scale_err)) + np.asarray(b_rest) + np.outer(moving, change)
+    cxy, cxz, cyz = coupling
+    M = np.diag(np.asarray(scale_err, float)) + np.array([[0.0, cxy, cxz], [cxy, 0.0, cyz], [cxz, cyz, 0.0]])
+    gyr = w @ (np.eye(3) + M).T + np.asarray(b_rest) + np.outer(moving, change)
     acc = np.tile([0.0, 0.0, 9.81], (len(t), 1))
     imu = ImuSeq(t_s=t, gyr_rad_s=gyr, acc_m_s2=acc, name="motion_bias_sim")
     return imu, Track(t_s=t, quat_wxyz=q, name="truth"), moving
@@ -324,9 +327,16 @@ def test_motion_bias_recovers_a_bias_change_and_scale_errors():
     np.testing.assert_allclose(m.change_rad_s, c, atol=5e-5)
     np.testing.assert_allclose(m.scale_error, s, atol=3e-4)
     assert m.n_rest >= 8 and m.n_motion >= 15
+    # coupled axes: found as such, the scales as before
+    k = np.array([0.003, -0.002, 0.0025])
+    mk = motion_bias(*_motion_bias_recording(s, b, c, coupling=k), 2.0)
+    np.testing.assert_allclose(mk.coupling, k, atol=3e-4)
+    np.testing.assert_allclose(mk.scale_error, s, atol=3e-4)
+    assert np.abs(m.coupling).max() < 3e-4
     # without any change or scale error there is none to find, whatever the rest bias
     m0 = motion_bias(*_motion_bias_recording(np.zeros(3), b, np.zeros(3)), 2.0)
     assert np.abs(m0.change_rad_s).max() < 2e-5 and np.abs(m0.scale_error).max() < 2e-4
+    assert np.abs(m0.coupling).max() < 2e-4
     assert abs(m0.coning_vertical_rad_s) < 1e-3
 
 
