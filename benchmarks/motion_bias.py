@@ -72,17 +72,21 @@ def _windows(imu: ImuSeq, q_truth: np.ndarray, window: int) -> tuple[np.ndarray,
     return s[ok], e[ok]
 
 
-def window_errors(imu: ImuSeq, q_truth: np.ndarray, s: np.ndarray, e: np.ndarray, bias_rad_s: np.ndarray):
+def window_errors(imu: ImuSeq, q_truth: np.ndarray, s: np.ndarray, e: np.ndarray, bias_rad_s: np.ndarray,
+                  regressors: bool = True):
     """The gyro's error over each window s -> e, integrated with ``bias_rad_s`` removed: the rotation vector (rad, body
-    frame at s) of its rotation over the window times the truth's inverse; and its regressors to first order, the
-    error being sum_k R_sk (c + M w_k) dt_k over the window's steps k (R_sk the rotation from sample k's frame to s's,
-    w_k the step's rate): (W, 3, 3) for c and (W, 3, 3, 3) for M (row, M's row, M's column)."""
+    frame at s) of its rotation over the window times the truth's inverse; and (``regressors``, else None, None) its
+    regressors to first order, the error being sum_k R_sk (c + M w_k) dt_k over the window's steps k (R_sk the
+    rotation from sample k's frame to s's, w_k the step's rate): (W, 3, 3) for c and (W, 3, 3, 3) for M (row, M's
+    row, M's column)."""
     gyr, = held_over_step(imu.sample_timing, imu.gyr_rad_s)
     gyr = np.ascontiguousarray(gyr)
     d = dead_reckon(imu.t_s, gyr, np.broadcast_to(bias_rad_s, gyr.shape).copy(), np.array([1.0, 0.0, 0.0, 0.0]))
     gyro_rel = quat.mul(quat.conj(d[s]), d[e])
     truth_rel = quat.mul(quat.conj(q_truth[s]), q_truth[e])
     err = quat.log(quat.mul(gyro_rel, quat.conj(truth_rel)))
+    if not regressors:
+        return err, None, None
     R = quat.to_matrix(d)
     dt = np.diff(imu.t_s)
     w = gyr[:-1] - bias_rad_s
@@ -115,7 +119,7 @@ def motion_bias(imu: ImuSeq, truth: Track, moving: np.ndarray, window_s: float) 
     if rest.sum() < MIN_WINDOWS or motion.sum() < MIN_WINDOWS:
         raise InputError(f"{imu.name}: {int(rest.sum())} rest and {int(motion.sum())} motion windows of "
                          f"{window_s:g} s with truth at both ends; need {MIN_WINDOWS} of each")
-    err, _, _ = window_errors(imu, q, s[rest], e[rest], np.zeros(3))
+    err, _, _ = window_errors(imu, q, s[rest], e[rest], np.zeros(3), regressors=False)
     rest_err = (err / (imu.t_s[e[rest]] - imu.t_s[s[rest]])[:, None]).mean(axis=0)
     err, A, B = window_errors(imu, q, s[motion], e[motion], rest_err)
     X = np.concatenate([A, B.reshape(len(A), 3, 9)], axis=2).reshape(-1, 12)

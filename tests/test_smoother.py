@@ -483,15 +483,21 @@ def test_gyro_scale_uncertainty_widens_only_the_axis_that_turns():
     assert np.allclose(every, 0.002 ** 2 + 0.05 ** 2 * 9.0 * 0.9, rtol=1e-12)
 
 
+def _z_scaled_recording(z_scale: float):
+    """40 s of noiseless turning and tilting (no linear acceleration), the body-z gyro reading z_scale times the rate:
+    (imu, truth)."""
+    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=40.0)
+    truth = sim.simulate(spec, seed=3)[4]
+    imu = imu_from_truth(truth)
+    return dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, z_scale])), truth
+
+
 @pytest.mark.parametrize("true_scale", [0.99, 1.0])
 def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale):
     """A gyro whose body-z channel reads true_scale times the rate (noiseless samples, 40 s of turning and tilting):
     the smoother's own graph error finds the scale that undoes it, 1 / true_scale within 0.1 %, and the track is then
     closer to the truth than without the fit; with no scale error the fit stays at 1."""
-    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=40.0)
-    truth = sim.simulate(spec, seed=3)[4]
-    imu = imu_from_truth(truth)
-    imu = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, true_scale]))
+    imu, truth = _z_scaled_recording(true_scale)
     fitted = estimators.make("smoother", {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}).run(imu)
     plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(imu)
     s = np.asarray(fitted.info["gyr_scale_fit"])
@@ -511,10 +517,7 @@ def test_gyro_scale_fit_moves_an_axis_only_past_the_likelihood_ratio_test():
     the gain the fit finds (body-z gyro 1 % low, as above), the scale stays 1 and the track is the unfitted one; at
     a level whose quantile is below it the fit is the ungated one."""
     from scipy.stats import chi2
-    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=40.0)
-    truth = sim.simulate(spec, seed=3)[4]
-    imu = imu_from_truth(truth)
-    imu = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, 0.99]))
+    imu, _ = _z_scaled_recording(0.99)
     kw = {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}
     free = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None}).run(imu)
     gain = free.info["scale_fit_probes"][0][1] - free.info["final_error"]
