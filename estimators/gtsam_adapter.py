@@ -243,6 +243,29 @@ class NavGraph(Graph):
                                                  gtsam.Unit3(np.asarray(acc_dir_b, float))))
 
 
+def linearized(graph, values):
+    """The graph linearized at ``values``, whitened: (linear graph, A (m, n) scipy CSR, b (m,), row0 (factors + 1,))
+    with A dx - b the residual of a tangent step dx (columns in gtsam's ordering) and factor k's rows
+    row0[k]:row0[k + 1]; the graph's error is half the squared residual."""
+    import scipy.sparse as sp
+    lin = graph.linearize(values)
+    ijs = lin.sparseJacobian_()  # 1-based (row, column, value) of [A | b]
+    rows, cols = ijs[0].astype(np.int64) - 1, ijs[1].astype(np.int64) - 1
+    row0 = np.r_[0, np.cumsum([graph.at(k).dim() for k in range(graph.size())])].astype(np.int64)
+    m, n = int(row0[-1]), int(values.dim())
+    is_b = cols == n
+    A = sp.csr_matrix((ijs[2][~is_b], (rows[~is_b], cols[~is_b])), shape=(m, n))
+    b = np.zeros(m)
+    b[rows[is_b]] = ijs[2][is_b]
+    return lin, A, b, row0
+
+
+def imu_gyro_bias_jacobian(lin, slot: int) -> np.ndarray:
+    """(9, 3): the whitened Jacobian of the linearized IMU factor in graph slot ``slot`` (NavGraph.imu) with respect
+    to its bias's gyro part (the factor's last key; a ConstantBias's tangent is accelerometer, then gyro)."""
+    return np.asarray(lin.at(slot).jacobian()[0])[:, -3:]
+
+
 def pose_rots_of(values, n: int) -> np.ndarray:
     return quat.from_matrix(np.array([values.atPose3(pose_key(i)).rotation().matrix() for i in range(n)]))
 

@@ -16,9 +16,10 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
 - a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``rest_mask``: gyro and specific
   force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
 Either graph (this one or the velocity model's, estimators/velocity.py) fits the gyro's scale on named body axes
-to the recording itself (``gyr_scale_fit``, body z, x, y by default; no truth involved): the graph solved at a few
-scales, the minimum of its final error plus a prior on the scale, kept per axis where a likelihood-ratio test says
-the data ask for it.
+to the recording itself (``gyr_scale_fit``, body z, x, y by default; no truth involved): the graph's final error at a
+few scales (solved there, or for the velocity graph modelled from its unscaled solution: ``gyr_scale_fit_probes``),
+the minimum of that error plus a prior on the scale, kept per axis where a likelihood-ratio test says the data ask
+for it.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -144,8 +145,14 @@ class SmootherParams(GraphParams):
     # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no
     # test). 0.5 is the grid's lowest-cost level that holds the gyro floor on every recording (0.01-0.2 cost more)
     gyr_scale_fit_alpha: float | None = 0.5
+    # how the velocity graph's error at a probed scale is found: "solve", the graph preintegrated and solved at every
+    # probe, or "model", the quadratic of VelocityGraph.scale_model from the unscaled solution (no preintegration or
+    # solve per probe; one solve at the chosen scale). The gravity-direction graph always solves (its gravity
+    # directions depend on the gyro too)
+    gyr_scale_fit_probes: str = "solve"
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
                                        "gyr_scale_fit_max", "unknown_rate_key_dt_s")
+    CHOICES = {**GraphParams.CHOICES, "gyr_scale_fit_probes": ("model", "solve")}
 
     def check(self):
         super().check()
@@ -590,22 +597,35 @@ class Smoother(Estimator):
         t0 = time.perf_counter()
         base = self._prepare(imu)
         w = 1.0 / p.gyr_scale_fit_std ** 2
+        modelled = p.motion_model == "velocity" and p.gyr_scale_fit_probes == "model"
         if p.motion_model == "velocity":
             # only the IMU factors change with the scale, and every solve starts from the unscaled solution
             from .velocity import VelocityGraph
             vg = VelocityGraph(self, imu, *base[1:])
             sol0 = vg.optimize()  # (values, iterations, final error)
             err0 = sol0[2]
+            if modelled:
+                grad, hess = vg.scale_model(sol0[0])
 
-            def error_at(sc):
-                vg.rescale(sc)
-                sol = vg.optimize(sol0[0])
-                return sol[2], sol
+                def error_at(sc):
+                    d = sc - 1.0
+                    return err0 + float(grad @ d + 0.5 * d @ hess @ d), None
 
-            def track_at(sc, sol):
-                if not np.array_equal(vg.scale, sc):
-                    vg.rescale(sc, factors=p.output_cov)  # the marginals need the factors at sc
-                return vg.track(*sol, time.perf_counter() - t0)
+                def track_at(sc, sol):
+                    if np.array_equal(sc, np.ones(3)):
+                        return vg.track(*sol0, time.perf_counter() - t0)
+                    vg.rescale(sc)
+                    return vg.track(*vg.optimize(sol0[0]), time.perf_counter() - t0)
+            else:
+                def error_at(sc):
+                    vg.rescale(sc)
+                    sol = vg.optimize(sol0[0])
+                    return sol[2], sol
+
+                def track_at(sc, sol):
+                    if not np.array_equal(vg.scale, sc):
+                        vg.rescale(sc, factors=p.output_cov)  # the marginals need the factors at sc
+                    return vg.track(*sol, time.perf_counter() - t0)
         else:
             sol0 = self._solve(imu, *base)  # the track
             err0 = sol0.info["final_error"]
@@ -645,6 +665,8 @@ class Smoother(Estimator):
             if cost(cand[1], cand[0]) < cost(err, scale) and err - cand[1] > gain_min:
                 scale, err, sol = cand
         best = track_at(scale, sol)
+        if modelled:  # the unscaled solve, and one at the chosen scale unless it is 1
+            solves = 1 + (not np.array_equal(scale, np.ones(3)))
         best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, scale_fit_probes=probes,
                          run_s=time.perf_counter() - t0)
         return best

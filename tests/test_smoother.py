@@ -492,23 +492,47 @@ def _z_scaled_recording(z_scale: float):
     return dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, z_scale])), truth
 
 
+@pytest.mark.parametrize("probes", ["model", "solve"])
 @pytest.mark.parametrize("true_scale", [0.99, 1.0])
-def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale):
+def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale, probes):
     """A gyro whose body-z channel reads true_scale times the rate (noiseless samples, 40 s of turning and tilting):
-    the smoother's own graph error finds the scale that undoes it, 1 / true_scale within 0.1 %, and the track is then
-    closer to the truth than without the fit; with no scale error the fit stays at 1."""
+    the smoother's own graph error, modelled or solved at each probe, finds the scale that undoes it, 1 / true_scale
+    within 0.1 %, and the track is then closer to the truth than without the fit; with no scale error the fit stays
+    at 1."""
     imu, truth = _z_scaled_recording(true_scale)
-    fitted = estimators.make("smoother", {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}).run(imu)
+    fitted = estimators.make("smoother", {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02,
+                                          "gyr_scale_fit_probes": probes}).run(imu)
     plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(imu)
     s = np.asarray(fitted.info["gyr_scale_fit"])
     assert abs(s[2] - 1.0 / true_scale) < 1e-3 and s[0] == s[1] == 1.0
-    assert fitted.info["scale_fit_solves"] <= 4  # the unscaled solve, two probes, the minimum
+    # solved: the unscaled solve, two probes, the minimum; modelled: the unscaled solve and the chosen scale's
+    assert fitted.info["scale_fit_solves"] <= (4 if probes == "solve" else 2)
     err_fit = max_err_deg(fitted.quat_wxyz, _aligned_truth(fitted, truth))
     err_plain = max_err_deg(plain.quat_wxyz, _aligned_truth(plain, truth))
     if true_scale != 1.0:
         assert err_fit < 0.25 * err_plain
     else:
         assert err_fit < err_plain + 0.01
+
+
+def test_scale_model_predicts_the_solved_graph_error():
+    """VelocityGraph.scale_model: the quadratic in the gyro scale from the unscaled solution predicts the graph's
+    final error solved anew at scales up to 1 % off on one or two axes within 5 % of the error's change (body-z gyro
+    1 % low, as above; the model is first order in each interval's rate about its mean)."""
+    from orientrack.estimators.velocity import VelocityGraph
+    imu, _ = _z_scaled_recording(0.99)
+    sm = estimators.make("smoother")
+    vg = VelocityGraph(sm, imu, *sm._prepare(imu)[1:])
+    sol0 = vg.optimize()
+    grad, hess = vg.scale_model(sol0[0])
+    assert np.allclose(hess, hess.T, rtol=1e-9, atol=1e-6) and np.all(np.linalg.eigvalsh(hess) > 0)
+    for sc in ([1.0, 1.0, 1.005], [1.0, 1.0, 1.01], [1.0, 1.0, 0.995], [1.005, 1.0, 1.01], [1.0, 0.995, 1.01]):
+        sc = np.array(sc)
+        vg.rescale(sc)
+        solved = vg.optimize(sol0[0])[2]
+        d = sc - 1.0
+        modelled = sol0[2] + grad @ d + 0.5 * d @ hess @ d
+        assert abs(modelled - solved) < 0.05 * abs(solved - sol0[2]), (sc, modelled, solved)
 
 
 def test_gyro_scale_fit_moves_an_axis_only_past_the_likelihood_ratio_test():
