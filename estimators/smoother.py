@@ -130,26 +130,28 @@ class SmootherParams(GraphParams):
     # sqrt(key_dt_s / this), so their weight per second stays that of the regular keyframes
     unknown_rate_key_dt_s: float | None = 0.2
     # the gyro's scale on the body axes named here ("z", "xyz", ...; "none": off) fitted to the recording itself, a
-    # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step, the parabola through them
-    # plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within gyr_scale_fit_max of 1) solved,
-    # and the lowest of the three kept if its error with the prior is lower than the axis's scale had and the
-    # likelihood-ratio test below passes; the axes one after another, in the order named. Chosen leave-one-recording-
-    # out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_alpha.md): "zxy" with 0.003 costs 0.746
-    # against 0.887 off (BROAD 1.99 against 2.84, ESE650 1.85 against 1.93); without the test it falls below `gyro`
-    # on BROAD 15. It takes up to nine more preintegrations and solves (docs/results.md: the speed target)
+    # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step (gyr_scale_fit_probes), the
+    # parabola through them plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within
+    # gyr_scale_fit_max of 1) probed too, and the lowest of the three kept if its error with the prior is lower than
+    # the axis's scale had and the likelihood-ratio test below passes; the axes one after another, in the order
+    # named. Chosen leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_model.md,
+    # with the modelled probes): "zxy" with 0.006 and the test at 0.02 costs 0.757 against 0.887 off (BROAD 2.02
+    # against 2.84, ESE650 1.89 against 1.93); without the test it falls below `gyro` on BROAD 15
     gyr_scale_fit: str = "zxy"
-    gyr_scale_fit_std: float = 0.003
+    gyr_scale_fit_std: float = 0.006
     gyr_scale_fit_step: float = 0.005
     gyr_scale_fit_max: float = 0.02
     # an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square) by more than half the
     # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no
-    # test). 0.5 is the grid's lowest-cost level that holds the gyro floor on every recording (0.01-0.2 cost more)
-    gyr_scale_fit_alpha: float | None = 0.5
-    # how the velocity graph's error at a probed scale is found: "solve", the graph preintegrated and solved at every
-    # probe, or "model", the quadratic of VelocityGraph.scale_model from the unscaled solution (no preintegration or
-    # solve per probe; one solve at the chosen scale). The gravity-direction graph always solves (its gravity
-    # directions depend on the gyro too)
-    gyr_scale_fit_probes: str = "solve"
+    # test)
+    gyr_scale_fit_alpha: float | None = 0.02
+    # how the velocity graph's error at a probed scale is found: "model", the quadratic of VelocityGraph.scale_model
+    # from the unscaled solution (no preintegration or solve per probe; one solve at the chosen scale), or "solve",
+    # the graph preintegrated and solved at every probe, up to nine more preintegrations and solves
+    # (docs/tuning/smoother_corpora_scale_fit_probes.md: solving costs 0.755 against the model's 0.757, BROAD 1.99
+    # against 2.02, at a sixth of the model's speed at 10 min and 300 Hz, below the smoother's speed target:
+    # docs/results.md). The gravity-direction graph always solves (its gravity directions depend on the gyro too)
+    gyr_scale_fit_probes: str = "model"
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
                                        "gyr_scale_fit_max", "unknown_rate_key_dt_s")
     CHOICES = {**GraphParams.CHOICES, "gyr_scale_fit_probes": ("model", "solve")}
