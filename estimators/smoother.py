@@ -135,8 +135,8 @@ class SmootherParams(GraphParams):
     # gyr_scale_fit_max of 1) probed too, and the lowest of the three kept if its error with the prior is lower than
     # the axis's scale had and the likelihood-ratio test below passes; the axes one after another, in the order
     # named. Chosen leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_model.md,
-    # with the modelled probes): "zxy" with 0.006 and the test at 0.02 costs 0.757 against 0.887 off (BROAD 2.02
-    # against 2.84, ESE650 1.89 against 1.93); without the test it falls below `gyro` on BROAD 15
+    # with the modelled probes): "zxy" with 0.006 and the test at 0.02 costs 0.753 against 0.888 off (BROAD 2.02
+    # against 2.84, ESE650 1.87 against 1.93); without the test it falls below `gyro` on BROAD 15
     gyr_scale_fit: str = "zxy"
     gyr_scale_fit_std: float = 0.006
     gyr_scale_fit_step: float = 0.005
@@ -148,7 +148,7 @@ class SmootherParams(GraphParams):
     # how the velocity graph's error at a probed scale is found: "model", the quadratic of VelocityGraph.scale_model
     # from the unscaled solution (no preintegration or solve per probe; one solve at the chosen scale), or "solve",
     # the graph preintegrated and solved at every probe, up to nine more preintegrations and solves
-    # (docs/tuning/smoother_corpora_scale_fit_probes.md: solving costs 0.755 against the model's 0.757, BROAD 1.99
+    # (docs/tuning/smoother_corpora_scale_fit_probes.md: solving costs 0.751 against the model's 0.753, BROAD 1.99
     # against 2.02, at a sixth of the model's speed at 10 min and 300 Hz, below the smoother's speed target:
     # docs/results.md). The gravity-direction graph always solves (its gravity directions depend on the gyro too)
     gyr_scale_fit_probes: str = "model"
@@ -291,31 +291,52 @@ class _Layout:
     dense_step: int = 0  # the denser spacing, samples
 
 
+def spaced_keys(a: int, b: int, k: int) -> np.ndarray:
+    """Sample indices from a to b (both included) k apart, a remainder shorter than half a spacing joining the last
+    interval (so it spans 0.5 to 1.5 k, unless b - a itself is under k: then it is the one interval), since a factor
+    over a sample or two is so stiff against the rest that gtsam's marginals can find the system indeterminate."""
+    idx = np.arange(a, b, k)
+    if len(idx) > 1 and b - idx[-1] < k // 2:
+        idx[-1] = b
+        return idx
+    return np.r_[idx, b]
+
+
 def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.ndarray | None = None,
                     dense_dt: float | None = None) -> _Layout:
-    """Keyframes every key_dt (s) (the last interval 0.5 to 1.5 of it), and every dense_dt over each run of samples
-    without gyro rate (``unknown`` (N,) True where the rate is unknown; from the sample before the run to the sample
-    after it), where only the accelerometer sees the rotation; a bias segment every bias_dt."""
+    """Keyframes every key_dt (s), and every dense_dt over each run of samples without gyro rate (``unknown`` (N,)
+    True where the rate is unknown) that spans at least dense_dt, where only the accelerometer sees the rotation:
+    such a span runs from the sample before the run to the sample after it, spans less than half a dense spacing
+    apart (or from either end of the recording) join, and between them the regular keyframes start again at each
+    span's end. Every stretch is spaced by spaced_keys, so no interval is shorter than half the dense spacing (a
+    factor over a sample or two is too stiff for gtsam's marginals); a shorter run stays inside a regular interval
+    (its samples hold the orientation). A bias segment every bias_dt."""
     rate = (len(t) - 1) / (t[-1] - t[0])
     k = max(1, int(round(key_dt * rate)))
-    idx = np.arange(0, len(t), k)
-    if idx[-1] != len(t) - 1:
-        if len(idx) > 1 and len(t) - 1 - idx[-1] < k // 2:
-            # a remainder shorter than half a spacing joins the last interval: a factor over a sample or two is so
-            # stiff against the rest that gtsam's marginals find the system indeterminate
-            idx[-1] = len(t) - 1
-        else:
-            idx = np.r_[idx, len(t) - 1]
-    dense, kd = None, 0
+    last = len(t) - 1
+    dense, kd, spans = None, 0, []
     if dense_dt is not None and unknown is not None and unknown.any():
         kd = max(1, int(round(dense_dt * rate)))
         runs = np.flatnonzero(np.diff(np.r_[0, unknown.astype(np.int8), 0]))
-        spans = [(max(0, a - 1), min(len(t) - 1, b)) for a, b in zip(runs[::2], runs[1::2])]
+        for a, b in zip(runs[::2], runs[1::2]):
+            a, b = max(0, a - 1), min(last, b)
+            if a < kd // 2:
+                a = 0
+            if last - b < kd // 2:
+                b = last
+            if spans and a - spans[-1][1] < kd // 2:
+                a = spans.pop()[0]
+            spans.append((a, b))
+        spans = [(a, b) for a, b in spans if b - a >= kd]
+    if not spans:
+        idx = spaced_keys(0, last, k)
+    else:
+        ends = [0] + [e for span in spans for e in span] + [last]
+        gaps = [spaced_keys(a, b, k) for a, b in zip(ends[::2], ends[1::2]) if b > a]
+        idx = np.unique(np.concatenate(gaps + [spaced_keys(a, b, kd) for a, b in spans]))
         inside = np.zeros(len(t), bool)
         for a, b in spans:
             inside[a:b + 1] = True
-        keys = [idx[~inside[idx]]] + [np.r_[np.arange(a, b, kd), b] for a, b in spans]
-        idx = np.unique(np.concatenate(keys))
         dense = inside[idx]
     seg = np.floor((t[idx[:-1]] - t[0]) / bias_dt).astype(int)
     return _Layout(key_idx=idx.astype(np.int64), seg_of_interval=seg, n_seg=int(seg.max()) + 1 if len(seg) else 1,

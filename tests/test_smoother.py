@@ -576,9 +576,39 @@ def test_keyframe_layout_is_denser_where_the_gyro_has_no_rate():
     a, b = 399, 550  # the sample before the run and the one after it
     inside = (L.key_idx >= a) & (L.key_idx <= b)
     assert np.array_equal(L.dense, inside)
-    assert np.array_equal(L.key_idx[inside], np.r_[np.arange(a, b, 10), b])
-    assert np.array_equal(L.key_idx[~inside], reg.key_idx[(reg.key_idx < a) | (reg.key_idx > b)])
+    # every 10 samples, the remainder of 1 joining the last interval
+    assert np.array_equal(L.key_idx[inside], np.r_[np.arange(a, 540, 10), b])
+    # the regular keyframes before the span, and every 40 samples from its end (the remainder of 10 joining the last)
+    assert np.array_equal(L.key_idx[~inside], np.r_[np.arange(0, a, 40), np.arange(590, 951, 40), 1000])
     assert len(L.seg_of_interval) == len(L.key_idx) - 1 and L.n_seg == 5
+
+
+def test_keyframe_layout_has_no_interval_under_half_its_spacing():
+    """Random runs without gyro rate (lengths 1-60 samples, gaps 1-200): every keyframe interval is at least half
+    the dense spacing, one over unknown rates at most 1.5 of it and any other at most 1.5 regular spacings; the
+    first and last samples are keyframes, and a run shorter than the dense spacing gets no keyframes of its own."""
+    from orientrack.estimators.smoother import keyframe_layout
+    rng = np.random.default_rng(4)
+    t = np.arange(3001) / 100.0
+    for _ in range(40):
+        unknown, runs = np.zeros(len(t), bool), []
+        i = int(rng.integers(0, 100))
+        while i < len(t):
+            n = int(rng.integers(1, 61))
+            unknown[i:i + n] = True
+            runs.append((i - 1, min(i + n, len(t) - 1)))
+            i += n + int(rng.integers(1, 201))
+        L = keyframe_layout(t, 0.4, 2.0, unknown, 0.1)
+        d = np.diff(L.key_idx)
+        assert L.key_idx[0] == 0 and L.key_idx[-1] == len(t) - 1
+        assert d.min() >= 5 and d.max() <= 60, (d.min(), d.max())
+        for a, b in runs:
+            if b - a >= 10:  # a run as long as the dense spacing: dense keyframes all over it
+                k = L.key_idx[(L.key_idx >= a) & (L.key_idx <= b)]
+                assert np.diff(k).max() <= 15 and k[0] - a <= 15 and b - k[-1] <= 15
+    short = np.zeros(len(t), bool)
+    short[500:505] = True  # 5 samples: a span of 6, under the dense spacing
+    assert keyframe_layout(t, 0.4, 2.0, short, 0.1).dense is None
 
 
 def test_a_remainder_under_half_a_keyframe_spacing_joins_the_last_interval(exact_truth):
