@@ -627,8 +627,10 @@ class Smoother(Estimator):
             vg = VelocityGraph(self, imu, *base[1:])
             sol0 = vg.optimize()  # (values, iterations, final error)
             err0 = sol0[2]
+            model = vg.scale_model(sol0[0]) if modelled else None
+            modelled = model is not None  # a singular linear system: the probes are solved
             if modelled:
-                grad, hess = vg.scale_model(sol0[0])
+                grad, hess = model
 
                 def error_at(sc):
                     d = sc - 1.0
@@ -691,7 +693,7 @@ class Smoother(Estimator):
         if modelled:  # the unscaled solve, and one at the chosen scale unless it is 1
             solves = 1 + (not np.array_equal(scale, np.ones(3)))
         best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, scale_fit_probes=probes,
-                         run_s=time.perf_counter() - t0)
+                         scale_fit_probes_modelled=modelled, run_s=time.perf_counter() - t0)
         return best
 
     def _solve(self, imu: ImuSeq, t0, q0, b0, at_rest, gb) -> Track:

@@ -180,11 +180,11 @@ class VelocityGraph:
             pim = ga.preintegrate_imu(params, self.bias_hat, self.acc_h[a:a + len(dts)], w * self.scale, dts)
             self.g.replace_imu(slot, i, i + 1, seg, pim)
 
-    def scale_model(self, values) -> tuple[np.ndarray, np.ndarray]:
+    def scale_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
         """(gradient (3,), Hessian (3, 3)) of the graph's final error in the gyro scale per body axis about the
         current scale, every state re-optimised: the graph linearized at ``values`` (a solution), with each IMU
         factor's dependence on the scale taken as a change of its gyro bias by minus the interval's mean rate (first
-        order; exact while the rate is steady over the interval)."""
+        order; exact while the rate is steady over the interval). None if the linearized system is singular."""
         import scipy.sparse.linalg as spl
         lin, A, b, row0 = ga.linearized(self.g.graph, values)
         B = np.zeros((A.shape[0], 3))
@@ -192,7 +192,10 @@ class VelocityGraph:
             B[row0[slot]:row0[slot + 1]] = -ga.imu_gyro_bias_jacobian(lin, slot) * (dts @ w / dts.sum())
         At = A.T.tocsr()
         AtB, Atb = At @ B, At @ b
-        X = spl.splu((At @ A).tocsc()).solve(AtB)  # the states' response to each axis's scale
+        try:
+            X = spl.splu((At @ A).tocsc()).solve(AtB)  # the states' response to each axis's scale
+        except RuntimeError:  # SuperLU: the factor is exactly singular
+            return None
         # residual A dx + B ds - b, dx minimising it: half its square is the error's model
         return X.T @ Atb - B.T @ b, B.T @ B - AtB.T @ X
 

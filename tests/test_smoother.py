@@ -535,6 +535,25 @@ def test_scale_model_predicts_the_solved_graph_error():
         assert abs(modelled - solved) < 0.05 * abs(solved - sol0[2]), (sc, modelled, solved)
 
 
+def test_scale_fit_solves_its_probes_where_the_linearized_system_is_singular(monkeypatch):
+    """A recording whose linearized graph cannot be factorised (here: SuperLU made to refuse it) gets the fit with its
+    probes solved, the same as gyr_scale_fit_probes = "solve", and its info says so."""
+    import scipy.sparse.linalg as spl
+    imu, _ = _z_scaled_recording(0.99)
+    kw = {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}
+    solved = estimators.make("smoother", {**kw, "gyr_scale_fit_probes": "solve"}).run(imu)
+    modelled = estimators.make("smoother", kw).run(imu)
+    assert modelled.info["scale_fit_probes_modelled"] and not solved.info["scale_fit_probes_modelled"]
+
+    def singular(*args, **kwargs):
+        raise RuntimeError("Factor is exactly singular")
+    monkeypatch.setattr(spl, "splu", singular)
+    fallback = estimators.make("smoother", kw).run(imu)
+    assert not fallback.info["scale_fit_probes_modelled"]
+    assert fallback.info["gyr_scale_fit"] == solved.info["gyr_scale_fit"]
+    assert np.array_equal(fallback.quat_wxyz, solved.quat_wxyz)
+
+
 def test_gyro_scale_fit_moves_an_axis_only_past_the_likelihood_ratio_test():
     """gyr_scale_fit_alpha: an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square)
     by more than half the chi-square(1) quantile at 1 - alpha. With the level set so that the quantile just exceeds
