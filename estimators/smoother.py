@@ -666,7 +666,7 @@ class Smoother(Estimator):
             return err + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
 
         gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 1))
-        scale, err, sol, solves = np.ones(3), err0, sol0, 1
+        scale, err, sol = np.ones(3), err0, sol0
         probes = [(scale.tolist(), float(err0))]
         h = p.gyr_scale_fit_step
         for axis in ("xyz".index(c) for c in p.gyr_scale_fit):
@@ -684,14 +684,13 @@ class Smoother(Estimator):
                                         1.0 + p.gyr_scale_fit_max))
             if abs(trial[axis] - s0) > 1e-9:
                 tried[0] = (trial, *error_at(trial))
-            solves += len(tried)
             probes += [(c[0].tolist(), float(c[1])) for c in tried.values()]
             cand = min(tried.values(), key=lambda c: cost(c[1], c[0]))
             if cost(cand[1], cand[0]) < cost(err, scale) and err - cand[1] > gain_min:
                 scale, err, sol = cand
         best = track_at(scale, sol)
-        if modelled:  # the unscaled solve, and one at the chosen scale unless it is 1
-            solves = 1 + (not np.array_equal(scale, np.ones(3)))
+        # solved: the unscaled graph and every probe; modelled: the unscaled graph and the chosen scale unless it is 1
+        solves = 1 + (not np.array_equal(scale, np.ones(3))) if modelled else len(probes)
         best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, scale_fit_probes=probes,
                          scale_fit_probes_modelled=modelled, run_s=time.perf_counter() - t0)
         return best
