@@ -7,7 +7,12 @@ at t. A minimum at shift > 0 means the estimate lags the truth it is scored agai
 scores. A minimum away from 0 that every estimator shares is the recording's timing between the IMU and the truth,
 not an estimator's; nothing here changes how a run is scored.
 
+A second table splits each inclination RMSE into its slow part (the world-horizontal error rotation averaged over
+``--slow-s`` seconds about each stamp) and its fast part (the rest), mean over datasets: an error that every
+estimator shares in its fast part is the truth's (its timing, its marker noise), not what fusion can remove.
+
     python -m orientrack.benchmarks.truth_lag results/RUN [--estimators smoother,vqf_offline] [--shifts -1,0,0.5,1]
+        [--slow-s 2]
 """
 from __future__ import annotations
 
@@ -24,20 +29,39 @@ from orientrack.data.model import InputError, Track
 from .metrics import errors, rms_deg
 
 
+def _paired_errors(track: Track, truth: Track, shift: float) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Truth stamps (s) and the errors (rad, metrics.errors) of the track slerped to each plus shift steps."""
+    dt = float(np.median(np.diff(track.t_s)))
+    t = truth.t_s + shift * dt
+    ok = (t >= track.t_s[0]) & (t <= track.t_s[-1])
+    if not ok.any():
+        raise InputError(f"{track.name or 'track'}: no truth stamp within the track at shift {shift:g}")
+    q_est = quat.slerp(track.t_s, track.quat_wxyz, t[ok])
+    return truth.t_s[ok], quat.mul(q_est, quat.conj(truth.quat_wxyz[ok])), errors(q_est, truth.quat_wxyz[ok])
+
+
 def shifted_scores(track: Track, truth: Track, shifts: list[float]) -> list[tuple[float, float]]:
     """(inclination, total) RMSE in deg for each shift (in the track's median steps) of the estimate against the
     truth: the track slerped to each truth stamp plus the shift, truth stamps whose shifted time leaves the track
     left out."""
-    dt = float(np.median(np.diff(track.t_s)))
     out = []
     for s in shifts:
-        t = truth.t_s + s * dt
-        ok = (t >= track.t_s[0]) & (t <= track.t_s[-1])
-        if not ok.any():
-            raise InputError(f"{track.name or 'track'}: no truth stamp within the track at shift {s:g}")
-        e = errors(quat.slerp(track.t_s, track.quat_wxyz, t[ok]), truth.quat_wxyz[ok])
+        e = _paired_errors(track, truth, s)[2]
         out.append((rms_deg(e["inclination"]), rms_deg(e["total"])))
     return out
+
+
+def inclination_bands(track: Track, truth: Track, shift: float, slow_s: float) -> tuple[float, float]:
+    """(slow, fast) RMS in deg of the inclination error at one shift: the world-frame error rotation's x and y
+    components (heading offset removed) averaged over the truth stamps within slow_s / 2 of each stamp, and what is
+    left of them. For small errors slow^2 + fast^2 is about the inclination RMSE's square."""
+    t, e_w, e = _paired_errors(track, truth, shift)
+    xy = quat.log(quat.mul(quat.yaw_quat(-e["heading_offset"]), e_w))[:, :2]
+    lo = np.searchsorted(t, t - slow_s / 2, side="left")
+    hi = np.searchsorted(t, t + slow_s / 2, side="right")
+    c = np.vstack([np.zeros((1, 2)), np.cumsum(xy, axis=0)])
+    slow = (c[hi] - c[lo]) / (hi - lo)[:, None]
+    return rms_deg(np.linalg.norm(slow, axis=1)), rms_deg(np.linalg.norm(xy - slow, axis=1))
 
 
 def _runs(run: Path, names: list[str] | None) -> dict[str, dict[int, Path]]:
@@ -64,7 +88,10 @@ def main(argv=None) -> int:
     ap.add_argument("run", help="a bench result folder")
     ap.add_argument("--estimators", default=None, help="comma-separated (default: every one in the folder)")
     ap.add_argument("--shifts", default="-1,-0.5,0,0.25,0.5,0.75,1", help="samples, comma-separated")
+    ap.add_argument("--slow-s", type=float, default=2.0, help="the slow part's averaging window, s (default 2)")
     a = ap.parse_args(argv)
+    if not (np.isfinite(a.slow_s) and a.slow_s > 0):
+        raise InputError(f"--slow-s must be a positive number of seconds, got {a.slow_s!r}")
     try:
         shifts = [float(v) for v in a.shifts.split(",")]
     except ValueError:
@@ -76,12 +103,19 @@ def main(argv=None) -> int:
           "the estimate lags)\n")
     print("| estimator | " + " | ".join(f"shift {s:+g}" for s in shifts) + " | best shift per dataset |")
     print("|---|" + "---|" * (len(shifts) + 1))
+    tracks = {est: [(read_track(d / "track.tum"), read_track(d / "truth.tum")) for d in ds.values()]
+              for est, ds in runs.items()}
     for est, ds in runs.items():
-        table = np.array([shifted_scores(read_track(d / "track.tum"), read_track(d / "truth.tum"), shifts)
-                          for d in ds.values()])  # (datasets, shifts, 2)
+        table = np.array([shifted_scores(tr, gt, shifts) for tr, gt in tracks[est]])  # (datasets, shifts, 2)
         mean = table.mean(axis=0)
         best = ", ".join(f"{n}: {shifts[int(np.argmin(row[:, 0]))]:+g}" for n, row in zip(ds, table))
         print(f"| {est} | " + " | ".join(f"{i:.2f} / {t:.2f}" for i, t in mean) + f" | {best} |")
+    print(f"\nInclination RMSE split into slow (averaged over {a.slow_s:g} s) / fast parts (deg), mean over datasets\n")
+    print("| estimator | " + " | ".join(f"shift {s:+g}" for s in shifts) + " |")
+    print("|---|" + "---|" * len(shifts))
+    for est in runs:
+        bands = np.array([[inclination_bands(tr, gt, s, a.slow_s) for s in shifts] for tr, gt in tracks[est]])
+        print(f"| {est} | " + " | ".join(f"{lo:.2f} / {hi:.2f}" for lo, hi in bands.mean(axis=0)) + " |")
     return 0
 
 

@@ -357,6 +357,24 @@ def test_motion_bias_cli_on_broad_trials(broad_sim, sim_root, capsys):
     assert "not a folder of BROAD trials" in capsys.readouterr().err
 
 
+def test_truth_lag_splits_inclination_into_slow_and_fast_parts():
+    """A world-frame tilt error of 0.5 deg held constant plus 0.3 deg swinging at 5 Hz about another horizontal
+    axis splits into 0.5 deg slow and 0.3 / sqrt(2) fast, whatever the truth does meanwhile."""
+    from orientrack.benchmarks import truth_lag
+    from orientrack.data import quat
+    t = np.arange(0, 20, 0.005)
+    q_gt = quat.exp(np.stack([np.sin(1.3 * t), 0.5 * np.cos(0.7 * t), 2.0 * np.sin(0.2 * t)], axis=1))
+    a = np.radians(0.5) * np.ones_like(t)
+    b = np.radians(0.3) * np.sin(2 * np.pi * 5 * t)
+    e_w = quat.exp(np.stack([a, b, np.zeros_like(t)], axis=1))
+    est = Track(t_s=t, quat_wxyz=quat.mul(e_w, q_gt), name="est")
+    truth = Track(t_s=t, quat_wxyz=q_gt, name="truth")
+    slow, fast = truth_lag.inclination_bands(est, truth, 0.0, 2.0)
+    assert slow == pytest.approx(0.5, abs=0.005) and fast == pytest.approx(0.3 / np.sqrt(2), abs=0.005)
+    incl = truth_lag.shifted_scores(est, truth, [0.0])[0][0]
+    assert incl ** 2 == pytest.approx(slow ** 2 + fast ** 2, rel=0.01)
+
+
 def test_truth_lag_finds_a_track_half_a_sample_late(tmp_path, capsys):
     """A track that is the truth half a sample late scores best paired with the truth half a sample earlier; the
     command reads a bench folder's runs and says what is wrong with a bad one in one line."""
@@ -379,9 +397,10 @@ def test_truth_lag_finds_a_track_half_a_sample_late(tmp_path, capsys):
         write_track(d / "truth.tum", truth)
     assert truth_lag.main([str(tmp_path / "run"), "--shifts", "0,0.5"]) == 0
     out = capsys.readouterr().out
-    assert "| est |" in out and "1: +0.5, 2: +0" in out
+    assert "| est |" in out and "1: +0.5, 2: +0" in out and "slow (averaged over 2 s) / fast" in out
     for bad, msg in (([str(tmp_path / "run"), "--shifts", "x"], "--shifts"),
                      ([str(tmp_path / "run"), "--estimators", "nope"], "--estimators"),
+                     ([str(tmp_path / "run"), "--slow-s", "0"], "--slow-s"),
                      ([str(tmp_path)], "no runs/N-EST")):
         assert truth_lag.main(bad) == 2
         err = capsys.readouterr().err
