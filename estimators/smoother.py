@@ -152,8 +152,13 @@ class SmootherParams(GraphParams):
     # against 2.02, at a sixth of the model's speed at 10 min and 300 Hz, below the smoother's speed target:
     # docs/results.md). The gravity-direction graph always solves (its gravity directions depend on the gyro too)
     gyr_scale_fit_probes: str = "model"
+    # the velocity model's instant of each accelerometer sample inside the interval the sample covers (its
+    # sample_timing), as a fraction of that interval: 0.5 its middle (a sample that averages its interval: gtsam's
+    # exact preintegration holds the body-frame specific force over the interval), 1 its end, 0 its start
+    acc_instant_frac: float = 0.5
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
                                        "gyr_scale_fit_max", "unknown_rate_key_dt_s")
+    NONNEGATIVE = GraphParams.NONNEGATIVE + ("acc_instant_frac",)
     CHOICES = {**GraphParams.CHOICES, "gyr_scale_fit_probes": ("model", "solve")}
 
     def check(self):
@@ -162,6 +167,9 @@ class SmootherParams(GraphParams):
                                              or len(set(self.gyr_scale_fit)) != len(self.gyr_scale_fit)):
             raise InputError(f"{type(self).__name__}.gyr_scale_fit: 'none' or body axes from x, y, z (e.g. 'z', "
                              f"'xyz'), got {self.gyr_scale_fit!r}")
+        if not self.acc_instant_frac <= 1.0:
+            raise InputError(f"{type(self).__name__}.acc_instant_frac: a fraction of the sample's interval in [0, 1], "
+                             f"got {self.acc_instant_frac!r}")
         if self.gyr_scale_fit_alpha is not None and not 0.0 < self.gyr_scale_fit_alpha < 1.0:
             raise InputError(f"{type(self).__name__}.gyr_scale_fit_alpha: a significance level in (0, 1) or none, "
                              f"got {self.gyr_scale_fit_alpha!r}")

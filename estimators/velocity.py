@@ -10,7 +10,11 @@ still-window test as the gravity-direction model) add zero velocity and zero rot
 becomes observable.
 
 Sample timing: each sample's rate and specific force apply to the interval its recording's ``sample_timing`` says
-(an SI recording's sample covers the interval that ends at its stamp; docs/conventions.md).
+(an SI recording's sample covers the interval that ends at its stamp; docs/conventions.md). The exact
+preintegration holds each body-frame specific force over its interval as it turns, which takes it at the interval's
+middle (a sample that averages its interval); ``acc_instant_frac`` moves that instant (1: the interval's end,
+0: its start) by rotating the sample into the body frame of the middle with the part of the interval's rotation
+between the two.
 
 Graph (all gtsam calls through estimators/gtsam_adapter.py):
 - Pose3 x_i and velocity v_i every ``key_dt_s`` (every ``unknown_rate_key_dt_s`` over runs of samples without gyro
@@ -31,6 +35,7 @@ import time
 
 import numpy as np
 
+from orientrack.data import quat
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
 from .base import held_over_step, scaled_gyro_density2, white_noise_density
@@ -155,6 +160,9 @@ class VelocityGraph:
         rest = gb.rest
         self.t = t
         self.gyr_h, self.acc_h, self.valid_h = held_over_step(imu.sample_timing, gyr, acc, valid)  # k over [t_k, t_k+1]
+        if p.acc_instant_frac != 0.5:  # each specific force into the body frame of its interval's middle
+            step = np.r_[np.diff(t), 0.0] * (p.acc_instant_frac - 0.5) * self.valid_h
+            self.acc_h = quat.rotate(quat.exp((self.gyr_h - b0) * step[:, None]), self.acc_h)
         self.intervals = []  # (graph slot, keyframe, bias segment, first sample, rates, dts, preintegration params)
         for i in range(nk - 1):
             a, b = int(k_idx[i]), int(k_idx[i + 1])

@@ -165,3 +165,46 @@ def test_keyframe_spacing_keeps_the_integration_exact(fast_rotation, name, key_d
     err = quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz))  # world frame: the heading's gauge is a constant
     e = quat.angle(quat.mul(err, quat.conj(err[0])))
     assert np.degrees(e.max()) < 0.1, np.degrees(e.max())
+
+
+def _spin_about_horizontal_axis(rate_hz=285.714, spin_rad_s=8.0, sub=16):
+    """A sustained turn about a horizontal body axis (x, up to spin_rad_s, between rests) sampled by an IMU that
+    averages each interval it covers: end-timed rates and specific forces (the mean over the interval that ends at
+    each stamp, from sub sub-steps), and the truth at the stamps."""
+    def ramp(s):  # the integral of the smooth step 3 s^2 - 2 s^3 from 0 to s (clipped to [0, 1])
+        s = np.clip(s, 0.0, 1.0)
+        return s ** 3 - s ** 4 / 2
+
+    def angle(t):  # the rate's integral: 2 s rest, 1 s up, 12 s of spin, 1 s down, 2 s rest
+        u = np.clip(t - 15.0, 0.0, 1.0)
+        return spin_rad_s * (ramp(t - 2.0) + np.clip(t - 3.0, 0.0, 12.0) + u - ramp(u))
+
+    dt = 1.0 / rate_hz
+    t = np.arange(0.0, 18.0, dt)
+    x = np.array([1.0, 0.0, 0.0])
+    q = quat.exp(angle(t)[:, None] * x)
+    gyr = np.r_[0.0, np.diff(angle(t)) / dt][:, None] * x  # the mean rate over each interval ending at a stamp
+    ts = t[:, None] - dt + dt * (np.arange(sub) + 0.5) / sub  # sub-step midpoints of the interval before each stamp
+    g_b = quat.rotate(quat.conj(quat.exp(angle(ts)[..., None] * x)), np.array([0.0, 0.0, 9.81]))
+    imu = ImuSeq(t_s=t, gyr_rad_s=gyr, acc_m_s2=g_b.mean(axis=1), sample_timing="end")
+    return imu, Track(t_s=t, quat_wxyz=q), spin_rad_s * dt
+
+
+def test_velocity_model_takes_the_specific_force_where_its_sample_is():
+    """An IMU that averages each interval measures the specific force of the interval's middle (the default,
+    acc_instant_frac 0.5). Taken at the interval's start instead (0), a sustained turn tilts the estimate about the
+    turn's axis by the turn over half a sample (here 0.8 deg at 8 rad/s and 286 Hz), and taken at its end (1) by as
+    much the other way; at its middle the tilt follows the truth."""
+    imu, truth, step_rad = _spin_about_horizontal_axis()
+    tilt = {}
+    for frac in (0.0, 0.5, 1.0):
+        tr = estimators.make("smoother", {"gyr_scale_fit": "none", "acc_instant_frac": frac}).run(imu)
+        e = quat.log(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))  # world frame
+        spin = (truth.t_s > 6.0) & (truth.t_s < 14.0)
+        tilt[frac] = float(np.degrees(np.mean(e[spin, 0])))  # about world x, the turn's axis
+    half = np.degrees(step_rad / 2)
+    assert abs(tilt[0.5]) < 0.15 * half, tilt
+    assert tilt[0.0] == pytest.approx(half, rel=0.2) and tilt[1.0] == pytest.approx(-half, rel=0.2), (tilt, half)
+    for bad in (-0.1, 1.5):
+        with pytest.raises(InputError, match="acc_instant_frac"):
+            estimators.make_params("smoother", {"acc_instant_frac": bad})
