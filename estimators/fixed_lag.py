@@ -60,7 +60,7 @@ class FixedLagParams(GraphParams):
     falls below the gyro-only floor on simulated violent motion, 2.10 vs 2.04 deg, tests/test_timing.py, so 1.0,
     the first grid's choice; at a scale uncertainty of 0.05 every fold chooses 1.0 among 0.5 / 1 / 2,
     smoother_fixed_lag_corpora_acc_sigma.md; these grids widened all three axes by the scale term, the per-axis
-    model widens each axis by its own rate). The motion model: the gravity-direction one scores 0.927 across the
+    model widens each axis by its own rate; with the spread gate: smoother_fixed_lag_corpora_spread.md). The motion model: the gravity-direction one scores 0.927 across the
     corpora (smoother_fixed_lag_corpora_scale_axis.md) against 1.014 for the velocity model with the batch smoother's random walks at 0.2 s
     keyframes (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_velocity_scale_axis.md,
     smoother_fixed_lag_velocity_key_dt.md)."""
@@ -95,8 +95,16 @@ class FixedLagParams(GraphParams):
     # each keyframe's gravity direction is the specific force low-passed with this time constant (s) in the
     # estimated world frame (linear acceleration averages out, gravity does not); None: the mean since the last keyframe
     tau_acc_s: float | None = 1.0
+    # each keyframe's gravity-direction sigma times sqrt(1 + d2 / this^2), d2 the low-passed specific force's mean
+    # squared deviation from its low-pass (m^2/s^4; violent motion weighs the direction down, as ukf's gate of
+    # the same name); None: off. Leave-one-recording-out across ESE650 and BROAD with acc_sigma_rad
+    # (docs/tuning/smoother_fixed_lag_corpora_spread.md): 11 with acc_sigma_rad 1 costs 0.946 against 0.966 without
+    # the gate; the folds choose 6 with acc_sigma_rad 0.7 (0.928), whose heading on exact gyro data turns 0.51 deg
+    # in 15 s at 1000 Hz (tests/test_smoother.py holds it within 0.3; 0.30 at acc_sigma_rad 1): a choice under that
+    acc_spread_gate_m_s2: float | None = 11.0
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
-    POSITIVE = GraphParams.POSITIVE + ("lag_s", "relin_threshold_rad", "relin_skip", "tau_acc_s")
+    POSITIVE = GraphParams.POSITIVE + ("lag_s", "relin_threshold_rad", "relin_skip", "tau_acc_s",
+                                       "acc_spread_gate_m_s2")
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("delay_s",)
     CHOICES = {**GraphParams.CHOICES, "output": ("lagged", "filtered")}
 
@@ -110,6 +118,7 @@ class FixedLagParams(GraphParams):
 
 
 _NO_LP = (math.nan, math.nan, math.nan)
+_NO_LP_SPREAD = _NO_LP + (math.nan,)  # the low-pass and its mean squared deviation
 
 
 class _Log:
@@ -193,7 +202,8 @@ class _Engine:
         self.n = 0
         self.q = tuple(self.q0)
         self.b = self.b0.copy()
-        self.lp = _NO_LP  # tau_acc_s set: the specific force low-passed in the estimated world frame (NaN: restart)
+        self.lp = _NO_LP_SPREAD  # tau_acc_s set: the specific force low-passed in the estimated world frame (NaN:
+        # restart), and its mean squared deviation from that
         self.lp_body = _NO_LP  # the same in the current orientation's body frame
 
     # --- per sample
@@ -287,7 +297,10 @@ class _Engine:
             mean = np.array(self.lp_body)
             na = float(np.linalg.norm(mean))
             if na > 1e-6:
-                self._gravity_factor(g, i, mean / na, self.p.acc_sigma_rad)
+                sigma, gate = self.p.acc_sigma_rad, self.p.acc_spread_gate_m_s2
+                if gate is not None and not math.isnan(self.lp[3]):
+                    sigma *= math.sqrt(1.0 + self.lp[3] / gate ** 2)
+                self._gravity_factor(g, i, mean / na, sigma)
             return
         gyr, valid = self._step_rates(arr[:, 1:4], arr[:, 7] > 0)
         mean, spread = trailing_acc(arr[:, 0], gyr, arr[:, 4:7], valid, self.b)

@@ -142,8 +142,9 @@ def strapdown_step(q, w0, w1, w2, dt, dq, tmp, normalize):
 def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_dt, t_key, rest, t_first, block_s,
                       blocks, out_q):
     """The fixed-lag smoother's per-sample step over rows[k0:] (t, gyr xyz, acc xyz, gyr_valid, acc_valid; prev the
-    row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp / lp_body (3,) of
-    world_lowpass where lowpass is set (NaN after a sample without rate), the rest-block sums (rest: blocks
+    row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp[0:3] / lp_body (3,) of
+    world_lowpass where lowpass is set (NaN after a sample without rate) and lp[3] the specific force's mean squared
+    deviation from it (m^2/s^4, low-passed with the same gain), the rest-block sums (rest: blocks
     (m, 9) rows [block, count, gyr xyz, acc xyz, any without rate], row 0 the current block) and out_q[k] = q.
     Stops after the first sample that closes a keyframe (t - t_key >= key_dt - dt / 2) or before one that would
     start a block beyond the next or beyond blocks' rows. Returns (index, code, blocks used): code 1, rows[index]
@@ -186,9 +187,12 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
                 for i in range(3):
                     lp[i] = math.nan
                     lp_body[i] = math.nan
+                lp[3] = math.nan
             else:
                 acc[0], acc[1], acc[2] = rows[k, 4], rows[k, 5], rows[k, 6]
-                world_lowpass(q, acc, dt, tau, lp, R, aw, lp_body)
+                gain = world_lowpass(q, acc, dt, tau, lp, R, aw, lp_body)
+                d2 = (aw[0] - lp[0]) ** 2 + (aw[1] - lp[1]) ** 2 + (aw[2] - lp[2]) ** 2
+                lp[3] = d2 if math.isnan(lp[3]) else lp[3] + gain * (d2 - lp[3])
         for i in range(4):
             out_q[k, i] = q[i]
         if t - t_key >= key_dt - 0.5 * dt:

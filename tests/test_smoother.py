@@ -209,7 +209,8 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     assert drift[True] < 0.06, drift
 
 
-@pytest.mark.parametrize("values", [{}, {"output": "filtered", "output_cov": True}, {"motion_model": "velocity"}])
+@pytest.mark.parametrize("values", [{}, {"output": "filtered", "output_cov": True}, {"motion_model": "velocity"},
+                                    {"acc_spread_gate_m_s2": 3.0}])
 def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
     """run() steps the samples up to each keyframe in one compiled call (push_rows); pushing each sample alone (push,
     one row a call, so every state hand-over between Python and the kernel falls at a sample) gives the same
@@ -243,6 +244,33 @@ def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
         lf, ls = fast.lagged_rows(finish=True), slow.lagged_rows(finish=True)
         assert len(lf.t_s) == len(t) and np.array_equal(lf.t_s, ls.t_s)
         assert np.array_equal(lf.quat_wxyz, ls.quat_wxyz) and np.array_equal(lf.bias_rad_s, ls.bias_rad_s)
+
+
+def test_fixed_lag_spread_is_the_low_passed_squared_deviation():
+    """The fixed lag's per-sample step keeps, beside the world-frame low-pass of the specific force, its mean squared
+    deviation from that low-pass with the same gain (what acc_spread_gate_m_s2 widens the gravity direction by):
+    without rotation the recursion written out in numpy, restarted by a sample without rate."""
+    from orientrack.estimators import kernels as K
+    rng = np.random.default_rng(4)
+    n, dt, tau = 400, 0.01, 0.5
+    acc = np.array([0.0, 0.0, 9.81]) + rng.normal(size=(n, 3)) * 2.0
+    valid = np.ones(n)
+    valid[150] = 0.0
+    rows = np.column_stack([np.arange(n) * dt, np.zeros((n, 3)), acc, valid, np.ones(n)])
+    q, lp, lpb = np.array([1.0, 0, 0, 0]), np.full(4, np.nan), np.full(3, np.nan)
+    out_q = np.empty((n, 4))
+    j, code, _ = K.fixed_lag_advance(rows, 1, rows[0], q, np.zeros(3), lp, lpb, True, True, tau, 1e9, 0.0, False,
+                                     0.0, 0.1, np.zeros((2, 9)), out_q)
+    assert (j, code) == (n, 0)
+    m, v, gain = np.full(3, np.nan), np.nan, 1.0 - np.exp(-dt / tau)
+    for k in range(1, n):
+        if not valid[k]:
+            m, v = np.full(3, np.nan), np.nan
+            continue
+        m = acc[k].copy() if np.isnan(m[0]) else m + gain * (acc[k] - m)
+        d2 = float(np.sum((acc[k] - m) ** 2))
+        v = d2 if np.isnan(v) else v + gain * (d2 - v)
+    assert np.allclose(lp[:3], m) and lp[3] == pytest.approx(v, rel=1e-12) and 6.0 < v < 20.0  # 3 axes of 2^2
 
 
 def test_fixed_lag_finds_the_batch_rest_intervals_causally():
