@@ -98,10 +98,10 @@ def rotate_inv(q, v, out):
 
 @jit
 def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
-    """lp (3,, world frame, NaN to restart) += (1 - exp(-dt / tau)) (R(q) acc - lp); out = lp in q's body frame.
-    acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays (acc_w: R(q) acc).
-    Linear acceleration averages out in a quasi-inertial frame over tau; gravity does not. Returns the step's gain
-    (1 on a restart)."""
+    """lp[0:3] (world frame, NaN to restart) += (1 - exp(-dt / tau)) (R(q) acc - lp[0:3]); out = lp[0:3] in q's body
+    frame; lp[3] (NaN to restart) the specific force's mean squared deviation from it (m^2/s^4), low-passed with the
+    same gain. acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays (acc_w:
+    R(q) acc). Linear acceleration averages out in a quasi-inertial frame over tau; gravity does not."""
     qmatrix(q, R)
     for i in range(3):
         acc_w[i] = R[i, 0] * acc[0] + R[i, 1] * acc[1] + R[i, 2] * acc[2]
@@ -115,7 +115,8 @@ def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
             lp[i] += alpha * (acc_w[i] - lp[i])
     for i in range(3):
         out[i] = R[0, i] * lp[0] + R[1, i] * lp[1] + R[2, i] * lp[2]
-    return alpha
+    d2 = (acc_w[0] - lp[0]) ** 2 + (acc_w[1] - lp[1]) ** 2 + (acc_w[2] - lp[2]) ** 2
+    lp[3] = d2 if math.isnan(lp[3]) else lp[3] + alpha * (d2 - lp[3])
 
 
 @jit
@@ -142,10 +143,9 @@ def strapdown_step(q, w0, w1, w2, dt, dq, tmp, normalize):
 def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_dt, t_key, rest, t_first, block_s,
                       blocks, out_q):
     """The fixed-lag smoother's per-sample step over rows[k0:] (t, gyr xyz, acc xyz, gyr_valid, acc_valid; prev the
-    row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp[0:3] / lp_body (3,) of
-    world_lowpass where lowpass is set (NaN after a sample without rate) and lp[3] the specific force's mean squared
-    deviation from it (m^2/s^4, low-passed with the same gain), the rest-block sums (rest: blocks
-    (m, 9) rows [block, count, gyr xyz, acc xyz, any without rate], row 0 the current block) and out_q[k] = q.
+    row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp[0:3] / lp_body (3,) and
+    its spread lp[3] of world_lowpass where lowpass is set (NaN after a sample without rate), the rest-block sums
+    (rest: blocks (m, 9) rows [block, count, gyr xyz, acc xyz, any without rate], row 0 the current block) and out_q[k] = q.
     Stops after the first sample that closes a keyframe (t - t_key >= key_dt - dt / 2) or before one that would
     start a block beyond the next or beyond blocks' rows. Returns (index, code, blocks used): code 1, rows[index]
     closes a keyframe; code 2, rows[index] is not processed; code 0, every row is processed (index = len(rows))."""
@@ -190,9 +190,7 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
                 lp[3] = math.nan
             else:
                 acc[0], acc[1], acc[2] = rows[k, 4], rows[k, 5], rows[k, 6]
-                gain = world_lowpass(q, acc, dt, tau, lp, R, aw, lp_body)
-                d2 = (aw[0] - lp[0]) ** 2 + (aw[1] - lp[1]) ** 2 + (aw[2] - lp[2]) ** 2
-                lp[3] = d2 if math.isnan(lp[3]) else lp[3] + gain * (d2 - lp[3])
+                world_lowpass(q, acc, dt, tau, lp, R, aw, lp_body)
         for i in range(4):
             out_q[k, i] = q[i]
         if t - t_key >= key_dt - 0.5 * dt:

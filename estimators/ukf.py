@@ -558,9 +558,7 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
         lp[0] = np.nan
         lp[3] = np.nan
     elif tau_acc > 0.0:
-        gain = K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
-        d2 = (wk.acc_w[0] - lp[0]) ** 2 + (wk.acc_w[1] - lp[1]) ** 2 + (wk.acc_w[2] - lp[2]) ** 2
-        lp[3] = d2 if math.isnan(lp[3]) else lp[3] + gain * (d2 - lp[3])
+        K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
     if spread_gate > 0.0 and tau_acc > 0.0 and not math.isnan(lp[3]):
         r_a *= 1.0 + lp[3] / (spread_gate * spread_gate)
