@@ -44,18 +44,23 @@ def shifted_scores(track: Track, truth: Track, shifts: list[float]) -> list[tupl
     """(inclination, total) RMSE in deg for each shift (in the track's median steps) of the estimate against the
     truth: the track slerped to each truth stamp plus the shift, truth stamps whose shifted time leaves the track
     left out."""
-    out = []
-    for s in shifts:
-        e = _paired_errors(track, truth, s)[2]
-        out.append((rms_deg(e["inclination"]), rms_deg(e["total"])))
-    return out
+    return [_scores(_paired_errors(track, truth, s)[2]) for s in shifts]
+
+
+def _scores(e: dict) -> tuple[float, float]:
+    """(inclination, total) RMSE in deg of metrics.errors' output."""
+    return rms_deg(e["inclination"]), rms_deg(e["total"])
 
 
 def inclination_bands(track: Track, truth: Track, shift: float, slow_s: float) -> tuple[float, float]:
     """(slow, fast) RMS in deg of the inclination error at one shift: the world-frame error rotation's x and y
     components (heading offset removed) averaged over the truth stamps within slow_s / 2 of each stamp, and what is
     left of them. For small errors slow^2 + fast^2 is about the inclination RMSE's square."""
-    t, e_w, e = _paired_errors(track, truth, shift)
+    return _bands(*_paired_errors(track, truth, shift), slow_s)
+
+
+def _bands(t: np.ndarray, e_w: np.ndarray, e: dict, slow_s: float) -> tuple[float, float]:
+    """inclination_bands of one pairing (_paired_errors' output)."""
     xy = quat.log(quat.mul(quat.yaw_quat(-e["heading_offset"]), e_w))[:, :2]
     lo = np.searchsorted(t, t - slow_s / 2, side="left")
     hi = np.searchsorted(t, t + slow_s / 2, side="right")
@@ -103,19 +108,22 @@ def main(argv=None) -> int:
           "the estimate lags)\n")
     print("| estimator | " + " | ".join(f"shift {s:+g}" for s in shifts) + " | best shift per dataset |")
     print("|---|" + "---|" * (len(shifts) + 1))
-    tracks = {est: [(read_track(d / "track.tum"), read_track(d / "truth.tum")) for d in ds.values()]
-              for est, ds in runs.items()}
+    bands = {}
     for est, ds in runs.items():
-        table = np.array([shifted_scores(tr, gt, shifts) for tr, gt in tracks[est]])  # (datasets, shifts, 2)
-        mean = table.mean(axis=0)
+        table, bands[est] = [], []  # (datasets, shifts, 2) each
+        for d in ds.values():
+            tr, gt = read_track(d / "track.tum"), read_track(d / "truth.tum")
+            paired = [_paired_errors(tr, gt, s) for s in shifts]
+            table.append([_scores(p[2]) for p in paired])
+            bands[est].append([_bands(*p, a.slow_s) for p in paired])
+        table = np.array(table)
         best = ", ".join(f"{n}: {shifts[int(np.argmin(row[:, 0]))]:+g}" for n, row in zip(ds, table))
-        print(f"| {est} | " + " | ".join(f"{i:.2f} / {t:.2f}" for i, t in mean) + f" | {best} |")
+        print(f"| {est} | " + " | ".join(f"{i:.2f} / {t:.2f}" for i, t in table.mean(axis=0)) + f" | {best} |")
     print(f"\nInclination RMSE split into slow (averaged over {a.slow_s:g} s) / fast parts (deg), mean over datasets\n")
     print("| estimator | " + " | ".join(f"shift {s:+g}" for s in shifts) + " |")
     print("|---|" + "---|" * len(shifts))
-    for est in runs:
-        bands = np.array([[inclination_bands(tr, gt, s, a.slow_s) for s in shifts] for tr, gt in tracks[est]])
-        print(f"| {est} | " + " | ".join(f"{lo:.2f} / {hi:.2f}" for lo, hi in bands.mean(axis=0)) + " |")
+    for est, rows in bands.items():
+        print(f"| {est} | " + " | ".join(f"{lo:.2f} / {hi:.2f}" for lo, hi in np.mean(rows, axis=0)) + " |")
     return 0
 
 
