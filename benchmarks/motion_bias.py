@@ -14,7 +14,12 @@ smoother's own estimate of the change (its bias track in motion minus at rest, w
 ``--bias-rw``.
 The truth is used throughout: a measurement of the data, not a method.
 
-    python -m orientrack.benchmarks.motion_bias --data-root ../shared/data/broad [--datasets 1,4,32]
+``--bound`` adds a second table: what the measured errors cost each estimator. Each trial is scored three times,
+its gyro as recorded, with M undone about the rest error, and with the bias change in motion removed as well
+(where the movement mask says the rig moves); a bound on what a gyro calibration could give, not a method (M and
+the change are fitted to the trial's own truth).
+
+    python -m orientrack.benchmarks.motion_bias --data-root ../shared/data/broad [--datasets 1,4,32] [--bound]
 """
 from __future__ import annotations
 
@@ -35,6 +40,10 @@ from orientrack.estimators.kernels import dead_reckon
 from .evaluate import load_broad
 
 MIN_WINDOWS = 3  # windows of each kind a trial needs for its figures
+# the estimators --bound scores, and the gyros it scores them on
+BOUND_ESTIMATORS = (("smoother", {"gyr_scale_fit": "none"}, "smoother without its scale fit"), ("smoother", {}, "smoother"),
+                    ("vqf_offline", {}, "vqf_offline"))
+BOUND_GYROS = (("as recorded", False, False), ("M undone", True, False), ("M and the change undone", True, True))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,6 +55,7 @@ class MotionBias:
 
     rest_rad_s: np.ndarray
     change_rad_s: np.ndarray
+    matrix: np.ndarray  # M (3, 3): error = change + M w in motion, w the rate with the rest error removed
     scale_error: np.ndarray
     coupling: np.ndarray
     change_vertical_rad_s: float
@@ -129,11 +139,37 @@ def motion_bias(imu: ImuSeq, truth: Track, moving: np.ndarray, window_s: float) 
     Rt = quat.to_matrix(q[ok])
     cw = np.einsum("nij,nj->ni", Rt, coning_rad_s(imu)[ok])
     sym = 0.5 * (M + M.T)
-    return MotionBias(rest_rad_s=rest_err, change_rad_s=change, scale_error=np.diag(M).copy(),
+    return MotionBias(rest_rad_s=rest_err, change_rad_s=change, matrix=M, scale_error=np.diag(M).copy(),
                       coupling=np.array([sym[0, 1], sym[0, 2], sym[1, 2]]),
                       change_vertical_rad_s=float(np.mean(Rt[:, 2, :] @ change)),
                       coning_vertical_rad_s=float(cw[:, 2].mean()), n_rest=int(rest.sum()),
                       n_motion=int(motion.sum()))
+
+
+def corrected_imu(imu: ImuSeq, m: MotionBias, moving: np.ndarray, matrix: bool = True,
+                  change: bool = True) -> ImuSeq:
+    """The recording with the gyro errors ``m`` measures undone: rest + (I - M)(gyr - rest) (``matrix``), minus the
+    bias change where ``moving`` (``change``)."""
+    gyr = imu.gyr_rad_s
+    if matrix:
+        gyr = m.rest_rad_s + (gyr - m.rest_rad_s) @ (np.eye(3) - m.matrix).T
+    if change:
+        gyr = gyr - np.outer(moving, m.change_rad_s)
+    return dataclasses.replace(imu, gyr_rad_s=np.ascontiguousarray(gyr))
+
+
+def bound_scores(ds, m: MotionBias) -> np.ndarray:
+    """(gyros, estimators, 2): inclination and total RMSE (deg) of each of BOUND_ESTIMATORS on each of BOUND_GYROS
+    of dataset ``ds`` (scored as ``bench`` scores BROAD)."""
+    from .evaluate import evaluate
+    out = np.empty((len(BOUND_GYROS), len(BOUND_ESTIMATORS), 2))
+    for i, (_, matrix, change) in enumerate(BOUND_GYROS):
+        imu = corrected_imu(ds.imu, m, ds.score_mask, matrix, change)
+        for j, (name, values, _) in enumerate(BOUND_ESTIMATORS):
+            r = evaluate(name, imu, ds.gt, params=estimators.make_params(name, values), warm=False,
+                         score_mask=ds.score_mask)
+            out[i, j] = r.scores.inclination_rmse_deg, r.scores.total_rmse_deg
+    return out
 
 
 def smoother_change(imu: ImuSeq, moving: np.ndarray, values: dict) -> np.ndarray:
@@ -156,6 +192,8 @@ def main(argv=None) -> int:
     ap.add_argument("--window-s", type=float, default=2.0)
     ap.add_argument("--bias-rw", default="1e-5,3e-4",
                     help="the smoother's bias_rw_rad_s2_sqrt_hz values to show its own estimate at ('' for none)")
+    ap.add_argument("--bound", action="store_true",
+                    help="also score the estimators with the measured gyro errors undone (a second table)")
     a = ap.parse_args(argv)
     if not (np.isfinite(a.window_s) and a.window_s > 0):
         raise InputError(f"--window-s must be a positive number of seconds, got {a.window_s}")
@@ -177,7 +215,7 @@ def main(argv=None) -> int:
             "coning about the vertical", "scale error %", "coupling % (xy, xz, yz)"] + [f"smoother's change, bias rw {rw:g}" for rw in rws]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
-    vert = []
+    vert, bounds = [], {}
     for n in ns:
         ds = load_broad(root, n)
         try:
@@ -186,6 +224,8 @@ def main(argv=None) -> int:
             print(f"| {n} | n/a: {str(e).split(': ', 1)[-1]} |" + " |" * (len(cols) - 2), flush=True)
             continue
         vert.append(m.change_vertical_rad_s)
+        if a.bound:
+            bounds[n] = bound_scores(ds, m)
         cells = [str(n), f"{m.n_rest} / {m.n_motion}", _deg(m.rest_rad_s), _deg(m.change_rad_s),
                  f"{np.degrees(m.change_vertical_rad_s):+.3f}", f"{np.degrees(m.coning_vertical_rad_s):+.4f}",
                  ", ".join(f"{x * 100:+.2f}" for x in m.scale_error), ", ".join(f"{x * 100:+.2f}" for x in m.coupling)]
@@ -194,7 +234,24 @@ def main(argv=None) -> int:
     if vert:
         print(f"\nmean |change about the vertical| over {len(vert)} trials: {np.degrees(np.mean(np.abs(vert))):.3f} "
               "deg/s")
+    if bounds:
+        _print_bounds(bounds)
     return 0
+
+
+def _print_bounds(bounds: dict) -> None:
+    """The --bound table: per trial and over the trials, inclination / total deg of each estimator on each gyro."""
+    print("\nWith the measured gyro errors undone (a bound: fitted to each trial's truth), inclination / total deg\n")
+    cols = ["trial"] + [f"{est}, {gyro}" for gyro, _, _ in BOUND_GYROS for _, _, est in BOUND_ESTIMATORS]
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
+
+    def cells(v):
+        return [f"{x[0]:.2f} / {x[1]:.2f}" for x in v.reshape(-1, 2)]
+    for n, v in bounds.items():
+        print("| " + " | ".join([str(n)] + cells(v)) + " |")
+    mean = np.mean(list(bounds.values()), axis=0)
+    print("| " + " | ".join([f"**mean of {len(bounds)}**"] + [f"**{c}**" for c in cells(mean)]) + " |")
 
 
 if __name__ == "__main__":

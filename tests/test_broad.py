@@ -340,12 +340,36 @@ def test_motion_bias_recovers_a_bias_change_and_scale_errors():
     assert abs(m0.coning_vertical_rad_s) < 1e-3
 
 
+def test_motion_bias_correction_undoes_the_measured_errors():
+    """The gyro with M and the bias change undone reads the true rate plus the rest bias: integrated, it follows the
+    truth where the recorded gyro drifts."""
+    from orientrack.benchmarks.motion_bias import corrected_imu, motion_bias
+    b = np.array([0.01, -0.02, 0.005])
+    imu, truth, moving = _motion_bias_recording([0.004, -0.003, 0.005], b, [0.002, -0.001, 0.0015],
+                                                coupling=(0.003, -0.002, 0.0025))
+    m = motion_bias(imu, truth, moving, 2.0)
+    clean, _, _ = _motion_bias_recording(np.zeros(3), b, np.zeros(3))
+    fixed = corrected_imu(imu, m, moving)
+    assert np.abs(imu.gyr_rad_s - clean.gyr_rad_s).max() > 5e-3
+    assert np.abs(fixed.gyr_rad_s - clean.gyr_rad_s).max() < 5e-4
+    only_m = corrected_imu(imu, m, moving, change=False)
+    np.testing.assert_allclose(only_m.gyr_rad_s - fixed.gyr_rad_s, np.outer(moving, m.change_rad_s), atol=1e-12)
+    np.testing.assert_array_equal(corrected_imu(imu, m, moving, False, False).gyr_rad_s, imu.gyr_rad_s)
+
+
 def test_motion_bias_cli_on_broad_trials(broad_sim, sim_root, capsys):
     from orientrack.benchmarks import motion_bias
     args = ["--data-root", str(broad_sim), "--datasets", "1", "--bias-rw", "1e-5"]
     assert motion_bias.main([*args, "--window-s", "0.5"]) == 0
     out = capsys.readouterr().out
     assert "| 1 | " in out and "smoother's change, bias rw 1e-05" in out and "n/a" not in out
+    assert "With the measured gyro errors undone" not in out
+    assert motion_bias.main([*args, "--window-s", "0.5", "--bound"]) == 0
+    out = capsys.readouterr().out.split("With the measured gyro errors undone")[1]
+    assert "vqf_offline, M and the change undone" in out and "**mean of 1**" in out
+    row = next(line for line in out.splitlines() if line.startswith("| 1 | "))
+    cells = [c.split(" / ") for c in row.strip("| ").split(" | ")[1:]]
+    assert len(cells) == 9 and all(0.0 <= float(x) < 20.0 for c in cells for x in c)
     assert motion_bias.main(args) == 0  # 2 s windows: too few at rest in the simulated trial, said in its row
     assert "| 1 | n/a: 2 rest and 7 motion windows of 2 s" in capsys.readouterr().out
     for bad, msg in ((["--window-s", "0"], "--window-s"), (["--bias-rw", "x"], "--bias-rw"),
