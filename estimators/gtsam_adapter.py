@@ -177,6 +177,10 @@ class Graph:
 class NavGraph(Graph):
     """A factor graph over Pose3 / velocity keyframes and 6-D IMU biases (accelerometer, gyro)."""
 
+    def __init__(self):
+        super().__init__()
+        self.attitude_slots: list[int] = []  # graph slots of the gravity-direction factors
+
     def insert_nav(self, i: int, q_wxyz: np.ndarray, p_m: np.ndarray, v_m_s: np.ndarray) -> None:
         self.values.insert(pose_key(i), gtsam.Pose3(rot3(q_wxyz), np.asarray(p_m, float)))
         self.values.insert(vel_key(i), np.asarray(v_m_s, float))
@@ -238,7 +242,9 @@ class NavGraph(Graph):
 
     def attitude_pose(self, i: int, acc_dir_b: np.ndarray, sigma_rad: float, robust: str = "huber",
                       k: float = 1.345) -> None:
+        """Keyframe i's gravity-direction factor; its graph slot is appended to attitude_slots."""
         n = _robust(gtsam.noiseModel.Isotropic.Sigma(2, sigma_rad), robust, k)
+        self.attitude_slots.append(int(self.graph.size()))
         self.graph.add(gtsam.AttitudeFactorPose3(pose_key(i), gtsam.Unit3(np.array([0.0, 0.0, 1.0])), n,
                                                  gtsam.Unit3(np.asarray(acc_dir_b, float))))
 

@@ -19,7 +19,8 @@ Either graph (this one or the velocity model's, estimators/velocity.py) fits the
 to the recording itself (``gyr_scale_fit``, body z, x, y by default; no truth involved): the graph's final error at a
 few scales (solved there, or for the velocity graph modelled from its unscaled solution: ``gyr_scale_fit_probes``),
 the minimum of that error plus a prior on the scale, kept per axis where a likelihood-ratio test says the data ask
-for it.
+for it; or (``"matrix"``) the gyro's symmetric correction, scales and axis couplings, fitted to the error of the
+IMU factors alone.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -137,6 +138,11 @@ class SmootherParams(GraphParams):
     # named. Chosen leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_model.md,
     # with the modelled probes): "zxy" with 0.006 and the test at 0.02 costs 0.753 against 0.888 off (BROAD 2.02
     # against 2.84, ESE650 1.87 against 1.93); without the test it falls below `gyro` on BROAD 15
+    # "matrix": instead, the gyro's symmetric correction (three scales and three axis couplings) that minimises the
+    # error of the graph without its gravity-direction factors (the IMU factors model the specific force; in fast
+    # rotation the gravity-direction factors see a lever arm's centripetal acceleration) plus the same prior per
+    # entry, modelled from the unscaled solution (VelocityGraph.matrix_model), kept if the likelihood-ratio test
+    # below passes (chi-square with 6 degrees of freedom), and the graph solved once more with it
     gyr_scale_fit: str = "zxy"
     gyr_scale_fit_std: float = 0.006
     gyr_scale_fit_step: float = 0.005
@@ -163,10 +169,14 @@ class SmootherParams(GraphParams):
 
     def check(self):
         super().check()
-        if self.gyr_scale_fit != "none" and (not self.gyr_scale_fit or set(self.gyr_scale_fit) - set("xyz")
-                                             or len(set(self.gyr_scale_fit)) != len(self.gyr_scale_fit)):
-            raise InputError(f"{type(self).__name__}.gyr_scale_fit: 'none' or body axes from x, y, z (e.g. 'z', "
-                             f"'xyz'), got {self.gyr_scale_fit!r}")
+        if self.gyr_scale_fit not in ("none", "matrix") and (
+                not self.gyr_scale_fit or set(self.gyr_scale_fit) - set("xyz")
+                or len(set(self.gyr_scale_fit)) != len(self.gyr_scale_fit)):
+            raise InputError(f"{type(self).__name__}.gyr_scale_fit: 'none', 'matrix' or body axes from x, y, z (e.g. "
+                             f"'z', 'xyz'), got {self.gyr_scale_fit!r}")
+        if self.gyr_scale_fit == "matrix" and (self.motion_model != "velocity" or self.gyr_scale_fit_probes != "model"):
+            raise InputError(f"{type(self).__name__}.gyr_scale_fit = 'matrix' needs motion_model = 'velocity' and "
+                             f"gyr_scale_fit_probes = 'model'")
         if not self.acc_instant_frac <= 1.0:
             raise InputError(f"{type(self).__name__}.acc_instant_frac: a fraction of the sample's interval in [0, 1], "
                              f"got {self.acc_instant_frac!r}")
@@ -610,7 +620,36 @@ class Smoother(Estimator):
             imu = dataclasses.replace(imu, gyr_rad_s=gyr_h, acc_m_s2=acc_h, gyr_valid=valid_h, sample_timing="start")
         if p.gyr_scale_fit == "none":
             return self._solve(imu, *self._prepare(imu))
+        if p.gyr_scale_fit == "matrix":
+            return self._fit_matrix(imu)
         return self._fit_scale(imu)
+
+    def _fit_matrix(self, imu: ImuSeq) -> Track:
+        """The smoother with the gyro's rates times I + D, D the symmetric correction gyr_scale_fit "matrix" fits
+        (SmootherParams)."""
+        from .velocity import VelocityGraph, sym_matrix
+        p = self.params
+        t0 = time.perf_counter()
+        vg = VelocityGraph(self, imu, *self._prepare(imu)[1:])
+        sol0 = vg.optimize()
+        model = vg.matrix_model(sol0[0])
+        d, gain = np.zeros(6), 0.0
+        if model is not None:
+            grad, hess = model
+            step = np.linalg.solve(hess + np.eye(6) / p.gyr_scale_fit_std ** 2, grad)
+            d, gain = -step, 0.5 * float(grad @ step)  # the modelled fall of the error with the prior
+        gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 6))
+        if gain <= gain_min or not np.all(np.abs(d) <= p.gyr_scale_fit_max):
+            d = np.zeros(6)
+        S = np.eye(3) + sym_matrix(d)
+        if np.array_equal(S, np.eye(3)):
+            best = vg.track(*sol0, time.perf_counter() - t0)
+        else:
+            vg.rescale(S)
+            best = vg.track(*vg.optimize(sol0[0]), time.perf_counter() - t0)
+        best.info.update(gyr_scale_fit=S.tolist(), scale_fit_modelled_gain=gain,
+                         scale_fit_solves=1 + (not np.array_equal(S, np.eye(3))), run_s=time.perf_counter() - t0)
+        return best
 
     def _scaled(self, imu: ImuSeq, scale: np.ndarray, gb0: "_GraphBuilder"):
         """_prepare on the gyro times scale (3,), with the noise densities, scale term and still windows of the

@@ -125,6 +125,17 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     return VelocityGraph(sm, imu, q0, b0, at_rest, gb).solve()
 
 
+SYM_ENTRIES = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # a symmetric 3 x 3 matrix's entries, in order
+
+
+def sym_matrix(d: np.ndarray) -> np.ndarray:
+    """The symmetric 3 x 3 matrix of entries d (6,) in SYM_ENTRIES' order."""
+    D = np.zeros((3, 3))
+    for v, (r, k) in zip(d, SYM_ENTRIES):
+        D[r, k] = D[k, r] = v
+    return D
+
+
 class VelocityGraph:
     """The velocity model's graph over one recording (run_velocity), which can be solved again with the gyro
     rescaled: rescale() preintegrates the IMU factors anew (the densities and every other factor stay),
@@ -178,15 +189,47 @@ class VelocityGraph:
         self.scale = np.ones(3)
         self.t_build = time.perf_counter() - self.t0
 
+    def scaled(self, w: np.ndarray) -> np.ndarray:
+        """Rates w (m, 3) at the current scale: times it per body axis (3,), or the matrix (3, 3) times each."""
+        return w * self.scale if self.scale.ndim == 1 else w @ self.scale.T
+
     def rescale(self, scale: np.ndarray, factors: bool = True) -> None:
-        """The IMU factors preintegrated from the rates times scale (3,), per body axis (``factors`` False: only the
-        rates track() integrates, for a solution found at that scale)."""
+        """The IMU factors preintegrated from the rates at scale: (3,) per body axis, or a (3, 3) matrix applied to
+        each rate (``factors`` False: only the rates track() integrates, for a solution found at that scale)."""
         self.scale = np.asarray(scale, float)
         if not factors:
             return
         for slot, i, seg, a, w, dts, params in self.intervals:
-            pim = ga.preintegrate_imu(params, self.bias_hat, self.acc_h[a:a + len(dts)], w * self.scale, dts)
+            pim = ga.preintegrate_imu(params, self.bias_hat, self.acc_h[a:a + len(dts)], self.scaled(w), dts)
             self.g.replace_imu(slot, i, i + 1, seg, pim)
+
+    def matrix_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
+        """(gradient (6,), Hessian (6, 6)) of the error of the graph without its gravity-direction factors in the
+        gyro's symmetric correction D (the rates times I + D; entries xx, yy, zz, xy, xz, yz) about D = 0, every
+        state re-optimised: as scale_model, each IMU factor's dependence on D taken as a change of its gyro bias by
+        minus D times the interval's mean rate. None if the linearized system is singular."""
+        import scipy.sparse.linalg as spl
+        lin, A, b, row0 = ga.linearized(self.g.graph, values)
+        B = np.zeros((A.shape[0], 6))
+        for slot, i, seg, a, w, dts, params in self.intervals:
+            J = ga.imu_gyro_bias_jacobian(lin, slot)
+            wm = dts @ w / dts.sum()
+            for c, (r, k) in enumerate(SYM_ENTRIES):
+                col = -J[:, r] * wm[k]
+                if r != k:
+                    col = col - J[:, k] * wm[r]
+                B[row0[slot]:row0[slot + 1], c] = col
+        keep = np.ones(A.shape[0], bool)
+        for slot in self.g.attitude_slots:
+            keep[row0[slot]:row0[slot + 1]] = False
+        A, b, B = A[keep], b[keep], B[keep]
+        At = A.T.tocsr()
+        AtB, Atb = At @ B, At @ b
+        try:
+            X = spl.splu((At @ A).tocsc()).solve(AtB)
+        except RuntimeError:
+            return None
+        return X.T @ Atb - B.T @ b, B.T @ B - AtB.T @ X
 
     def scale_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
         """(gradient (3,), Hessian (3, 3)) of the graph's final error in the gyro scale per body axis about the
@@ -222,7 +265,7 @@ class VelocityGraph:
         key_q = ga.pose_rots_of(res, nk)
         acc_b, gyr_b = ga.imu_biases_of(res, L.n_seg)
         covs = ga.marginal_pose_rot_covs(g, res, nk) if p.output_cov else None
-        out, bias, cov = keyframe_outputs(self.t, self.gyr_h * self.scale, self.valid_h, L, key_q, gyr_b, covs)
+        out, bias, cov = keyframe_outputs(self.t, self.scaled(self.gyr_h), self.valid_h, L, key_q, gyr_b, covs)
         vel = ga.velocities_of(res, nk)
         info = {"motion_model": "velocity", "keyframes": nk, "bias_segments": L.n_seg, "iterations": iters,
                 "final_error": err, "build_s": self.t_build, "run_s": run_s, "init_at_rest": self.at_rest,

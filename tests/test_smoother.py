@@ -520,6 +520,31 @@ def _z_scaled_recording(z_scale: float):
     return dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, z_scale])), truth
 
 
+def test_gyro_matrix_fit_recovers_scales_and_coupling():
+    """gyr_scale_fit = "matrix": a gyro reading (I + M) times the rate, M symmetric (scales +0.4, -0.2, +0.8 %, xz
+    coupling +0.3 %; noiseless, 60 s of turning and tilting with a still window every 10 s): the fit, measured on the
+    IMU factors alone, finds the correction (I + M)^-1 within 0.25 % per entry and cuts the track's error by 4x or
+    more; an exact gyro stays exactly uncorrected under the likelihood-ratio test."""
+    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=60.0,
+                               rest_windows=tuple((float(s), 2.0) for s in range(10, 60, 10)))
+    truth = sim.simulate(spec, seed=3)[4]
+    imu = imu_from_truth(truth)
+    M = np.array([[0.004, 0.0, 0.003], [0.0, -0.002, 0.0], [0.003, 0.0, 0.008]])
+    bad = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s @ (np.eye(3) + M).T)
+    kw = {"gyr_scale_fit": "matrix", "gyr_scale_fit_std": 0.02}
+    fitted = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None}).run(bad)
+    plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(bad)
+    S = np.asarray(fitted.info["gyr_scale_fit"])
+    assert S.shape == (3, 3) and np.abs(S - np.linalg.inv(np.eye(3) + M)).max() < 2.5e-3
+    assert fitted.info["scale_fit_solves"] == 2
+    err_fit = max_err_deg(fitted.quat_wxyz, _aligned_truth(fitted, truth))
+    assert err_fit < 0.25 * max_err_deg(plain.quat_wxyz, _aligned_truth(plain, truth))
+    exact = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": 0.02}).run(imu)
+    assert np.array_equal(np.asarray(exact.info["gyr_scale_fit"]), np.eye(3)) and exact.info["scale_fit_solves"] == 1
+    with pytest.raises(InputError, match="gyr_scale_fit = 'matrix' needs"):
+        estimators.make("smoother", {**kw, "motion_model": "attitude"})
+
+
 @pytest.mark.parametrize("probes", ["model", "solve"])
 @pytest.mark.parametrize("true_scale", [0.99, 1.0])
 def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale, probes):
