@@ -37,7 +37,7 @@ from orientrack.data.io import open_root
 from orientrack.data.model import ImuSeq, InputError, Track
 from orientrack.estimators.base import held_over_step
 from orientrack.estimators.kernels import dead_reckon
-from .evaluate import load_broad
+from .evaluate import evaluate, load_broad
 
 MIN_WINDOWS = 3  # windows of each kind a trial needs for its figures
 # the estimators --bound scores, and the gyros it scores them on
@@ -161,7 +161,6 @@ def corrected_imu(imu: ImuSeq, m: MotionBias, moving: np.ndarray, matrix: bool =
 def bound_scores(ds, m: MotionBias) -> np.ndarray:
     """(gyros, estimators, 2): inclination and total RMSE (deg) of each of BOUND_ESTIMATORS on each of BOUND_GYROS
     of dataset ``ds`` (scored as ``bench`` scores BROAD)."""
-    from .evaluate import evaluate
     out = np.empty((len(BOUND_GYROS), len(BOUND_ESTIMATORS), 2))
     for i, (_, matrix, change) in enumerate(BOUND_GYROS):
         imu = corrected_imu(ds.imu, m, ds.score_mask, matrix, change)

@@ -642,13 +642,12 @@ class Smoother(Estimator):
         if gain <= gain_min or not np.all(np.abs(d) <= p.gyr_scale_fit_max):
             d = np.zeros(6)
         S = np.eye(3) + sym_matrix(d)
-        if np.array_equal(S, np.eye(3)):
-            best = vg.track(*sol0, time.perf_counter() - t0)
-        else:
+        moved = not np.array_equal(S, np.eye(3))
+        if moved:
             vg.rescale(S)
-            best = vg.track(*vg.optimize(sol0[0]), time.perf_counter() - t0)
-        best.info.update(gyr_scale_fit=S.tolist(), scale_fit_modelled_gain=gain,
-                         scale_fit_solves=1 + (not np.array_equal(S, np.eye(3))), run_s=time.perf_counter() - t0)
+        best = vg.track(*(vg.optimize(sol0[0]) if moved else sol0), time.perf_counter() - t0)
+        best.info.update(gyr_scale_fit=S.tolist(), scale_fit_modelled_gain=gain, scale_fit_solves=1 + moved,
+                         run_s=time.perf_counter() - t0)
         return best
 
     def _scaled(self, imu: ImuSeq, scale: np.ndarray, gb0: "_GraphBuilder"):

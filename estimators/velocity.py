@@ -125,6 +125,19 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     return VelocityGraph(sm, imu, q0, b0, at_rest, gb).solve()
 
 
+def _profile_model(A, b, B: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(gradient, Hessian) in ds about 0 of half the squared residual A dx + B ds - b with dx minimising it (every
+    state re-optimised; A sparse, B dense (m, k)); None if A'A is exactly singular."""
+    import scipy.sparse.linalg as spl
+    At = A.T.tocsr()
+    AtB, Atb = At @ B, At @ b
+    try:
+        X = spl.splu((At @ A).tocsc()).solve(AtB)  # the states' response to each column of ds
+    except RuntimeError:  # SuperLU: the factor is exactly singular
+        return None
+    return X.T @ Atb - B.T @ b, B.T @ B - AtB.T @ X
+
+
 SYM_ENTRIES = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # a symmetric 3 x 3 matrix's entries, in order
 
 
@@ -208,7 +221,6 @@ class VelocityGraph:
         gyro's symmetric correction D (the rates times I + D; entries xx, yy, zz, xy, xz, yz) about D = 0, every
         state re-optimised: as scale_model, each IMU factor's dependence on D taken as a change of its gyro bias by
         minus D times the interval's mean rate. None if the linearized system is singular."""
-        import scipy.sparse.linalg as spl
         lin, A, b, row0 = ga.linearized(self.g.graph, values)
         B = np.zeros((A.shape[0], 6))
         for slot, i, seg, a, w, dts, params in self.intervals:
@@ -222,33 +234,18 @@ class VelocityGraph:
         keep = np.ones(A.shape[0], bool)
         for slot in self.g.attitude_slots:
             keep[row0[slot]:row0[slot + 1]] = False
-        A, b, B = A[keep], b[keep], B[keep]
-        At = A.T.tocsr()
-        AtB, Atb = At @ B, At @ b
-        try:
-            X = spl.splu((At @ A).tocsc()).solve(AtB)
-        except RuntimeError:
-            return None
-        return X.T @ Atb - B.T @ b, B.T @ B - AtB.T @ X
+        return _profile_model(A[keep], b[keep], B[keep])
 
     def scale_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
         """(gradient (3,), Hessian (3, 3)) of the graph's final error in the gyro scale per body axis about the
         current scale, every state re-optimised: the graph linearized at ``values`` (a solution), with each IMU
         factor's dependence on the scale taken as a change of its gyro bias by minus the interval's mean rate (first
         order; exact while the rate is steady over the interval). None if the linearized system is singular."""
-        import scipy.sparse.linalg as spl
         lin, A, b, row0 = ga.linearized(self.g.graph, values)
         B = np.zeros((A.shape[0], 3))
         for slot, i, seg, a, w, dts, params in self.intervals:
             B[row0[slot]:row0[slot + 1]] = -ga.imu_gyro_bias_jacobian(lin, slot) * (dts @ w / dts.sum())
-        At = A.T.tocsr()
-        AtB, Atb = At @ B, At @ b
-        try:
-            X = spl.splu((At @ A).tocsc()).solve(AtB)  # the states' response to each axis's scale
-        except RuntimeError:  # SuperLU: the factor is exactly singular
-            return None
-        # residual A dx + B ds - b, dx minimising it: half its square is the error's model
-        return X.T @ Atb - B.T @ b, B.T @ B - AtB.T @ X
+        return _profile_model(A, b, B)
 
     def optimize(self, start=None):
         """(solution values, iterations, final error), from ``start`` (a solution's values) or the initial values."""
