@@ -257,3 +257,102 @@ def dead_reckon(t, gyr, bias, q0):
     """Orientation (N, 4) at every stamp t (s) by zero-order-hold integration of (gyr - bias) (rad/s, bias (N, 3))
     from q0."""
     return tilt_corrected_init(t, gyr, np.zeros_like(gyr), bias, np.ones(len(t), np.bool_), q0, 0.0)
+
+
+@jit
+def so3_exp_matrix(v, R):
+    """R (3, 3) = Exp(v): the rotation matrix of rotation vector v (3,) rad."""
+    th = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if th < 1e-6:
+        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
+    else:
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / (th * th)
+    x, y, z = v[0], v[1], v[2]
+    R[0, 0] = 1.0 - b * (y * y + z * z)
+    R[0, 1] = -a * z + b * x * y
+    R[0, 2] = a * y + b * x * z
+    R[1, 0] = a * z + b * x * y
+    R[1, 1] = 1.0 - b * (x * x + z * z)
+    R[1, 2] = -a * x + b * y * z
+    R[2, 0] = -a * y + b * x * z
+    R[2, 1] = a * x + b * y * z
+    R[2, 2] = 1.0 - b * (x * x + y * y)
+
+
+@jit
+def so3_right_jacobian(v, J):
+    """J (3, 3): SO(3)'s right Jacobian at rotation vector v (3,): Exp(v + d) = Exp(v) Exp(J d) to first order."""
+    th = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if th < 1e-4:
+        c1, c2 = 0.5 - th * th / 24.0, 1.0 / 6.0 - th * th / 120.0
+    else:
+        c1, c2 = (1.0 - math.cos(th)) / (th * th), (th - math.sin(th)) / (th * th * th)
+    x, y, z = v[0], v[1], v[2]
+    J[0, 0] = 1.0 - c2 * (y * y + z * z)
+    J[0, 1] = c1 * z + c2 * x * y
+    J[0, 2] = -c1 * y + c2 * x * z
+    J[1, 0] = -c1 * z + c2 * x * y
+    J[1, 1] = 1.0 - c2 * (x * x + z * z)
+    J[1, 2] = c1 * x + c2 * y * z
+    J[2, 0] = c1 * y + c2 * x * z
+    J[2, 1] = -c1 * x + c2 * y * z
+    J[2, 2] = 1.0 - c2 * (x * x + y * y)
+
+
+@jit
+def _mul3(a, b, out):
+    """out (3, 3) = a b."""
+    for i in range(3):
+        for c in range(3):
+            out[i, c] = a[i, 0] * b[0, c] + a[i, 1] * b[1, c] + a[i, 2] * b[2, c]
+
+
+@jit
+def rate_matrix_response(u, w, dts, starts, out):
+    """How a change of the gyro's rates by E w (E a 3 x 3 matrix) turns each interval's integrated rotation, as the
+    constant gyro-bias change that turns it alike.
+
+    Interval j holds samples starts[j]:starts[j + 1] of u (n, 3), the bias-corrected rates that are integrated
+    (rad/s), w (n, 3), the rates E multiplies, and dts (n,), each held for its dt (s). Its rotation prod_k Exp(u_k dt_k)
+    moves by Exp(sum_k C_k Jr_k dt_k E w_k) (right perturbation; C_k the transpose of the rotation after sample k,
+    Jr_k the right Jacobian at u_k dt_k), and by Exp(-A db) for a bias change db (A = sum_k C_k Jr_k dt_k). out (j, 3,
+    3, 3)[:, :, r, l] = A^-1 sum_k C_k Jr_k dt_k [:, r] w_k[l], so that db = -sum_{r,l} E[r, l] out[j, :, r, l];
+    while the rates are steady, out[j, :, r, l] = e_r times the mean of w[l]."""
+    C = np.empty((3, 3))
+    R = np.empty((3, 3))
+    J = np.empty((3, 3))
+    G = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    v = np.empty(3)
+    A = np.empty((3, 3))
+    T = np.empty((3, 3, 3))
+    for j in range(starts.shape[0] - 1):
+        C[:, :] = 0.0
+        A[:, :] = 0.0
+        T[:, :, :] = 0.0
+        for i in range(3):
+            C[i, i] = 1.0
+        for k in range(starts[j + 1] - 1, starts[j] - 1, -1):  # C: the rotation after sample k, transposed
+            for i in range(3):
+                v[i] = u[k, i] * dts[k]
+            so3_right_jacobian(v, J)
+            _mul3(C, J, G)
+            for i in range(3):
+                for c in range(3):
+                    g = G[i, c] * dts[k]
+                    A[i, c] += g
+                    for m in range(3):
+                        T[i, c, m] += g * w[k, m]
+            for i in range(3):
+                v[i] = -v[i]
+            so3_exp_matrix(v, R)  # Exp(u_k dt_k) transposed
+            _mul3(C, R, tmp)
+            C[:, :] = tmp
+        Ai = np.linalg.inv(A)
+        for i in range(3):
+            for c in range(3):
+                for m in range(3):
+                    s = 0.0
+                    for r in range(3):
+                        s += Ai[i, r] * T[r, c, m]
+                    out[j, i, c, m] = s

@@ -20,7 +20,7 @@ to the recording itself (``gyr_scale_fit``, body z, x, y by default; no truth in
 few scales (solved there, or for the velocity graph modelled from its unscaled solution: ``gyr_scale_fit_probes``),
 the minimum of that error plus a prior on the scale, kept per axis where a likelihood-ratio test says the data ask
 for it; or (``"matrix"``) the gyro's symmetric correction, scales and axis couplings, fitted to the error of the
-IMU factors alone.
+IMU factors alone in ``gyr_scale_fit_steps`` Gauss-Newton steps.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -141,12 +141,18 @@ class SmootherParams(GraphParams):
     # "matrix": instead, the gyro's symmetric correction (three scales and three axis couplings) that minimises the
     # error of the graph without its gravity-direction factors (the IMU factors model the specific force; in fast
     # rotation the gravity-direction factors see a lever arm's centripetal acceleration) plus the same prior per
-    # entry, modelled from the unscaled solution (VelocityGraph.matrix_model), kept if the likelihood-ratio test
-    # below passes (chi-square with 6 degrees of freedom), and the graph solved once more with it
+    # entry: gyr_scale_fit_steps Gauss-Newton steps, each modelled from the previous solution
+    # (VelocityGraph.matrix_model) and solved at; the first kept only if the likelihood-ratio test below passes
+    # (chi-square with 6 degrees of freedom). Across ESE650 and BROAD two steps without the test cost 0.719 against
+    # the default's 0.753 (docs/tuning/smoother_corpora_scale_fit_matrix_steps.md, data/configs/smoother_matrix.toml)
+    # at about half its speed (docs/results.md): an option
     gyr_scale_fit: str = "zxy"
     gyr_scale_fit_std: float = 0.006
     gyr_scale_fit_step: float = 0.005
     gyr_scale_fit_max: float = 0.02
+    # "matrix": Gauss-Newton steps on the correction, each modelled at the solution of the one before (one more
+    # preintegration and solve each)
+    gyr_scale_fit_steps: int = 1
     # an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square) by more than half the
     # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no
     # test)
@@ -163,7 +169,7 @@ class SmootherParams(GraphParams):
     # exact preintegration holds the body-frame specific force over the interval), 1 its end, 0 its start
     acc_instant_frac: float = 0.5
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
-                                       "gyr_scale_fit_max", "unknown_rate_key_dt_s")
+                                       "gyr_scale_fit_max", "gyr_scale_fit_steps", "unknown_rate_key_dt_s")
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("acc_instant_frac",)
     CHOICES = {**GraphParams.CHOICES, "gyr_scale_fit_probes": ("model", "solve")}
 
@@ -177,6 +183,9 @@ class SmootherParams(GraphParams):
         if self.gyr_scale_fit == "matrix" and (self.motion_model != "velocity" or self.gyr_scale_fit_probes != "model"):
             raise InputError(f"{type(self).__name__}.gyr_scale_fit = 'matrix' needs motion_model = 'velocity' and "
                              f"gyr_scale_fit_probes = 'model'")
+        if self.gyr_scale_fit_steps != 1 and self.gyr_scale_fit != "matrix":
+            raise InputError(f"{type(self).__name__}.gyr_scale_fit_steps: steps of gyr_scale_fit = 'matrix' only, "
+                             f"got {self.gyr_scale_fit_steps!r} with gyr_scale_fit = {self.gyr_scale_fit!r}")
         if not self.acc_instant_frac <= 1.0:
             raise InputError(f"{type(self).__name__}.acc_instant_frac: a fraction of the sample's interval in [0, 1], "
                              f"got {self.acc_instant_frac!r}")
@@ -626,28 +635,35 @@ class Smoother(Estimator):
 
     def _fit_matrix(self, imu: ImuSeq) -> Track:
         """The smoother with the gyro's rates times I + D, D the symmetric correction gyr_scale_fit "matrix" fits
-        (SmootherParams)."""
+        (SmootherParams): gyr_scale_fit_steps Gauss-Newton steps on D, each modelled at the previous one's solution
+        (VelocityGraph.matrix_model) with the prior on the whole D, the graph solved at each."""
         from .velocity import VelocityGraph, sym_matrix
         p = self.params
         t0 = time.perf_counter()
         vg = VelocityGraph(self, imu, *self._prepare(imu)[1:])
-        sol0 = vg.optimize()
-        model = vg.matrix_model(sol0[0])
-        d, gain = np.zeros(6), 0.0
-        if model is not None:
-            grad, hess = model
-            step = np.linalg.solve(hess + np.eye(6) / p.gyr_scale_fit_std ** 2, grad)
-            d, gain = -step, 0.5 * float(grad @ step)  # the modelled fall of the error with the prior
+        sol = sol0 = vg.optimize()
+        prior = np.eye(6) / p.gyr_scale_fit_std ** 2
+        d, gain, steps = np.zeros(6), 0.0, 0
         gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 6))
-        if gain <= gain_min or not np.all(np.abs(d) <= p.gyr_scale_fit_max):
-            d = np.zeros(6)
-        S = np.eye(3) + sym_matrix(d)
-        moved = not np.array_equal(S, np.eye(3))
-        if moved:
-            vg.rescale(S)
-        best = vg.track(*(vg.optimize(sol0[0]) if moved else sol0), time.perf_counter() - t0)
-        best.info.update(gyr_scale_fit=S.tolist(), scale_fit_modelled_gain=gain, scale_fit_solves=1 + moved,
-                         run_s=time.perf_counter() - t0)
+        for step in range(p.gyr_scale_fit_steps):
+            model = vg.matrix_model(sol[0])
+            if model is None:
+                break
+            grad = model[0] + prior @ d  # of the error with the prior, in the change of D
+            change = -np.linalg.solve(model[1] + prior, grad)
+            if step == 0:
+                gain = -0.5 * float(grad @ change)  # the modelled fall of the error with the prior
+                if gain <= gain_min:
+                    break
+            if not np.all(np.abs(d + change) <= p.gyr_scale_fit_max):
+                break
+            d = d + change
+            vg.rescale(np.eye(3) + sym_matrix(d))
+            sol = vg.optimize(sol[0])
+            steps += 1
+        best = vg.track(*sol, time.perf_counter() - t0)
+        best.info.update(gyr_scale_fit=(np.eye(3) + sym_matrix(d)).tolist(), scale_fit_modelled_gain=gain,
+                         scale_fit_solves=1 + steps, run_s=time.perf_counter() - t0)
         return best
 
     def _scaled(self, imu: ImuSeq, scale: np.ndarray, gb0: "_GraphBuilder"):

@@ -39,6 +39,7 @@ from orientrack.data import quat
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
 from .base import held_over_step, scaled_gyro_density2, white_noise_density
+from .kernels import rate_matrix_response
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
@@ -200,6 +201,8 @@ class VelocityGraph:
                 rest_nav_factors(g, p, i, float(t[b] - t[a]))
                 self.n_rest += 1
         self.scale = np.ones(3)
+        self.b0 = np.asarray(b0, float)
+        self._stacked = None  # the intervals' rates, hold times and first samples, stacked (matrix_model)
         self.t_build = time.perf_counter() - self.t0
 
     def scaled(self, w: np.ndarray) -> np.ndarray:
@@ -217,20 +220,26 @@ class VelocityGraph:
             self.g.replace_imu(slot, i, i + 1, seg, pim)
 
     def matrix_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
-        """(gradient (6,), Hessian (6, 6)) of the error of the graph without its gravity-direction factors in the
-        gyro's symmetric correction D (the rates times I + D; entries xx, yy, zz, xy, xz, yz) about D = 0, every
-        state re-optimised: as scale_model, each IMU factor's dependence on D taken as a change of its gyro bias by
-        minus D times the interval's mean rate. None if the linearized system is singular."""
+        """(gradient (6,), Hessian (6, 6)) of the error of the graph without its gravity-direction factors in a change
+        dD of the gyro's symmetric correction (the rates times the current scale plus dD; entries xx, yy, zz, xy,
+        xz, yz) about dD = 0, every state re-optimised: as scale_model, each IMU factor's dependence on dD taken as a
+        change of its gyro bias, here the one that turns the interval's rotation as the rates' change does
+        (kernels.rate_matrix_response: exact for the rotation to first order, however the rate varies over the
+        interval). None if the linearized system is singular."""
         lin, A, b, row0 = ga.linearized(self.g.graph, values)
+        if self._stacked is None:
+            self._stacked = (np.vstack([iv[4] for iv in self.intervals]),
+                             np.concatenate([iv[5] for iv in self.intervals]),
+                             np.cumsum([0] + [len(iv[5]) for iv in self.intervals]).astype(np.int64))
+        w, dts, starts = self._stacked
+        resp = np.empty((len(self.intervals), 3, 3, 3))
+        rate_matrix_response(self.scaled(w) - self.b0, w, dts, starts, resp)
+        bias_change = np.empty((len(self.intervals), 3, 6))  # per interval, column c: the bias change of entry c
+        for c, (r, k) in enumerate(SYM_ENTRIES):
+            bias_change[:, :, c] = -(resp[:, :, r, k] + resp[:, :, k, r]) if r != k else -resp[:, :, r, k]
         B = np.zeros((A.shape[0], 6))
-        for slot, i, seg, a, w, dts, params in self.intervals:
-            J = ga.imu_gyro_bias_jacobian(lin, slot)
-            wm = dts @ w / dts.sum()
-            for c, (r, k) in enumerate(SYM_ENTRIES):
-                col = -J[:, r] * wm[k]
-                if r != k:
-                    col = col - J[:, k] * wm[r]
-                B[row0[slot]:row0[slot + 1], c] = col
+        for j, (slot, *_rest) in enumerate(self.intervals):
+            B[row0[slot]:row0[slot + 1]] = ga.imu_gyro_bias_jacobian(lin, slot) @ bias_change[j]
         keep = np.ones(A.shape[0], bool)
         for slot in self.g.attitude_slots:
             keep[row0[slot]:row0[slot + 1]] = False

@@ -290,6 +290,18 @@ def test_speed_smoke_with_parameter_variants(capsys):
     assert "bogus" in err and err.count("\n") == 1
 
 
+def test_smoother_matrix_profile_runs(tmp_path, monkeypatch):
+    """data/configs/smoother_matrix.toml: the smoother fits the gyro's matrix in two steps without the test, and
+    bench runs the profile on simulated data (three solves: the unscaled one and one per step)."""
+    cfg = REPO / "data" / "configs" / "smoother_matrix.toml"
+    p = estimators.make_params("smoother", estimators.load_config(str(cfg))["estimators"]["smoother"])
+    assert (p.gyr_scale_fit, p.gyr_scale_fit_alpha, p.gyr_scale_fit_steps) == ("matrix", None, 2)
+    monkeypatch.chdir(tmp_path)
+    assert bench_main(["--config", str(cfg), "--set", "bench.sim_datasets=1", "--no-plots", "--out", "run"]) == 0
+    info = json.loads((tmp_path / "run" / "runs" / "1-smoother" / "info.json").read_text())
+    assert info["scale_fit_solves"] == 3 and len(info["gyr_scale_fit"]) == 3, info
+
+
 def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):
     """data/configs/fixed_lag_velocity.toml: bench runs it on simulated data and the fixed lag runs the velocity
     model with the shared bias random walk and rate-gap walk (GraphParams') and its own keyframe spacing (0.2 s), the

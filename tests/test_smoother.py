@@ -524,7 +524,8 @@ def test_gyro_matrix_fit_recovers_scales_and_coupling():
     """gyr_scale_fit = "matrix": a gyro reading (I + M) times the rate, M symmetric (scales +0.4, -0.2, +0.8 %, xz
     coupling +0.3 %; noiseless, 60 s of turning and tilting with a still window every 10 s): the fit, measured on the
     IMU factors alone, finds the correction (I + M)^-1 within 0.25 % per entry and cuts the track's error by 4x or
-    more; an exact gyro stays exactly uncorrected under the likelihood-ratio test."""
+    more, and a second Gauss-Newton step (one more solve) stays there; an exact gyro stays exactly uncorrected under
+    the likelihood-ratio test."""
     spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=60.0,
                                rest_windows=tuple((float(s), 2.0) for s in range(10, 60, 10)))
     truth = sim.simulate(spec, seed=3)[4]
@@ -537,12 +538,63 @@ def test_gyro_matrix_fit_recovers_scales_and_coupling():
     S = np.asarray(fitted.info["gyr_scale_fit"])
     assert S.shape == (3, 3) and np.abs(S - np.linalg.inv(np.eye(3) + M)).max() < 2.5e-3
     assert fitted.info["scale_fit_solves"] == 2
+    two = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None, "gyr_scale_fit_steps": 2}).run(bad)
+    assert two.info["scale_fit_solves"] == 3
+    assert np.abs(np.asarray(two.info["gyr_scale_fit"]) - np.linalg.inv(np.eye(3) + M)).max() < 2.5e-3
     err_fit = max_err_deg(fitted.quat_wxyz, _aligned_truth(fitted, truth))
     assert err_fit < 0.25 * max_err_deg(plain.quat_wxyz, _aligned_truth(plain, truth))
     exact = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": 0.02}).run(imu)
     assert np.array_equal(np.asarray(exact.info["gyr_scale_fit"]), np.eye(3)) and exact.info["scale_fit_solves"] == 1
     with pytest.raises(InputError, match="gyr_scale_fit = 'matrix' needs"):
         estimators.make("smoother", {**kw, "motion_model": "attitude"})
+    with pytest.raises(InputError, match="gyr_scale_fit_steps: steps of gyr_scale_fit = 'matrix' only"):
+        estimators.make("smoother", {"gyr_scale_fit_steps": 2})
+
+
+def test_rate_matrix_response_turns_the_preintegrated_rotation_as_the_rates_do():
+    """The gyro-bias change that the matrix fit takes for a change E w of the rates (kernels.rate_matrix_response),
+    through the IMU factor's bias Jacobian: over 0.12 s turning at up to 10 rad/s it moves the factor's rotation
+    residual as preintegrating the changed rates does (finite differences, within 0.5 % for each of the six entries),
+    where the interval's mean rate (the steady-rate approximation) is off by more than 5 % on some; at a steady rate
+    the two are one."""
+    from orientrack.estimators import gtsam_adapter as ga
+    from orientrack.estimators.kernels import rate_matrix_response
+    from orientrack.estimators.velocity import SYM_ENTRIES
+    m, dt = 35, 1.0 / 286.0
+    t = np.arange(m) * dt
+    w = np.c_[10.0 * np.sin(7.0 * t + 0.3), 6.0 * np.cos(5.0 * t), 3.0 + 8.0 * t]
+    acc = np.c_[np.zeros(m), np.zeros(m), np.full(m, 9.81)] + np.random.default_rng(1).normal(size=(m, 3))
+    b0, dts = np.array([0.01, -0.02, 0.005]), np.full(m, dt)
+    params, bias = ga.imu_params(9.81, 0.01, np.full(3, 0.001)), ga.imu_bias(np.zeros(3), b0)
+    q1 = np.array([0.9, 0.1, 0.3, 0.2]) / np.linalg.norm([0.9, 0.1, 0.3, 0.2])
+
+    def rotation_residual(rates):  # whitened, of one IMU factor between two fixed keyframes
+        g = ga.NavGraph()
+        g.insert_nav(0, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3))
+        g.insert_nav(1, q1, np.array([0.1, 0.2, 0.0]), np.array([0.5, 0.1, 0.2]))
+        g.insert_imu_bias(0, np.zeros(3), b0)
+        g.imu(0, 1, 0, ga.preintegrate_imu(params, bias, acc, rates, dts))
+        lin, _, b, _ = ga.linearized(g.graph, g.values)
+        return -b[:3], lin
+
+    _, lin = rotation_residual(w)
+    J = ga.imu_gyro_bias_jacobian(lin, 0)[:3]
+    resp = np.empty((1, 3, 3, 3))
+    rate_matrix_response(w - b0, w, dts, np.array([0, m]), resp)
+    eps, err_transported, err_steady = 1e-6, [], []
+    for r, k in SYM_ENTRIES:
+        E = np.zeros((3, 3))
+        E[r, k] = E[k, r] = 1.0
+        fd = (rotation_residual(w @ (np.eye(3) + eps * E).T)[0]
+              - rotation_residual(w @ (np.eye(3) - eps * E).T)[0]) / (2.0 * eps)
+        transported = J @ -(resp[0, :, r, k] + (resp[0, :, k, r] if r != k else 0.0))
+        steady = J @ -(E @ w.mean(axis=0))
+        err_transported.append(np.linalg.norm(transported - fd) / np.linalg.norm(fd))
+        err_steady.append(np.linalg.norm(steady - fd) / np.linalg.norm(fd))
+    assert max(err_transported) < 0.005 and max(err_steady) > 0.05  # measured 0.16 % and 7.3 %
+    w_steady = np.tile([1.0, -2.0, 0.5], (m, 1))
+    rate_matrix_response(w_steady - b0, w_steady, dts, np.array([0, m]), resp)
+    assert np.allclose(resp[0], np.einsum("ir,l->irl", np.eye(3), w_steady[0]), atol=1e-12)
 
 
 @pytest.mark.parametrize("probes", ["model", "solve"])
