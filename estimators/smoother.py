@@ -43,7 +43,9 @@ from .base import (Estimator, Params, held_over_step, initial_window, resolve_sc
                    scaled_gyro_density2)
 
 jit = K.jit
-SMOOTHER_GYR_FLOOR = 1e-3  # rad/s/sqrt(Hz); real gyros here are 10x noisier once scaled
+# rad/s/sqrt(Hz): ESE650's gyro once scaled is about twice this; BROAD's (about 1e-4 at rest, 2e-4 scaled) is below
+# it, so the floor sets BROAD's density (the batch smoother's BROAD mean moves by 0.01 deg from 1e-3 to 2e-4)
+SMOOTHER_GYR_FLOOR = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
