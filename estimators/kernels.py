@@ -260,26 +260,6 @@ def dead_reckon(t, gyr, bias, q0):
 
 
 @jit
-def so3_exp_matrix(v, R):
-    """R (3, 3) = Exp(v): the rotation matrix of rotation vector v (3,) rad."""
-    th = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if th < 1e-6:
-        a, b = 1.0 - th * th / 6.0, 0.5 - th * th / 24.0
-    else:
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / (th * th)
-    x, y, z = v[0], v[1], v[2]
-    R[0, 0] = 1.0 - b * (y * y + z * z)
-    R[0, 1] = -a * z + b * x * y
-    R[0, 2] = a * y + b * x * z
-    R[1, 0] = a * z + b * x * y
-    R[1, 1] = 1.0 - b * (x * x + z * z)
-    R[1, 2] = -a * x + b * y * z
-    R[2, 0] = -a * y + b * x * z
-    R[2, 1] = a * x + b * y * z
-    R[2, 2] = 1.0 - b * (x * x + y * y)
-
-
-@jit
 def so3_right_jacobian(v, J):
     """J (3, 3): SO(3)'s right Jacobian at rotation vector v (3,): Exp(v + d) = Exp(v) Exp(J d) to first order."""
     th = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
@@ -320,6 +300,7 @@ def rate_matrix_response(u, w, dts, starts, out):
     while the rates are steady, out[j, :, r, l] = e_r times the mean of w[l]."""
     C = np.empty((3, 3))
     R = np.empty((3, 3))
+    dq = np.empty(4)
     J = np.empty((3, 3))
     G = np.empty((3, 3))
     tmp = np.empty((3, 3))
@@ -343,9 +324,8 @@ def rate_matrix_response(u, w, dts, starts, out):
                     A[i, c] += g
                     for m in range(3):
                         T[i, c, m] += g * w[k, m]
-            for i in range(3):
-                v[i] = -v[i]
-            so3_exp_matrix(v, R)  # Exp(u_k dt_k) transposed
+            qexp(-v[0], -v[1], -v[2], dq)
+            qmatrix(dq, R)  # Exp(u_k dt_k) transposed
             _mul3(C, R, tmp)
             C[:, :] = tmp
         Ai = np.linalg.inv(A)

@@ -643,7 +643,7 @@ class Smoother(Estimator):
         p = self.params
         t0 = time.perf_counter()
         vg = VelocityGraph(self, imu, *self._prepare(imu)[1:])
-        sol = sol0 = vg.optimize()
+        sol = vg.optimize()
         prior = np.eye(6) / p.gyr_scale_fit_std ** 2
         d, gain, steps = np.zeros(6), 0.0, 0
         gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 6))
