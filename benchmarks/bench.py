@@ -50,8 +50,12 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     """One job: all estimators on dataset n. Returns plain data (picklable) for the report."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
-    if root.kind == "broad":  # SI with truth in the IMU clock: no calibration, no clock offset
+    if root.kind == "broad":  # SI with truth in the IMU clock: no calibration to SI units, no clock offset
         ds = load_dataset(root, n, repair=repair)
+        si, what = select.si_gyro_for(calib_kind, n, **calib_args)
+        if si is not None:
+            ds.imu = si.apply(ds.imu)
+            ds.info.update(calibration=what, gyr_matrix=si.matrix.tolist())
         offset = 0.0
     else:
         calib_for, clock_for = select.provider_from_args(calib_kind, root, **calib_args)
@@ -140,9 +144,6 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     if missing:
         what = "trial file" if broad else "imuRaw file"
         raise InputError(f"{root.root}: no {what} for dataset(s) {missing} (found {all_ds})")
-    if broad and b["calibration"] != "seed":
-        raise InputError(f"{root.root}: BROAD trials are SI recordings with truth in the IMU clock; "
-                         f"--calibration {b['calibration']} does not apply")
     est_names = list(b["estimators"]) or [e for e in estimators.available()]
     for e in est_names:
         estimators.estimator_class(e)
@@ -156,6 +157,8 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     t_start = time.perf_counter()
     rows = {}
     with executor(b["executor"], b["jobs"]) as ex:
+        if broad:
+            calib_args = select.si_provider_args(b["calibration"], root, datasets, b["rig_file"] or None, ex.map)
         # a dataset without truth has no best: it takes the smoother, else the first estimator
         pano = {**cfg["panorama"], "unscored": "smoother" if "smoother" in est_names else est_names[0]} \
             if b["panorama"] else None
@@ -175,8 +178,11 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     cal_note = {"seed": "seed (datasheet) calibration, no clock offset",
                 "rig": "rig calibration (fitted on datasets 1-9: scores on 1-9 are NOT held out)",
                 "loo": "leave-one-dataset-out calibration (each dataset scored with a fit that excluded it)"}
+    si_note = {"seed": "", "rig": f"gyro corrected by {b['rig_file']}, ",
+               "loo": "each trial's gyro corrected by the mean fit of the other trials (calibrate gyro, no truth), "}
     if broad:
         title = (f"orientrack bench: BROAD trials {datasets} in {root.root} (SI, truth in the IMU clock), "
+                 f"{si_note[b['calibration']]}"
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg over each trial's movement samples after "
                  f"constant heading offset removal; kS/s = thousand IMU samples per second")
     else:

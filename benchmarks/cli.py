@@ -85,6 +85,14 @@ def _estimator_from_args(a):
     return estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
 
 
+def _si_gyro(a):
+    """track's SI gyro calibration from --rig-file (None without one)."""
+    if not a.rig_file:
+        return None
+    from orientrack.calibration.si_gyro import SiGyroCalibration
+    return SiGyroCalibration.from_toml(a.rig_file)
+
+
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
     from . import live
@@ -94,20 +102,22 @@ def _track_live(a) -> int:
     if a.imu_file != "-" and not a.imu_file.endswith(".csv"):
         raise InputError(f"{a.imu_file}: --live reads an SI .csv (or '-' for standard input)")
     est = _estimator_from_args(a)
+    si = _si_gyro(a)
+    si = None if si is None else si.matrix
 
     def write(line):
         sys.stdout.write(line)
         sys.stdout.flush()
 
     if a.imu_file == "-":
-        counts = live.stream(est, sys.stdin, write, where="stdin")
+        counts = live.stream(est, sys.stdin, write, where="stdin", gyr_matrix=si)
     else:
         try:
             f = open(a.imu_file, errors="replace")
         except OSError as e:
             raise InputError(f"{a.imu_file}: cannot open ({e.strerror})") from None
         with f:
-            counts = live.stream(est, f, write, where=a.imu_file)
+            counts = live.stream(est, f, write, where=a.imu_file, gyr_matrix=si)
     sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}"
                      + (f"; {counts['skipped']} NaN/inf rows skipped" if counts["skipped"] else "") + "\n")
     return 0
@@ -127,7 +137,9 @@ def track_main(argv=None):
                     help="estimator parameter (KEY or NAME.KEY)")
     ap.add_argument("--calibration", choices=["seed", "rig"], default="rig",
                     help="for raw .mat files: the committed rig calibration (default) or the seed one")
-    ap.add_argument("--rig-file", help="rig calibration TOML (default calibration/rigs/ese650.toml)")
+    ap.add_argument("--rig-file", help="raw .mat files: the rig calibration TOML (default "
+                                       "calibration/rigs/ese650.toml); SI recordings (BROAD .mat, .csv, --live): an "
+                                       "SI gyro calibration written by calibrate gyro (default: the gyro as recorded)")
     ap.add_argument("--out", required=True, help="output track, .tum or .csv ('-' with --live: standard output)")
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--live", action="store_true",
@@ -142,12 +154,13 @@ def track_main(argv=None):
         raise InputError(f"{out}: exists already (pass --force to overwrite)")
     est = _estimator_from_args(a)
     p = Path(a.imu_file)
-    if p.suffix == ".mat" and mat_kind(p) == "broad":
-        imu = pipeline.repair_si(read_broad(p).imu)
-    elif p.suffix == ".mat":
+    raw = p.suffix == ".mat" and mat_kind(p) != "broad"
+    if raw:
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
-    elif p.suffix == ".csv":
-        imu = pipeline.repair_si(read_imu_csv(p))
+    elif p.suffix in (".mat", ".csv"):
+        imu = pipeline.repair_si(read_broad(p).imu if p.suffix == ".mat" else read_imu_csv(p))
+        si = _si_gyro(a)
+        imu = imu if si is None else si.apply(imu)
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     track = est.run(imu)

@@ -29,9 +29,11 @@ def _parse(line: str, lineno: int, where: str):
     return vals
 
 
-def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin") -> dict:
+def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin",
+           gyr_matrix: np.ndarray | None = None) -> dict:
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
-    (``t_s,qw,qx,qy,qz``, header first). Returns counts (samples, skipped rows)."""
+    (``t_s,qw,qx,qy,qz``, header first); each row's body rates are corrected to ``gyr_matrix @ rates`` first when
+    given (an SI gyro calibration). Returns counts (samples, skipped rows)."""
     if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
@@ -76,6 +78,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
                              f"({t_last:.6f} s)")
         t_last = row[0]
         n += 1
+        if gyr_matrix is not None:
+            row[1:4] = (gyr_matrix @ row[1:4]).tolist()
         if started:
             emit(row)
             continue

@@ -4,6 +4,12 @@
 - rig:  one committed rig file for every dataset (fitted on 1-9, so scores on 1-9 are not held out).
 - loo:  dataset k is calibrated with a fit on the other training datasets only (never on k's own truth).
 With rig and loo the clock offset is estimated per dataset by cross-correlating angular-rate magnitudes.
+
+An SI recording (a BROAD trial) needs no calibration to SI units; its gyro can be corrected (``si_gyro``):
+- seed: the gyro as recorded.
+- rig:  the SI gyro calibration file given (``calibrate gyro``), for every trial.
+- loo:  trial k's gyro corrected by the mean of the fits of the folder's other trials (no truth involved; k's own
+        recording is not used either, as for a new recording of the same IMU).
 """
 from __future__ import annotations
 
@@ -67,3 +73,43 @@ def provider_from_args(kind: str, root: DataRoot, **args):
 
 def provider(kind: str, root: DataRoot, datasets: list[int], rig_file=None):
     return provider_from_args(kind, root, **provider_args(kind, root, datasets, rig_file))
+
+
+def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map) -> dict:
+    """Everything a worker needs to correct a folder of SI trials' gyros (picklable); ``map_fn`` maps
+    ``si_gyro.fit_file`` over the trial paths (a pool's map for loo)."""
+    from . import si_gyro
+    if kind == "seed":
+        return {}
+    if kind == "rig":
+        if not rig_file:
+            raise InputError(f"{root.root}: --calibration rig on SI trials needs an SI gyro calibration: "
+                             f"--set bench.rig_file=FILE (written by calibrate gyro)")
+        return {"si_toml": si_gyro.SiGyroCalibration.from_toml(rig_file).to_toml(), "si_path": str(rig_file)}
+    if kind == "loo":
+        every = root.datasets()
+        if len(every) < 2:
+            raise InputError(f"{root.root}: leave-one-out gyro calibration needs at least 2 trials")
+        fits = dict(zip(every, map_fn(si_gyro.fit_file, [root.trial_path(m) for m in every])))
+        out = {}
+        for n in datasets:
+            others = {root.name(m): fits[m] for m in every if m != n}
+            out[n] = si_gyro.combine(others).to_toml()
+        return {"si_loo": out}
+    raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")
+
+
+def si_gyro_for(kind: str, n: int, **args):
+    """The SI gyro calibration of trial n (None: the gyro as recorded) and its one-line description."""
+    from . import si_gyro
+    if kind == "seed":
+        return None, "none (SI recording)"
+    if kind == "rig":
+        return (si_gyro.SiGyroCalibration.from_toml_text(args["si_toml"], args["si_path"]),
+                f"gyro corrected by {args['si_path']}")
+    if kind == "loo":
+        if n not in args["si_loo"]:
+            raise InputError(f"no leave-one-out gyro calibration prepared for trial {n}")
+        cal = si_gyro.SiGyroCalibration.from_toml_text(args["si_loo"][n], f"loo-{n}")
+        return cal, f"gyro corrected by the mean fit of the other {cal.source['n_recordings']} trials"
+    raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")

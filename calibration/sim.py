@@ -228,10 +228,11 @@ BROAD_ACC_NOISE_M_S2 = 0.03
 
 
 def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fraction: float = 0.01,
-                noiseless: bool = False) -> SimTruth:
+                noiseless: bool = False, gyr_matrix=None) -> SimTruth:
     """A BROAD-format trial (imu_gyr, imu_acc, opt_quat, sampling_rate, movement) from the simulator's truth.
 
-    SI samples at k / rate_hz, each covering the interval that ends at its stamp: true rate + gyro bias walk + white noise, true specific force + white noise;
+    SI samples at k / rate_hz, each covering the interval that ends at its stamp: true rate (times ``gyr_matrix``
+    if given: the gyro's scales and axis couplings) + gyro bias walk + white noise, true specific force + white noise;
     opt_quat the true orientation with short NaN runs (truth_nan_fraction of the rows); movement from the end
     of the initial rest to 0.5 s before the end."""
     import scipy.io
@@ -245,6 +246,8 @@ def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fract
     bias = 0.0 if noiseless else truth.gyr_bias_rad_s + np.array([0.01, -0.02, 0.015])
     # the simulator's rate k holds over [t_k, t_k+1]; a BROAD sample covers the interval that ends at its stamp
     w_end = np.concatenate([truth.gyr_rad_s[:1], truth.gyr_rad_s[:-1]], axis=0)
+    if gyr_matrix is not None:
+        w_end = w_end @ np.asarray(gyr_matrix, dtype=float).T
     gyr = w_end + bias + k_gyr * rng.normal(size=(n, 3))
     acc = truth.acc_m_s2 + k_acc * rng.normal(size=(n, 3))
     q = truth.quat_wxyz.copy()
@@ -263,15 +266,16 @@ def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fract
                     gyr_bias_rad_s=np.broadcast_to(bias, (n, 3)).copy(), rest_windows=[(0.0, spec.rest_start_s)])
 
 
-def generate_broad(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC) -> Path:
-    """A folder of simulated BROAD trials NN_sim_*.mat with a trials.json (groups: slow / fast rotation)."""
+def generate_broad(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC, gyr_matrix=None) -> Path:
+    """A folder of simulated BROAD trials NN_sim_*.mat with a trials.json (groups: slow / fast rotation), every
+    trial's gyro reading ``gyr_matrix`` times the rate if given (write_broad)."""
     root = Path(root)
     meta = {"groups": [{"name": "all_trials"}, {"name": "slow"}, {"name": "fast"}], "trials": {}}
     for k in range(1, n_trials + 1):
         fast = k % 2 == 0
         name = f"{k:02d}_sim_{'fast' if fast else 'slow'}_rotation"
         s = replace(spec, max_rate_rad_s=spec.max_rate_rad_s * (2.0 if fast else 1.0))
-        write_broad(root / f"{name}.mat", s, seed=seed * 1000 + k)
+        write_broad(root / f"{name}.mat", s, seed=seed * 1000 + k, gyr_matrix=gyr_matrix)
         meta["trials"][name] = {"description": "simulated", "groups": ["all_trials", "fast" if fast else "slow"]}
     write_text(root / "trials.json", json.dumps(meta, indent=1))
     return root

@@ -14,8 +14,10 @@ DEFAULTS = {
         "cam_dir": "",  # camera folder when it is not <data_root>/cam
         "datasets": "all",  # "all", "1-9", "1,3,5" or a list of ints
         "estimators": [],  # empty: every estimator available in this installation
-        "calibration": "seed",  # seed | rig | loo
-        "rig_file": "",  # rig calibration TOML; empty: the committed calibration/rigs/ese650.toml
+        "calibration": "seed",  # seed | rig | loo (SI trials: gyro as recorded | rig_file's | other trials' fits)
+        # raw rigs: rig calibration TOML (empty: the committed calibration/rigs/ese650.toml); SI trials: an SI gyro
+        # calibration (calibrate gyro), needed by rig
+        "rig_file": "",
         "repair": True,  # handle frozen gyro, gaps, NaN samples and saturation (calibration/pipeline.py)
         "refresh_bias": False,  # re-measure the gyro bias in every detected rest interval (interpolated between)
         "skip_s": 2.0,  # seconds skipped at the start of each recording when scoring

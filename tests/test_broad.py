@@ -135,9 +135,10 @@ def test_bench_on_broad_folder_writes_tables_and_truth(broad_sim, tmp_path, caps
     rec = read_broad(open_root(broad_sim).trial_path(1))
     truth = read_track(out / "runs/1-gyro/truth.tum")
     assert np.allclose(truth.t_s, rec.imu.t_s[rec.score_mask], atol=1e-9)
-    assert bench_main(["--dataset", "1", "--data-root", str(broad_sim), "--calibration", "loo",
+    assert bench_main(["--dataset", "1", "--data-root", str(broad_sim), "--calibration", "rig",
                        "--estimators", "gyro", "--out", str(tmp_path / "x")]) == 2
-    assert "does not apply" in capsys.readouterr().err
+    assert "--calibration rig on SI trials needs an SI gyro calibration" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
 
 
 def test_datasets_select_trials_by_number(broad_sim, tmp_path, capsys):

@@ -1,0 +1,155 @@
+"""An SI recording's gyro correction, learned from recordings of the same IMU without truth.
+
+The batch smoother's gyro-matrix profile (``data/configs/smoother_matrix.toml``) fits each recording's symmetric
+correction S (three scales, three axis couplings) from the recording alone: body rates ``gyr_rad_s`` become
+``S @ gyr_rad_s``. One IMU's recordings share its gyro, so the mean of their fits (``combine``) corrects every
+estimator's input, the online ones included, on recordings that were not fitted. Stored as a small TOML file::
+
+    gyr_matrix = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]   # S, corrected = S @ measured
+
+    [source]
+    recordings = "..."
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orientrack import data
+from orientrack.data.model import ImuSeq, InputError
+
+PROFILE = Path(data.__file__).parent / "configs" / "smoother_matrix.toml"
+MAX_CORRECTION = 0.2  # largest |S - I| entry accepted: channel order, signs and units belong to the recording
+
+
+@dataclass(frozen=True)
+class SiGyroCalibration:
+    gyr_matrix: tuple = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    source: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        check_matrix(self.gyr_matrix, "gyr_matrix")
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return np.asarray(self.gyr_matrix, dtype=float)
+
+    def apply(self, imu: ImuSeq) -> ImuSeq:
+        """The recording with its body rates corrected (rad/s, body frame); accelerometer and stamps unchanged."""
+        return dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s @ self.matrix.T)
+
+    def to_toml(self) -> str:
+        rows = ", ".join("[" + ", ".join(repr(float(x)) for x in r) + "]" for r in self.matrix)
+        lines = [f"gyr_matrix = [{rows}]", "", "[source]"]
+        lines += [f'{k} = "{str(v).replace(chr(34), chr(39))}"' for k, v in self.source.items()]
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def from_toml(cls, path) -> "SiGyroCalibration":
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise InputError(f"{path}: gyro calibration file not found") from None
+        except (OSError, UnicodeDecodeError) as e:
+            raise InputError(f"{path}: unreadable gyro calibration file ({type(e).__name__})") from None
+        return cls.from_toml_text(text, str(path))
+
+    @classmethod
+    def from_toml_text(cls, text: str, where: str = "gyro calibration") -> "SiGyroCalibration":
+        try:
+            d = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise InputError(f"{where}: not valid TOML ({e})") from None
+        for k in d:
+            if k not in cls.__dataclass_fields__:
+                hint = (" (a raw-count rig calibration from calibrate fit: SI recordings take an SI gyro calibration "
+                        "from calibrate gyro)") if k.startswith(("acc_", "gyr_")) else ""
+                raise InputError(f"{where}: unknown gyro calibration key '{k}'{hint}")
+        if "gyr_matrix" not in d:
+            raise InputError(f"{where}: no gyr_matrix (the 3x3 correction, corrected rates = gyr_matrix @ measured)")
+        src = d.get("source", {})
+        if not isinstance(src, dict):
+            raise InputError(f"{where}: source must be a table")
+        m = check_matrix(d["gyr_matrix"], f"{where}: gyr_matrix")
+        return cls(gyr_matrix=tuple(tuple(float(x) for x in r) for r in m), source=src)
+
+
+def check_matrix(m, where: str) -> np.ndarray:
+    """A 3x3 finite matrix within MAX_CORRECTION of the identity, else a one-line InputError."""
+    try:
+        a = np.asarray(m, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: must be 3 rows of 3 numbers") from None
+    if a.shape != (3, 3):
+        raise InputError(f"{where}: must be 3 rows of 3 numbers, got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise InputError(f"{where}: has a value that is not finite")
+    off = float(np.abs(a - np.eye(3)).max())
+    if off > MAX_CORRECTION:
+        raise InputError(f"{where}: an entry differs from the identity by {off:.3g} (at most {MAX_CORRECTION}: a "
+                         f"correction of scales and axis couplings, not of channel order, signs or units)")
+    return a
+
+
+def profile_params() -> dict:
+    """The batch smoother's parameters that fit a recording's gyro matrix (the committed profile's)."""
+    from orientrack import estimators
+    return estimators.load_config(str(PROFILE))["estimators"]["smoother"]
+
+
+def fit_recording(imu: ImuSeq) -> np.ndarray:
+    """One recording's fitted correction S (3x3, corrected = S @ measured), from the recording alone."""
+    from orientrack import estimators
+    return np.asarray(estimators.make("smoother", profile_params()).run(imu).info["gyr_scale_fit"], dtype=float)
+
+
+def entries(m) -> np.ndarray:
+    """S - I as the six entries xx, yy, zz, xy, xz, yz (S symmetric; velocity.SYM_ENTRIES' order)."""
+    from orientrack.estimators.velocity import SYM_ENTRIES
+    a = np.asarray(m, dtype=float) - np.eye(3)
+    return np.array([a[i, j] for i, j in SYM_ENTRIES])
+
+
+def combine(fits: dict, source: dict | None = None) -> SiGyroCalibration:
+    """The IMU's correction from its recordings' fits {name: S}: their mean, each recording weighted alike (a
+    recording whose rotation tells little has a fit near the identity, its prior's, and pulls the mean towards it),
+    with the spread of the recordings' entries (in %) in the source."""
+    from orientrack.estimators.velocity import SYM_ENTRIES
+    if not fits:
+        raise InputError("gyro calibration: no recordings to combine")
+    mats = np.array([np.asarray(m, dtype=float) for m in fits.values()])
+    spread = 100.0 * np.array([entries(m) for m in mats]).std(axis=0)
+    names = ["xyz"[i] + "xyz"[j] for i, j in SYM_ENTRIES]
+    src = {**(source or {}), "recordings": ", ".join(map(str, fits)), "n_recordings": len(fits),
+           "entry_spread_pct": ", ".join(f"{n} {v:.2f}" for n, v in zip(names, spread))}
+    return SiGyroCalibration(gyr_matrix=tuple(tuple(float(x) for x in r) for r in mats.mean(axis=0)), source=src)
+
+
+def correction_pct(m) -> list[float]:
+    """S - I as the six entries xx, yy, zz, xy, xz, yz in percent (S symmetric)."""
+    return (100.0 * entries(m)).tolist()
+
+
+def read_si(path) -> ImuSeq:
+    """An SI recording as the estimators see it (gaps bridged, rest found): a BROAD trial .mat or an SI CSV."""
+    from orientrack.data.io import mat_kind, read_broad, read_imu_csv
+    from . import pipeline
+    p = Path(path)
+    if p.suffix == ".mat":
+        if mat_kind(p) != "broad":
+            raise InputError(f"{p}: raw counts, not an SI recording (a raw rig's gyro is calibrated against Vicon "
+                             f"by calibrate fit)")
+        return pipeline.repair_si(read_broad(p).imu)
+    if p.suffix == ".csv":
+        return pipeline.repair_si(read_imu_csv(p))
+    raise InputError(f"{p}: an SI recording is a BROAD trial .mat or an SI .csv")
+
+
+def fit_file(path) -> list:
+    """fit_recording of the SI recording at path, as nested lists (a picklable job for a process pool)."""
+    return fit_recording(read_si(path)).tolist()

@@ -1,0 +1,126 @@
+"""An SI IMU's gyro correction learned from its recordings without truth (calibration/si_gyro.py, ``calibrate
+gyro``): recovered on simulated recordings that share a gyro matrix, applied identically by bench, track and live
+tracking, never taken from the scored trial under leave-one-out, and bad files refused in one line."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from orientrack.benchmarks.cli import bench_main, track_main
+from orientrack.calibration import sim, si_gyro
+from orientrack.calibration.cli import calibrate_main
+from orientrack.data.io import open_root, read_broad, read_track, write_imu_csv
+from orientrack.data.model import InputError
+
+# the simulated IMU's gyro reads (I + M) times the rate: scales +1.0, -0.6, +1.2 %, xz coupling +0.4 %
+M = np.array([[0.010, 0.0, 0.004], [0.0, -0.006, 0.0], [0.004, 0.0, 0.012]])
+
+
+@pytest.fixture(scope="module")
+def skewed(tmp_path_factory):
+    """Three simulated BROAD trials of 60 s (noise, bias walk, linear acceleration, a still spell every 15 s) of one
+    IMU whose gyro reads (I + M) w."""
+    spec = dataclasses.replace(sim.BROAD_SPEC, duration_s=60.0, rest_windows=((15.0, 2.0), (30.0, 2.0), (45.0, 2.0)))
+    return sim.generate_broad(tmp_path_factory.mktemp("skewed"), n_trials=3, seed=11, spec=spec,
+                              gyr_matrix=np.eye(3) + M)
+
+
+def test_calibrate_gyro_recovers_the_shared_matrix(skewed, tmp_path, capsys):
+    """The mean of the three recordings' fits is closer to (I + M)^-1 than a single recording's fit is on average
+    and removes more than half of the gyro's error (worst entry 1.2 %; each 60 s fit is shrunk towards the identity
+    by its prior where its rotation tells little), and the file it writes reads back to the same matrix."""
+    out = tmp_path / "gyro.toml"
+    assert calibrate_main(["gyro", str(skewed), "--jobs", "2", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "3 SI recording(s)" in text and "mean:" in text
+    cal = si_gyro.SiGyroCalibration.from_toml(out)
+    want = np.linalg.inv(np.eye(3) + M)
+    err = np.abs(cal.matrix - want).max()
+    assert err < 0.5 * np.abs(np.eye(3) - want).max()
+    one = [si_gyro.fit_file(p) for p in sorted(skewed.glob("*.mat"))]
+    assert np.allclose(cal.matrix, np.mean(one, axis=0), atol=1e-15, rtol=0)
+    assert np.mean([np.abs(np.asarray(f) - want).max() for f in one]) > err
+    assert cal.source["n_recordings"] == "3" and "03_sim_slow_rotation.mat" in cal.source["recordings"]
+    assert calibrate_main(["gyro", str(skewed), "--out", str(out)]) == 2  # never overwritten without --force
+    assert "exists already" in capsys.readouterr().err
+
+
+def test_bench_loo_corrects_each_trial_with_the_other_trials_fits_only(skewed, tmp_path):
+    """--calibration loo on SI trials: trial k's gyro matrix is the mean of the other trials' fits only (k's own
+    recording is not used), and the correction lowers the online estimators' mean error over the trials by a
+    quarter or more."""
+    fits = {n: si_gyro.fit_file(open_root(skewed).trial_path(n)) for n in (1, 2, 3)}
+    runs = {}
+    ests = ["ukf", "smoother_fixed_lag"]
+    for kind in ("seed", "loo"):
+        assert bench_main(["--all-datasets", "--data-root", str(skewed), "--calibration", kind, "--estimators",
+                           ",".join(ests), "--no-plots", "--out", str(tmp_path / kind)]) == 0
+        runs[kind] = json.loads((tmp_path / kind / "summary.json").read_text())["rows"]
+    for seed_row, loo_row in zip(runs["seed"], runs["loo"]):
+        n = loo_row["dataset"]
+        want = np.mean([fits[m] for m in fits if m != n], axis=0)
+        assert np.allclose(loo_row["info"]["gyr_matrix"], want, atol=1e-12, rtol=0)
+        assert loo_row["info"]["calibration"] == "gyro corrected by the mean fit of the other 2 trials"
+        assert seed_row["info"]["calibration"] == "none (SI recording)"
+    for e in ests:
+        mean = {k: np.mean([r["results"][e]["scores"]["total_rmse_deg"] for r in rows]) for k, rows in runs.items()}
+        assert mean["loo"] < 0.75 * mean["seed"], (e, mean)
+
+
+def test_track_batch_and_live_apply_the_same_correction(skewed, tmp_path, capsys):
+    """track --rig-file on an SI CSV: the batch run equals the run on a CSV whose rates were corrected beforehand,
+    and the live stream (update() per row) gives the filter the same corrected rates."""
+    cal = si_gyro.SiGyroCalibration(gyr_matrix=tuple(map(tuple, np.linalg.inv(np.eye(3) + M))))
+    (tmp_path / "gyro.toml").write_text(cal.to_toml())
+    imu = read_broad(open_root(skewed).trial_path(1)).imu
+    write_imu_csv(tmp_path / "rec.csv", imu)
+    write_imu_csv(tmp_path / "fixed.csv", cal.apply(imu))
+    assert track_main([str(tmp_path / "rec.csv"), "--estimator", "ukf", "--rig-file", str(tmp_path / "gyro.toml"),
+                       "--out", str(tmp_path / "a.csv")]) == 0
+    assert track_main([str(tmp_path / "fixed.csv"), "--estimator", "ukf", "--out", str(tmp_path / "b.csv")]) == 0
+    assert track_main([str(tmp_path / "rec.csv"), "--estimator", "ukf", "--out", str(tmp_path / "c.csv")]) == 0
+    a, b, c = (read_track(tmp_path / f"{x}.csv") for x in "abc")
+    assert np.allclose(a.quat_wxyz, b.quat_wxyz, atol=1e-9) and not np.allclose(a.quat_wxyz, c.quat_wxyz, atol=1e-4)
+    capsys.readouterr()
+    for f, extra in (("rec.csv", ["--rig-file", str(tmp_path / "gyro.toml")]), ("fixed.csv", [])):
+        assert track_main([str(tmp_path / f), "--estimator", "ukf", "--live", "--out", "-", *extra]) == 0
+        rows = capsys.readouterr().out.splitlines()
+        (tmp_path / f"live_{f}").write_text("\n".join(rows) + "\n")
+    la, lb = (read_track(tmp_path / f"live_{f}") for f in ("rec.csv", "fixed.csv"))
+    assert np.allclose(la.quat_wxyz, lb.quat_wxyz, atol=1e-8)
+
+
+def test_bad_gyro_calibration_files_are_refused_in_one_line(skewed, tmp_path, capsys):
+    good = si_gyro.SiGyroCalibration(gyr_matrix=((1.01, 0.002, 0.0), (0.002, 0.99, 0.0), (0.0, 0.0, 1.0)),
+                                     source={"recordings": "a.mat"})
+    back = si_gyro.SiGyroCalibration.from_toml_text(good.to_toml())
+    assert back == good and back.source == {"recordings": "a.mat"}
+    cases = {
+        "acc_counts_per_g = [1, 2, 3]\n": "unknown gyro calibration key 'acc_counts_per_g' (a raw-count rig",
+        "source = 1\ngyr_matrix = [[1, 0, 0], [0, 1, 0], [0, 0, 1]]\n": "source must be a table",
+        "[source]\nx = 'y'\n": "no gyr_matrix",
+        "gyr_matrix = [[1, 0], [0, 1]]\n": "must be 3 rows of 3 numbers, got shape (2, 2)",
+        "gyr_matrix = [[1, 0, 0], [0, 1, 0], [0, 0, nan]]\n": "not finite",
+        "gyr_matrix = [[0, 1, 0], [1, 0, 0], [0, 0, 1]]\n": "differs from the identity by 1",
+        "gyr_matrix = [[1, 0, 0], [0, 1, 0], [0, 0, 'a']]\n": "must be 3 rows of 3 numbers",
+        "gyr_matrix = [[1, 0, 0]\n": "not valid TOML",
+    }
+    for text, msg in cases.items():
+        with pytest.raises(InputError) as e:
+            si_gyro.SiGyroCalibration.from_toml_text(text, "g.toml")
+        assert msg in str(e.value) and "\n" not in str(e.value), (text, str(e.value))
+    with pytest.raises(InputError, match="gyro calibration file not found"):
+        si_gyro.SiGyroCalibration.from_toml(tmp_path / "none.toml")
+    # through the commands: a raw rig file given to an SI recording, a raw folder to calibrate gyro
+    from orientrack.calibration.select import RIG_FILE
+    rec = tmp_path / "rec.csv"
+    write_imu_csv(rec, read_broad(open_root(skewed).trial_path(1)).imu)
+    assert track_main([str(rec), "--estimator", "gyro", "--rig-file", str(RIG_FILE), "--out",
+                       str(tmp_path / "t.csv")]) == 2
+    assert "unknown gyro calibration key" in capsys.readouterr().err and not (tmp_path / "t.csv").exists()
+    raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
+    assert calibrate_main(["gyro", str(raw_root), "--out", str(tmp_path / "g.toml")]) == 2
+    assert "not a folder of BROAD trials" in capsys.readouterr().err and not (tmp_path / "g.toml").exists()
+    assert calibrate_main(["gyro", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "g.toml")]) == 2
+    assert "no such file or folder" in capsys.readouterr().err
