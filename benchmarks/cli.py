@@ -126,7 +126,8 @@ def _track_live(a) -> int:
 @guarded
 def track_main(argv=None):
     from orientrack.calibration import pipeline, select
-    from orientrack.data.io import mat_kind, read_broad, read_imu_csv, read_imu_raw, write_track
+    from orientrack.calibration.si_gyro import read_si
+    from orientrack.data.io import mat_kind, read_imu_raw, write_track
 
     ap = Parser(prog="track", description="Estimate the orientation track of one IMU recording.")
     ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat, a BROAD trial NN_name.mat or an SI CSV ('-' with "
@@ -158,7 +159,7 @@ def track_main(argv=None):
     if raw:
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
     elif p.suffix in (".mat", ".csv"):
-        imu = pipeline.repair_si(read_broad(p).imu if p.suffix == ".mat" else read_imu_csv(p))
+        imu = read_si(p)
         si = _si_gyro(a)
         imu = imu if si is None else si.apply(imu)
     else:
