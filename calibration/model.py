@@ -34,6 +34,24 @@ DATASHEET_ACC_COUNTS_PER_G = 0.300 * COUNTS_PER_V
 DATASHEET_GYR_COUNTS_PER_RAD_S = 3.33e-3 * COUNTS_PER_V * 180.0 / np.pi
 
 
+def read_toml_text(path, what: str) -> str:
+    """The text of a ``what`` file (e.g. "calibration"); a one-line InputError if it is missing or unreadable."""
+    path = Path(path)
+    try:
+        return path.read_text()
+    except FileNotFoundError:
+        raise InputError(f"{path}: {what} file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: unreadable {what} file ({type(e).__name__})") from None
+
+
+def parse_toml(text: str, where: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{where}: not valid TOML ({e})") from None
+
+
 @dataclass(frozen=True)
 class RigCalibration:
     name: str = "ese650-seed"
@@ -83,25 +101,17 @@ class RigCalibration:
 
     @classmethod
     def from_toml(cls, path) -> "RigCalibration":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise InputError(f"{path}: calibration file not found") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"{path}: unreadable calibration file ({type(e).__name__})") from None
-        return cls.from_toml_text(text, str(path))
+        return cls.from_toml_text(read_toml_text(path, "calibration"), str(path))
 
     @classmethod
     def from_toml_text(cls, text: str, where: str = "calibration") -> "RigCalibration":
-        try:
-            d = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise InputError(f"{where}: not valid TOML ({e})") from None
+        d = parse_toml(text, where)
         known = set(cls.__dataclass_fields__)
         for k in d:
             if k not in known:
-                raise InputError(f"{where}: unknown calibration key '{k}'")
+                hint = (" (an SI gyro calibration from calibrate gyro: raw recordings take a rig calibration from "
+                        "calibrate fit)") if k == "gyr_matrix" else ""
+                raise InputError(f"{where}: unknown calibration key '{k}'{hint}")
         kw = {k: (tuple(tuple(r) if isinstance(r, list) else r for r in v) if isinstance(v, list) else v)
               for k, v in d.items()}
         try:

@@ -13,7 +13,6 @@ estimator's input, the online ones included, on recordings that were not fitted.
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import numpy as np
 
 from orientrack import data
 from orientrack.data.model import ImuSeq, InputError
+from .model import parse_toml, read_toml_text
 
 PROFILE = Path(data.__file__).parent / "configs" / "smoother_matrix.toml"
 MAX_CORRECTION = 0.2  # largest |S - I| entry accepted: channel order, signs and units belong to the recording
@@ -50,21 +50,11 @@ class SiGyroCalibration:
 
     @classmethod
     def from_toml(cls, path) -> "SiGyroCalibration":
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise InputError(f"{path}: gyro calibration file not found") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"{path}: unreadable gyro calibration file ({type(e).__name__})") from None
-        return cls.from_toml_text(text, str(path))
+        return cls.from_toml_text(read_toml_text(path, "gyro calibration"), str(path))
 
     @classmethod
     def from_toml_text(cls, text: str, where: str = "gyro calibration") -> "SiGyroCalibration":
-        try:
-            d = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as e:
-            raise InputError(f"{where}: not valid TOML ({e})") from None
+        d = parse_toml(text, where)
         for k in d:
             if k not in cls.__dataclass_fields__:
                 hint = (" (a raw-count rig calibration from calibrate fit: SI recordings take an SI gyro calibration "

@@ -120,6 +120,11 @@ def test_bad_gyro_calibration_files_are_refused_in_one_line(skewed, tmp_path, ca
                        str(tmp_path / "t.csv")]) == 2
     assert "unknown gyro calibration key" in capsys.readouterr().err and not (tmp_path / "t.csv").exists()
     raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
+    (tmp_path / "g.toml").write_text(good.to_toml())
+    assert track_main([str(raw_root / "imu" / "imuRaw1.mat"), "--estimator", "gyro", "--rig-file",
+                       str(tmp_path / "g.toml"), "--out", str(tmp_path / "t.csv")]) == 2
+    assert "unknown calibration key 'gyr_matrix' (an SI gyro calibration" in capsys.readouterr().err
+    (tmp_path / "g.toml").unlink()
     assert calibrate_main(["gyro", str(raw_root), "--out", str(tmp_path / "g.toml")]) == 2
     assert "not a folder of BROAD trials" in capsys.readouterr().err and not (tmp_path / "g.toml").exists()
     assert calibrate_main(["gyro", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "g.toml")]) == 2
