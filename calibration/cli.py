@@ -85,8 +85,7 @@ def _gyro(a, argv) -> int:
         raise InputError(f"--jobs must be at least 1, got {a.jobs}")
     if Path(a.out).exists() and not a.force:
         raise InputError(f"{a.out}: exists already (pass --force to overwrite)")
-    for p in paths:  # every input readable before any fit runs
-        si_gyro.read_si(p)
+    turned = {p.name: si_gyro.turned_rad(si_gyro.read_si(p)) for p in paths}  # every input readable first
     if a.jobs == 1 or len(paths) == 1:
         mats = [si_gyro.fit_file(p) for p in paths]
     else:
@@ -97,7 +96,8 @@ def _gyro(a, argv) -> int:
     cal = si_gyro.combine(fits, {"written_by": cmd})
     print(f"calibrate: gyro correction S - I (%) of {len(fits)} SI recording(s), entries xx yy zz xy xz yz:")
     for name, m in fits.items():
-        print(f"  {name}: " + " ".join(f"{v:+.2f}" for v in si_gyro.correction_pct(m)))
+        print(f"  {name}: " + " ".join(f"{v:+.2f}" for v in si_gyro.correction_pct(m))
+              + f"  (turns {turned[name]:.0f} rad in all)")
     print("  mean: " + " ".join(f"{v:+.2f}" for v in si_gyro.correction_pct(cal.matrix))
           + f"  (spread of the recordings' entries: {cal.source['entry_spread_pct']})")
     header = f"# SI gyro calibration written by: {cmd}\n# corrected body rates = gyr_matrix @ measured rates\n"

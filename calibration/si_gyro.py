@@ -143,3 +143,11 @@ def read_si(path) -> ImuSeq:
 def fit_file(path) -> list:
     """fit_recording of the SI recording at path, as nested lists (a picklable job for a process pool)."""
     return fit_recording(read_si(path)).tolist()
+
+
+def turned_rad(imu: ImuSeq) -> float:
+    """How far a recording turns: the integral of |omega - rest bias| over it (rad), the bias from its first
+    samples' mean (what tells a fit anything: a recording that hardly turns has a fit near the identity)."""
+    dt = np.diff(imu.t_s)
+    w = imu.gyr_rad_s[1:] - imu.gyr_rad_s[: max(2, min(len(imu) // 10, int(imu.rate_hz)))].mean(axis=0)
+    return float(np.sum(np.linalg.norm(w, axis=1) * dt))

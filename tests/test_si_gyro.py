@@ -44,6 +44,13 @@ def test_calibrate_gyro_recovers_the_shared_matrix(skewed, tmp_path, capsys):
     assert cal.source["n_recordings"] == "3" and "03_sim_slow_rotation.mat" in cal.source["recordings"]
     assert calibrate_main(["gyro", str(skewed), "--out", str(out)]) == 2  # never overwritten without --force
     assert "exists already" in capsys.readouterr().err
+    # a recording that does not turn (its first second, at rest) says so and has a fit at the identity
+    still = tmp_path / "still.csv"
+    imu = read_broad(open_root(skewed).trial_path(1)).imu
+    write_imu_csv(still, imu.select(imu.t_s < imu.t_s[0] + 1.0))
+    assert calibrate_main(["gyro", str(still), "--out", str(tmp_path / "still.toml")]) == 0
+    assert "(turns 0 rad in all)" in capsys.readouterr().out
+    assert np.abs(si_gyro.SiGyroCalibration.from_toml(tmp_path / "still.toml").matrix - np.eye(3)).max() < 1e-6
 
 
 def test_bench_loo_corrects_each_trial_with_the_other_trials_fits_only(skewed, tmp_path):
