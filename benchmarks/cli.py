@@ -38,6 +38,9 @@ def bench_main(argv=None):
                                         "simulated datasets")
     ap.add_argument("--estimators", help="comma-separated registry names (default: all available)")
     ap.add_argument("--calibration", choices=["seed", "rig", "loo"])
+    ap.add_argument("--rig-file", help="with --calibration rig: a raw rig's calibration TOML (default "
+                                       "calibration/rigs/ese650.toml) or, for BROAD trials, an SI gyro calibration "
+                                       "written by calibrate gyro")
     ap.add_argument("--config", help="TOML config; flags override it")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--jobs", type=int)
@@ -61,6 +64,8 @@ def bench_main(argv=None):
         bo["estimators"] = [e.strip() for e in a.estimators.split(",") if e.strip()]
     if a.calibration:
         bo["calibration"] = a.calibration
+    if a.rig_file:
+        bo["rig_file"] = a.rig_file
     if a.jobs is not None:
         bo["jobs"] = a.jobs
     if a.executor is not None:

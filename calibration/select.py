@@ -84,7 +84,7 @@ def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn
     if kind == "rig":
         if not rig_file:
             raise InputError(f"{root.root}: --calibration rig on SI trials needs an SI gyro calibration: "
-                             f"--set bench.rig_file=FILE (written by calibrate gyro)")
+                             f"--rig-file FILE (written by calibrate gyro)")
         return {"si_toml": si_gyro.SiGyroCalibration.from_toml(rig_file).to_toml(), "si_path": str(rig_file)}
     if kind == "loo":
         every = root.datasets()

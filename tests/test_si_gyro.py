@@ -75,6 +75,20 @@ def test_bench_loo_corrects_each_trial_with_the_other_trials_fits_only(skewed, t
         assert mean["loo"] < 0.75 * mean["seed"], (e, mean)
 
 
+def test_bench_rig_applies_the_given_file_to_every_trial(skewed, tmp_path):
+    """--calibration rig --rig-file FILE on SI trials: every trial's gyro is corrected by the file's matrix."""
+    cal = si_gyro.SiGyroCalibration(gyr_matrix=tuple(map(tuple, np.linalg.inv(np.eye(3) + M))))
+    f = tmp_path / "gyro.toml"
+    f.write_text(cal.to_toml())
+    assert bench_main(["--all-datasets", "--data-root", str(skewed), "--calibration", "rig", "--rig-file", str(f),
+                       "--estimators", "gyro", "--no-plots", "--out", str(tmp_path / "rig")]) == 0
+    s = json.loads((tmp_path / "rig" / "summary.json").read_text())
+    assert f"gyro corrected by {f}" in s["title"]
+    for row in s["rows"]:
+        assert np.allclose(row["info"]["gyr_matrix"], cal.matrix, atol=1e-15, rtol=0)
+        assert row["info"]["calibration"] == f"gyro corrected by {f}"
+
+
 def test_track_batch_and_live_apply_the_same_correction(skewed, tmp_path, capsys):
     """track --rig-file on an SI CSV: the batch run equals the run on a CSV whose rates were corrected beforehand,
     and the live stream (update() per row) gives the filter the same corrected rates."""
