@@ -81,17 +81,20 @@ def _gyro(a, argv) -> int:
             paths.append(p)
         else:
             raise InputError(f"{p}: no such file or folder")
+    paths = list(dict.fromkeys(p.resolve() for p in paths))  # a recording given twice counts once
+    names = [p.name for p in paths]
+    names = names if len(set(names)) == len(names) else [str(p) for p in paths]
     if a.jobs < 1:
         raise InputError(f"--jobs must be at least 1, got {a.jobs}")
     if Path(a.out).exists() and not a.force:
         raise InputError(f"{a.out}: exists already (pass --force to overwrite)")
-    turned = {p.name: si_gyro.turned_rad(si_gyro.read_si(p)) for p in paths}  # every input readable first
+    turned = {n: si_gyro.turned_rad(si_gyro.read_si(p)) for n, p in zip(names, paths)}  # every input readable first
     if a.jobs == 1 or len(paths) == 1:
         mats = [si_gyro.fit_file(p) for p in paths]
     else:
         with cf.ProcessPoolExecutor(min(a.jobs, len(paths))) as ex:
             mats = list(ex.map(si_gyro.fit_file, paths))
-    fits = dict(zip((p.name for p in paths), mats))
+    fits = dict(zip(names, mats))
     cmd = "calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
     cal = si_gyro.combine(fits, {"written_by": cmd})
     print(f"calibrate: gyro correction S - I (%) of {len(fits)} SI recording(s), entries xx yy zz xy xz yz:")

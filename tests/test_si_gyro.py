@@ -3,6 +3,7 @@ gyro``): recovered on simulated recordings that share a gyro matrix, applied ide
 tracking, never taken from the scored trial under leave-one-out, and bad files refused in one line."""
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,6 +43,17 @@ def test_calibrate_gyro_recovers_the_shared_matrix(skewed, tmp_path, capsys):
     assert np.allclose(cal.matrix, np.mean(one, axis=0), atol=1e-15, rtol=0)
     assert np.mean([np.abs(np.asarray(f) - want).max() for f in one]) > err
     assert cal.source["n_recordings"] == "3" and "03_sim_slow_rotation.mat" in cal.source["recordings"]
+    trial = str(open_root(skewed).trial_path(1))
+    assert calibrate_main(["gyro", str(skewed), trial, "--out", str(out), "--force"]) == 0  # given twice: once
+    assert "3 SI recording(s)" in capsys.readouterr().out
+    assert np.array_equal(si_gyro.SiGyroCalibration.from_toml(out).matrix, cal.matrix)
+    other = tmp_path / "other"
+    other.mkdir()
+    twin = other / Path(trial).name
+    twin.write_bytes(Path(trial).read_bytes())
+    assert calibrate_main(["gyro", trial, str(twin), "--out", str(tmp_path / "twins.toml")]) == 0
+    text = capsys.readouterr().out  # two recordings of one name: each named by its path
+    assert f"{Path(trial).resolve()}:" in text and f"{twin.resolve()}:" in text and "2 SI recording(s)" in text
     assert calibrate_main(["gyro", str(skewed), "--out", str(out)]) == 2  # never overwritten without --force
     assert "exists already" in capsys.readouterr().err
     # a recording that does not turn (its first second, at rest) says so and has a fit at the identity
