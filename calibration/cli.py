@@ -88,12 +88,13 @@ def _gyro(a, argv) -> int:
         raise InputError(f"--jobs must be at least 1, got {a.jobs}")
     if Path(a.out).exists() and not a.force:
         raise InputError(f"{a.out}: exists already (pass --force to overwrite)")
-    turned = {n: si_gyro.turned_rad(si_gyro.read_si(p)) for n, p in zip(names, paths)}  # every input readable first
-    if a.jobs == 1 or len(paths) == 1:
-        mats = [si_gyro.fit_file(p) for p in paths]
+    imus = [si_gyro.read_si(p) for p in paths]  # every input read (and checked) once, before any fit runs
+    turned = {n: si_gyro.turned_rad(imu) for n, imu in zip(names, imus)}
+    if a.jobs == 1 or len(imus) == 1:
+        mats = [si_gyro.fit_recording(imu) for imu in imus]
     else:
-        with cf.ProcessPoolExecutor(min(a.jobs, len(paths))) as ex:
-            mats = list(ex.map(si_gyro.fit_file, paths))
+        with cf.ProcessPoolExecutor(min(a.jobs, len(imus))) as ex:
+            mats = list(ex.map(si_gyro.fit_recording, imus))
     fits = dict(zip(names, mats))
     cmd = "calibrate " + " ".join(argv if argv is not None else sys.argv[1:])
     cal = si_gyro.combine(fits, {"written_by": cmd})
