@@ -179,7 +179,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                 "rig": "rig calibration (fitted on datasets 1-9: scores on 1-9 are NOT held out)",
                 "loo": "leave-one-dataset-out calibration (each dataset scored with a fit that excluded it)"}
     si_note = {"seed": "", "rig": f"gyro corrected by {b['rig_file']}, ",
-               "loo": "each trial's gyro corrected by the mean fit of the other trials (calibrate gyro, no truth), "}
+               "loo": "each trial's gyro corrected by the mean fit of the other trials (calibrate gyro, no truth), ",
+               "self": "each trial's gyro corrected by the fit of its own recording (calibrate gyro, no truth; "
+                       "offline), "}
     if broad:
         title = (f"orientrack bench: BROAD trials {datasets} in {root.root} (SI, truth in the IMU clock), "
                  f"{si_note[b['calibration']]}"

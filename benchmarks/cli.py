@@ -37,7 +37,9 @@ def bench_main(argv=None):
     ap.add_argument("--data-root", help="folder with imu/ vicon/ [cam/], or a folder of BROAD trials; default: "
                                         "simulated datasets")
     ap.add_argument("--estimators", help="comma-separated registry names (default: all available)")
-    ap.add_argument("--calibration", choices=["seed", "rig", "loo"])
+    ap.add_argument("--calibration", choices=["seed", "rig", "loo", "self"],
+                    help="SI trials: the gyro as recorded (seed), corrected by --rig-file (rig), by the mean fit of "
+                         "the other trials (loo) or by its own recording's fit (self, offline); raw: seed, rig, loo")
     ap.add_argument("--rig-file", help="with --calibration rig: a raw rig's calibration TOML (default "
                                        "calibration/rigs/ese650.toml) or, for BROAD trials, an SI gyro calibration "
                                        "written by calibrate gyro")

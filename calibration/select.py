@@ -10,6 +10,8 @@ An SI recording (a BROAD trial) needs no calibration to SI units; its gyro can b
 - rig:  the SI gyro calibration file given (``calibrate gyro``), for every trial.
 - loo:  trial k's gyro corrected by the mean of the fits of the folder's other trials (no truth involved; k's own
         recording is not used either, as for a new recording of the same IMU).
+- self: trial k's gyro corrected by the fit of its own recording (no truth involved; the fit sees the whole
+        recording, so a filter scored this way is an offline two-pass method, as offline VQF is).
 """
 from __future__ import annotations
 
@@ -49,6 +51,9 @@ def provider_args(kind: str, root: DataRoot, datasets: list[int], rig_file=None)
             others = [m for m in train if m != n]
             fits[n] = {"toml": fit.fit(root, others).to_toml(), "trained_on": others}
         return {"loo": fits}
+    if kind == "self":
+        raise InputError(f"{root.root}: calibration self fits an SI recording's gyro from the recording itself; raw "
+                         f"recordings take seed, rig or loo")
     raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")
 
 
@@ -77,7 +82,7 @@ def provider(kind: str, root: DataRoot, datasets: list[int], rig_file=None):
 
 def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map) -> dict:
     """Everything a worker needs to correct a folder of SI trials' gyros (picklable); ``map_fn`` maps
-    ``si_gyro.fit_file`` over the trial paths (a pool's map for loo)."""
+    ``si_gyro.fit_file`` over the trial paths (a pool's map for loo and self)."""
     from . import si_gyro
     if kind == "seed":
         return {}
@@ -96,7 +101,10 @@ def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn
             others = {root.name(m): fits[m] for m in every if m != n}
             out[n] = si_gyro.combine(others).to_toml()
         return {"si_loo": out}
-    raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")
+    if kind == "self":
+        fits = map_fn(si_gyro.fit_file, [root.trial_path(n) for n in datasets])
+        return {"si_self": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
+    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo or self)")
 
 
 def si_gyro_for(kind: str, n: int, **args):
@@ -112,4 +120,9 @@ def si_gyro_for(kind: str, n: int, **args):
             raise InputError(f"no leave-one-out gyro calibration prepared for trial {n}")
         cal = si_gyro.SiGyroCalibration.from_toml_text(args["si_loo"][n], f"loo-{n}")
         return cal, f"gyro corrected by the mean fit of the other {cal.source['n_recordings']} trials"
-    raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")
+    if kind == "self":
+        if n not in args["si_self"]:
+            raise InputError(f"no own-recording gyro calibration prepared for trial {n}")
+        return (si_gyro.SiGyroCalibration.from_toml_text(args["si_self"][n], f"self-{n}"),
+                "gyro corrected by the fit of its own recording")
+    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo or self)")

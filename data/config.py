@@ -14,7 +14,8 @@ DEFAULTS = {
         "cam_dir": "",  # camera folder when it is not <data_root>/cam
         "datasets": "all",  # "all", "1-9", "1,3,5" or a list of ints
         "estimators": [],  # empty: every estimator available in this installation
-        "calibration": "seed",  # seed | rig | loo (SI trials: gyro as recorded | rig_file's | other trials' fits)
+        "calibration": "seed",  # seed | rig | loo | self. SI trials: the gyro as recorded | corrected by rig_file | by
+        # the other trials' mean fit | by its own recording's fit (offline). Raw recordings: seed | rig | loo
         # raw rigs: rig calibration TOML (empty: the committed calibration/rigs/ese650.toml); SI trials: an SI gyro
         # calibration (calibrate gyro), needed by rig
         "rig_file": "",
@@ -142,8 +143,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     merged = {**cfg["estimators"].get(name, {}), **params}
                     make_params(name, merged, f"{where} [estimators.{name}]")
                     cfg["estimators"][name] = merged
-    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo"):
-        raise InputError(f"calibration must be seed, rig or loo, got {cfg['bench']['calibration']!r}")
+    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self"):
+        raise InputError(f"calibration must be seed, rig, loo or self, got {cfg['bench']['calibration']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):
         raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])

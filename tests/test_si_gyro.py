@@ -1,6 +1,7 @@
 """An SI IMU's gyro correction learned from its recordings without truth (calibration/si_gyro.py, ``calibrate
 gyro``): recovered on simulated recordings that share a gyro matrix, applied identically by bench, track and live
-tracking, never taken from the scored trial under leave-one-out, and bad files refused in one line."""
+tracking, never taken from the scored trial under leave-one-out (and only from it under self), and bad files
+refused in one line."""
 import dataclasses
 import json
 from pathlib import Path
@@ -85,6 +86,32 @@ def test_bench_loo_corrects_each_trial_with_the_other_trials_fits_only(skewed, t
     for e in ests:
         mean = {k: np.mean([r["results"][e]["scores"]["total_rmse_deg"] for r in rows]) for k, rows in runs.items()}
         assert mean["loo"] < 0.75 * mean["seed"], (e, mean)
+
+
+def test_bench_self_corrects_each_trial_with_its_own_fit(skewed, tmp_path, capsys):
+    """--calibration self on SI trials: trial k's gyro matrix is the fit of k's own recording (closer to the truth's
+    inverse than the identity is, though shrunk by its prior on 60 s), and it lowers plain integration's mean error
+    by a tenth or more; a raw folder is refused in one line."""
+    fits = {n: si_gyro.fit_file(open_root(skewed).trial_path(n)) for n in (1, 3)}
+    runs = {}
+    for kind in ("seed", "self"):
+        assert bench_main(["--datasets", "1,3", "--data-root", str(skewed), "--calibration", kind, "--estimators",
+                           "gyro", "--no-plots", "--out", str(tmp_path / kind)]) == 0
+        runs[kind] = json.loads((tmp_path / kind / "summary.json").read_text())
+    assert "corrected by the fit of its own recording" in runs["self"]["title"]
+    for row in runs["self"]["rows"]:
+        assert np.array_equal(row["info"]["gyr_matrix"], fits[row["dataset"]])
+        assert row["info"]["calibration"] == "gyro corrected by the fit of its own recording"
+        want = np.linalg.inv(np.eye(3) + M)
+        assert np.abs(np.asarray(fits[row["dataset"]]) - want).max() < np.abs(np.eye(3) - want).max()
+    mean = {k: np.mean([r["results"]["gyro"]["scores"]["total_rmse_deg"] for r in s["rows"]]) for k, s in runs.items()}
+    assert mean["self"] < 0.9 * mean["seed"], mean
+    raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
+    assert bench_main(["--all-datasets", "--data-root", str(raw_root), "--calibration", "self", "--estimators",
+                       "gyro", "--no-plots", "--out", str(tmp_path / "raw_self")]) == 2
+    err = capsys.readouterr().err
+    assert "calibration self fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "raw_self").exists()
 
 
 def test_bench_rig_applies_the_given_file_to_every_trial(skewed, tmp_path):
