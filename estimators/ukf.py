@@ -8,7 +8,8 @@ principal eigenvector of sum q q^T); covariance from the error rotation vectors;
 gravity direction in the body frame (accelerometer) and omega (gyro); cross-covariance, gain, update.
 
 ``ukf_bias``: x = (q_wb, gyro bias b), gyro as control input q * exp((gyr - b) dt), bias a random walk,
-accelerometer as the only measurement.
+accelerometer as the only measurement. With ``gyr_scale_state_std`` the gyro's relative scale error per axis e joins
+the state (9-dim error covariance, 18 sigma points) and the rate is (gyr - b) * (1 - e).
 
 Error rotation vectors are taken on the right (body frame) everywhere: sigma points q * exp(w), errors
 log(qbar^-1 * q_i), update q = qbar * exp(dx). (Kraft writes the errors as q_i * qbar^-1 while drawing
@@ -46,8 +47,7 @@ from .base import Estimator, Params, resolve_scale_std, rest_statistics
 
 jit = K.jit
 jit_inline = K.jit_inline
-N_ERR = 6
-N_SIG = 2 * N_ERR
+N_ERR = 6  # the error state of Kraft's filter and of ukf_bias; ukf_bias with its gyro scale in the state has 9
 
 
 class NumericalError(RuntimeError):
@@ -128,9 +128,15 @@ class UkfBiasParams(UkfCommonParams):
     bias_learn_gyr_rad_s: float | None = None
     bias_learn_acc_m_s2: float = 0.5
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
+    # the gyro's relative scale error per axis in the state, with this initial std (rate = (gyr - b) * (1 - e)),
+    # learned from the recording as it goes; it replaces the gyro scale-uncertainty term (gyr_scale_std is not
+    # used). None: off (not tuned across the corpora: docs/results.md, Known limits)
+    gyr_scale_state_std: float | None = None
+    gyr_scale_rw_sqrt_s: float = 0.0  # random walk of the scale states, 1/sqrt(s)
     POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
-                                           "bias_learn_acc_m_s2")
-    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s")
+                                           "bias_learn_acc_m_s2", "gyr_scale_state_std")
+    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s",
+                                                 "gyr_scale_rw_sqrt_s")
 
 
 # ------------------------------------------------------------------ kernel configuration: one named slot each
@@ -139,13 +145,13 @@ KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen"
                "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc", "end_timed", "spread_gate")
 BIAS_SLOTS = ("q_proc2", "b_proc2", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
               "sigma_scale", "unknown2", "kappa2", "end_timed", "maha2", "learn_gyr", "learn_acc", "heading_cap2",
-              "tau_acc", "spread_gate")
+              "tau_acc", "spread_gate", "s_proc2")
 (KR_Q_PROC2, KR_W_PROC2, KR_R_GYR, KR_R_ACC, KR_GATE, KR_G_REST, KR_EIGEN, KR_MEAN_ITER, KR_MEAN_TOL, KR_WANT_COV,
  KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED, KR_SPREAD_GATE) = \
     range(len(KRAFT_SLOTS))
 (BI_Q_PROC2, BI_B_PROC2, BI_R_ACC, BI_GATE, BI_G_REST, BI_EIGEN, BI_MEAN_ITER, BI_MEAN_TOL, BI_WANT_COV, BI_SIGMA_SCALE,
  BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC,
- BI_SPREAD_GATE) = range(len(BIAS_SLOTS))
+ BI_SPREAD_GATE, BI_S_PROC2) = range(len(BIAS_SLOTS))
 
 
 def pack(slots: tuple, **values) -> np.ndarray:
@@ -201,14 +207,15 @@ def chol_solve_right(B, L, X):
 
 @jit_inline
 def sigma_points(q, x, L, scale, Xq, Xx):
-    """2n sigma points q * exp(+-c L[0:3, col]), x +- c L[3:6, col] (n = 6 error dimensions)."""
+    """2n sigma points q * exp(+-c L[0:3, col]), x +- c L[3:n, col] (n error dimensions, L n x n)."""
     dq = np.empty(4)
-    for s in range(N_SIG):
-        col = s % N_ERR
-        sgn = scale if s < N_ERR else -scale
+    n = L.shape[0]
+    for s in range(2 * n):
+        col = s % n
+        sgn = scale if s < n else -scale
         K.qexp(sgn * L[0, col], sgn * L[1, col], sgn * L[2, col], dq)
         K.qmul(q, dq, Xq[s])
-        for i in range(3):
+        for i in range(n - 3):
             Xx[s, i] = x[i] + sgn * L[3 + i, col]
 
 
@@ -323,22 +330,24 @@ def mahalanobis2(innov, Pzz, Lv):
 @jit
 def _sigma_mean(X, out):
     """out[i] = mean over the sigma points (rows) of X[:, i], for the first len(out) columns."""
+    m = X.shape[0]
     for i in range(out.shape[0]):
         out[i] = 0.0
-        for s in range(N_SIG):
+        for s in range(m):
             out[i] += X[s, i]
-        out[i] /= N_SIG
+        out[i] /= m
 
 
 @jit
 def _sigma_cross(A, B, out):
     """out[i, j] = mean over the sigma points (rows) of A[s, i] * B[s, j]."""
+    m = A.shape[0]
     for i in range(out.shape[0]):
         for j in range(out.shape[1]):
             a = 0.0
-            for s in range(N_SIG):
+            for s in range(m):
                 a += A[s, i] * B[s, j]
-            out[i, j] = a / N_SIG
+            out[i, j] = a / m
 
 
 @jit_inline
@@ -346,20 +355,21 @@ def predicted_moments(Yq, Yx, q0, use_eigen, iters, tol, qbar, E, xbar, Wp, P):
     """Mean (qbar, xbar) and covariance P of transformed sigma points; Wp gets their error vectors."""
     quat_mean(Yq, q0, use_eigen, iters, tol, qbar, E)
     _sigma_mean(Yx, xbar)
-    for s in range(N_SIG):
+    for s in range(Yq.shape[0]):
         for i in range(3):
             Wp[s, i] = E[s, i]
+        for i in range(Yx.shape[1]):
             Wp[s, 3 + i] = Yx[s, i] - xbar[i]
     _sigma_cross(Wp, Wp, P)
 
 
 @jit_inline
 def _correct(qbar, xbar, dx, dq, q, x):
-    """Posterior state from the mean and the 6-dim correction dx: q = qbar * exp(dx[0:3]), x = xbar + dx[3:6]."""
+    """Posterior state from the mean and the correction dx: q = qbar * exp(dx[0:3]), x = xbar + dx[3:]."""
     K.qexp(dx[0], dx[1], dx[2], dq)
     K.qmul(qbar, dq, q)
     K.qnormalize(q)
-    for i in range(3):
+    for i in range(x.shape[0]):
         x[i] = xbar[i] + dx[3 + i]
 
 
@@ -368,7 +378,7 @@ def measurement_moments(Z, Wp, zbar, Pzz, Pxz):
     """Mean zbar, covariance Pzz (no noise yet) and cross-covariance Pxz of predicted measurements Z (centred in place)."""
     m = Z.shape[1]
     _sigma_mean(Z, zbar)
-    for s in range(N_SIG):
+    for s in range(Z.shape[0]):
         for i in range(m):
             Z[s, i] -= zbar[i]
     _sigma_cross(Z, Z, Pzz)
@@ -461,17 +471,17 @@ def _world_cov(q, P, out):
             out[i, j] = s
 
 
-# the work arrays of one UKF run, allocated once (not per step); m is the measurement's dimension
+# the work arrays of one UKF run, allocated once (not per step); m is the measurement's dimension, n the error state's
 UkfWork = collections.namedtuple("UkfWork", (
-    "A",  # (6, 6) P + Q dt, the covariance the sigma points are drawn from
-    "L",  # (6, 6) its Cholesky factor
-    "Xq",  # (12, 4) sigma-point attitudes before the step
-    "Yq",  # (12, 4) sigma-point attitudes after the step
-    "Yx",  # (12, 3) sigma-point vector states (omega or the gyro bias), rad/s
-    "rate",  # (12, 3) each sigma point's rate over the step, rad/s
-    "Wp",  # (12, 6) sigma-point errors about the predicted mean
-    "Z",  # (12, m) predicted measurements
-    "E",  # (12, 3) attitude errors about the quaternion mean, rad
+    "A",  # (n, n) P + Q dt, the covariance the sigma points are drawn from
+    "L",  # (n, n) its Cholesky factor
+    "Xq",  # (2n, 4) sigma-point attitudes before the step
+    "Yq",  # (2n, 4) sigma-point attitudes after the step
+    "Yx",  # (2n, n - 3) sigma-point vector states (omega, or the gyro bias [and scale errors])
+    "rate",  # (2n, 3) each sigma point's rate over the step, rad/s
+    "Wp",  # (2n, n) sigma-point errors about the predicted mean
+    "Z",  # (2n, m) predicted measurements
+    "E",  # (2n, 3) attitude errors about the quaternion mean, rad
     "qbar",  # (4,) predicted mean attitude
     "q0",  # (4,) the previous mean propagated (start of the quaternion mean)
     "dq",  # (4,) a quaternion increment
@@ -479,12 +489,12 @@ UkfWork = collections.namedtuple("UkfWork", (
     "zm",  # (m,) the measurement
     "zbar",  # (m,) its predicted mean
     "Pzz",  # (m, m) innovation covariance
-    "Pxz",  # (6, m) state-measurement cross covariance
-    "Kg",  # (6, m) gain
+    "Pxz",  # (n, m) state-measurement cross covariance
+    "Kg",  # (n, m) gain
     "Lv",  # (m, m) Cholesky factor of Pzz
     "innov",  # (m,) innovation
-    "dx",  # (6,) correction
-    "xbar",  # (3,) predicted mean vector state
+    "dx",  # (n,) correction
+    "xbar",  # (n - 3,) predicted mean vector state
     "R_lp",  # (3, 3) rotation of the specific-force low-pass
     "acc_w",  # (3,) specific force in the estimated world frame
     "acc_use",  # (3,) the specific force whose direction is measured (low-passed or as sampled), body frame
@@ -493,29 +503,34 @@ UkfWork = collections.namedtuple("UkfWork", (
 
 
 @jit
-def work_buffers(m):
-    """UkfWork for an m-dimensional measurement."""
-    return UkfWork(np.empty((N_ERR, N_ERR)), np.empty((N_ERR, N_ERR)), np.empty((N_SIG, 4)), np.empty((N_SIG, 4)),
-                   np.empty((N_SIG, 3)), np.empty((N_SIG, 3)), np.empty((N_SIG, N_ERR)), np.empty((N_SIG, m)),
-                   np.empty((N_SIG, 3)), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(m),
-                   np.empty(m), np.empty((m, m)), np.empty((N_ERR, m)), np.empty((N_ERR, m)), np.empty((m, m)),
-                   np.empty(m), np.empty(N_ERR), np.empty(3), np.empty((3, 3)), np.empty(3), np.empty(3),
+def work_buffers(m, n=N_ERR):
+    """UkfWork for an m-dimensional measurement and an n-dimensional error state (attitude and n - 3 more)."""
+    ns = 2 * n
+    return UkfWork(np.empty((n, n)), np.empty((n, n)), np.empty((ns, 4)), np.empty((ns, 4)),
+                   np.empty((ns, n - 3)), np.empty((ns, 3)), np.empty((ns, n)), np.empty((ns, m)),
+                   np.empty((ns, 3)), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(m),
+                   np.empty(m), np.empty((m, m)), np.empty((n, m)), np.empty((n, m)), np.empty((m, m)),
+                   np.empty(m), np.empty(n), np.empty(n - 3), np.empty((3, 3)), np.empty(3), np.empty(3),
                    np.array([0.0, 0.0, 1.0]))
 
 
 @jit_inline
-def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown2, A):
+def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown2, A, s_proc2=0.0):
     """A = P + Q dt. Q: attitude noise q_proc2 (rad^2/s), gyro-scale noise kappa2 w2 (w2 = |omega|^2) about
     world-horizontal axes, the tilt random walk unknown2 (rad^2/s) over a step without rate, vector-state noise
-    x_proc2 ((rad/s)^2/s). Yaw gets no scale or unknown-rate noise: nothing observes it."""
-    for i in range(N_ERR):
-        for j in range(N_ERR):
+    x_proc2 ((rad/s)^2/s) on x[0:3] and s_proc2 (1/s) on the gyro scale states x[3:6] if P has them. Yaw gets no
+    scale or unknown-rate noise: nothing observes it."""
+    n = P.shape[0]
+    for i in range(n):
+        for j in range(n):
             A[i, j] = P[i, j]
     if kappa2 > 0.0:
         _add_horizontal_noise(A, q, kappa2 * w2 * dt)
     for i in range(3):
         A[i, i] += q_proc2 * dt
         A[3 + i, 3 + i] += x_proc2 * dt
+    for i in range(6, n):
+        A[i, i] += s_proc2 * dt
     if not rate_known:
         _add_horizontal_noise(A, q, unknown2 * dt)
 
@@ -524,17 +539,24 @@ def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unkno
 def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, P):
     """Sigma points of wk.A about (q, x) through q * exp(rate dt); predicted mean wk.qbar, wk.xbar, covariance P.
 
-    control: x is the gyro bias and rate = gyr - x (gyr, rad/s, the rate over the step); else x is omega and
-    rate = x. False if wk.A is not positive-definite."""
+    control: x is the gyro bias and rate = gyr - x (gyr, rad/s, the rate over the step), or with x = (bias, scale
+    errors e) rate = (gyr - bias) * (1 - e) per axis; else x is omega and rate = x. False if wk.A is not
+    positive-definite."""
     if not chol(wk.A, wk.L):
         return False
     sigma_points(q, x, wk.L, scale, wk.Xq, wk.Yx)
-    for s in range(N_SIG):
+    scaled = x.shape[0] > 3
+    for s in range(wk.Xq.shape[0]):
         for i in range(3):
             wk.rate[s, i] = gyr[i] - wk.Yx[s, i] if control else wk.Yx[s, i]
+            if scaled:
+                wk.rate[s, i] *= 1.0 - wk.Yx[s, 3 + i]
         K.qexp(wk.rate[s, 0] * dt, wk.rate[s, 1] * dt, wk.rate[s, 2] * dt, wk.dq)
         K.qmul(wk.Xq[s], wk.dq, wk.Yq[s])
-    if control:
+    if control and scaled:
+        K.qexp((gyr[0] - x[0]) * (1.0 - x[3]) * dt, (gyr[1] - x[1]) * (1.0 - x[4]) * dt,
+               (gyr[2] - x[2]) * (1.0 - x[5]) * dt, wk.dq)
+    elif control:
         K.qexp((gyr[0] - x[0]) * dt, (gyr[1] - x[1]) * dt, (gyr[2] - x[2]) * dt, wk.dq)
     else:
         K.qexp(x[0] * dt, x[1] * dt, x[2] * dt, wk.dq)
@@ -564,7 +586,7 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
         r_a *= 1.0 + lp[3] / (spread_gate * spread_gate)
     if not acc_valid:
         r_a = 1e8
-    for s in range(N_SIG):
+    for s in range(wk.Yq.shape[0]):
         K.rotate_inv(wk.Yq[s], wk.up, wk.g)
         for i in range(3):
             Z[s, i] = wk.g[i]
@@ -576,7 +598,7 @@ def _forget_rate(w, P):
     """No rate information: omega is forgotten (zero, variance 1e-6 and no correlation)."""
     for i in range(3):
         w[i] = 0.0
-        for j in range(N_ERR):
+        for j in range(P.shape[0]):
             P[3 + i, j] = 0.0
             P[j, 3 + i] = 0.0
         P[3 + i, 3 + i] = 1e-6
@@ -659,7 +681,7 @@ def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
                               cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], wk, wk.Z)
     for i in range(3):
         wk.zm[3 + i] = gyr[k, i]
-    for s in range(N_SIG):
+    for s in range(wk.Yq.shape[0]):
         for i in range(3):
             wk.Z[s, 3 + i] = wk.Yx[s, i]
     measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
@@ -711,7 +733,8 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
 
 @jit
 def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
-    """UKF with gyro bias: state (q, b), gyro as control input, accelerometer measurement.
+    """UKF with gyro bias: state (q, b), gyro as control input, accelerometer measurement. b holds the bias (3,) or
+    the bias and the gyro's relative scale errors e (6,) (rate = (gyr - bias) * (1 - e) per axis; P then 9 x 9).
 
     cfg: the vector pack(BIAS_SLOTS, ...) builds (one named slot each); tw = [t_prev, gyr_prev (3),
     gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4)]. Over a step
@@ -727,6 +750,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     scale = cfg[BI_SIGMA_SCALE]
     unknown2 = cfg[BI_UNKNOWN2]
     kappa2 = cfg[BI_KAPPA2]
+    sproc2 = cfg[BI_S_PROC2]  # the scale errors' random walk (1/s), when b carries them
     end = cfg[BI_END_TIMED] > 0.5  # a sample's rate covers the step that ends at it (else the step that starts at it)
     maha2 = cfg[BI_MAHA2]  # innovation gate (squared Mahalanobis distance); beyond it R grows in proportion; <= 0: off
     learn_gyr = cfg[BI_LEARN_GYR]  # the bias is corrected only while |gyr - b| < learn_gyr (rad/s) ...
@@ -734,7 +758,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     heading_cap2 = cfg[BI_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[BI_TAU_ACC]  # > 0: the specific force is low-passed with this time constant (s) in the estimated world
     # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:9] holds it
-    wk = work_buffers(3)
+    wk = work_buffers(3, P.shape[0])
     for k in range(n):
         if end:
             K.hold_rate(tw, gyr, gv, k)
@@ -742,7 +766,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             dt = t[k] - tw[0]
             valid = tw[4] > 0.5
             w2 = (tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2
-            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown2, wk.A)
+            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown2, wk.A, sproc2)
             if not valid:  # rate unknown: rotate by nothing (sigma points still carry the bias)
                 tw[1] = b[0]
                 tw[2] = b[1]
@@ -765,19 +789,20 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
                     extra = r_a * (d2 / maha2 - 1.0) if d2 < 1e12 else 1e8
                     for i in range(3):
                         wk.Pzz[i, i] += extra
-            n_free = N_ERR
+            n_free = P.shape[0]
             if learn_gyr > 0.0:
                 wb = math.sqrt((tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2)
                 na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
                 if not (wb < learn_gyr and abs(na - g_rest) < learn_acc):
-                    n_free = 3  # the bias is not observable enough here: keep it, correct the attitude only
+                    n_free = 3  # the bias (and scale) not observable enough here: keep them, correct the attitude only
             if not kalman_update_partial(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg, n_free):
                 return k
             _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, b)
         tw[0] = t[k]
         K.hold_rate(tw, gyr, gv, k)
         out_q[k] = q
-        out_b[k] = b
+        for i in range(3):
+            out_b[k, i] = b[i]
         if want_cov:
             _world_cov(q, P, out_cov[k])
     return -1
@@ -801,8 +826,10 @@ class _UkfBase(Estimator):
         info["g_rest_m_s2"] = g
         return info
 
+    n_err = N_ERR  # error-state dimension
+
     def _scale(self) -> float:
-        return math.sqrt(N_ERR if self.params.sigma_scale == "n" else 2.0 * N_ERR)
+        return math.sqrt(self.n_err if self.params.sigma_scale == "n" else 2.0 * self.n_err)
 
     def _kappa(self) -> float:
         return resolve_scale_std(self.params.gyr_scale_std, self._input_kappa, self.default_gyr_scale_std)
@@ -884,12 +911,23 @@ class UkfBias(_UkfBase):
         return pack(BIAS_SLOTS, **self._common_slots(rate_hz, g), q_proc2=d * d,
                     b_proc2=p.bias_rw_rad_s2_sqrt_hz ** 2, end_timed=getattr(self, "_end_timed", True),
                     maha2=p.innovation_gate or 0.0, learn_gyr=p.bias_learn_gyr_rad_s or 0.0,
-                    learn_acc=p.bias_learn_acc_m_s2)
+                    learn_acc=p.bias_learn_acc_m_s2, s_proc2=p.gyr_scale_rw_sqrt_s ** 2)
+
+    @property
+    def n_err(self) -> int:
+        return N_ERR + (3 if self.params.gyr_scale_state_std is not None else 0)
+
+    def _kappa(self) -> float:
+        return 0.0 if self.params.gyr_scale_state_std is not None else super()._kappa()
 
     def _init_state(self, q0, b0):
         p = self.params
-        P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_bias_std_rad_s ** 2] * 3)
-        return {"q": q0.copy(), "b": b0.copy(), "P": P,
+        diag = [p.init_att_std_rad ** 2] * 3 + [p.init_bias_std_rad_s ** 2] * 3
+        x = b0.copy()
+        if p.gyr_scale_state_std is not None:  # the state's vector: bias, then the scale errors (start at 0)
+            diag += [p.gyr_scale_state_std ** 2] * 3
+            x = np.concatenate([x, np.zeros(3)])
+        return {"q": q0.copy(), "b": x, "P": np.diag(diag),
                 "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan]),
                 "noise": self._noise(100.0, None, G)}
 

@@ -14,6 +14,7 @@ STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
 # update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
 VELOCITY = {"motion_model": "velocity"}  # the fixed lag's velocity model (data/configs/fixed_lag_velocity.toml)
+SCALE_STATE = {"gyr_scale_state_std": 0.01}  # ukf_bias with the gyro's scale errors in its state
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +24,8 @@ def imu(sim_root):
 
 @pytest.mark.parametrize("name, values",
                          [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"]),
-                                                            ("smoother_fixed_lag", VELOCITY)])
+                                                            ("smoother_fixed_lag", VELOCITY),
+                                                            ("ukf_bias", SCALE_STATE)])
 def test_streaming_equals_batch(name, values, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -43,7 +45,7 @@ def test_streaming_equals_batch(name, values, imu):
 
 
 @pytest.mark.parametrize("name, extra", [("gyro", {}), ("ukf", {}), ("ukf_bias", {}), ("smoother_fixed_lag", {}),
-                                         ("smoother_fixed_lag", VELOCITY)])
+                                         ("smoother_fixed_lag", VELOCITY), ("ukf_bias", SCALE_STATE)])
 def test_state_save_restore_mid_sequence(name, extra, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")

@@ -7,7 +7,9 @@ import pytest
 from orientrack import estimators
 from conftest import SHORT, imu_from_truth, max_err_deg
 from orientrack.data import quat
-from orientrack.calibration import sim
+from orientrack.benchmarks.metrics import errors, rms_deg
+from orientrack.calibration import si_gyro, sim
+from orientrack.data.io import read_broad
 from orientrack.data.model import ImuSeq
 from orientrack.estimators import ukf as U
 
@@ -237,3 +239,26 @@ def test_bias_learning_gate_holds_the_bias_while_turning():
     k = np.flatnonzero(fast[1:] & fast[:-1]) + 1  # steps from one fast sample to the next
     assert np.abs(gated[k] - gated[k - 1]).max() < 1e-12
     assert np.abs(free[k] - free[k - 1]).max() > 1e-6
+
+
+def test_gyro_scale_state_learns_the_scale_and_spares_an_exact_gyro(tmp_path):
+    """ukf_bias with the gyro's scale errors in its state (gyr_scale_state_std): on a simulated BROAD-format trial in
+    fast rotation (up to 8 rad/s, 1 m/s^2 RMS of linear acceleration) it learns a gyro that reads 2 % high on x and
+    1.5 % low on z (each axis within 0.004 of 1 - 1/m, from its prior's 0), and on the same trial with an exact gyro it
+    stays near plain integration, where the default's scale-uncertainty term lets the linear acceleration into the
+    tilt (Known limits in docs/results.md)."""
+    m = np.array([1.02, 1.0, 0.985])
+    skewed = si_gyro.read_si(sim.generate_broad(tmp_path / "skewed", 2, gyr_matrix=np.diag(m)) /
+                             "02_sim_fast_rotation.mat")
+    est = estimators.make("ukf_bias", {"gyr_scale_state_std": 0.01})
+    est.run(skewed)
+    assert np.abs(est.state["b"][3:] - (1.0 - 1.0 / m)).max() < 0.004
+    path = sim.generate_broad(tmp_path / "exact", 2) / "02_sim_fast_rotation.mat"
+    truth = read_broad(path).truth
+    imu = si_gyro.read_si(path)
+
+    def total(name, values=None):
+        tr = estimators.make(name, values).run(imu)
+        return rms_deg(errors(quat.slerp(tr.t_s, tr.quat_wxyz, truth.t_s), truth.quat_wxyz)["total"])
+    scale_state, default, gyro = total("ukf_bias", {"gyr_scale_state_std": 0.01}), total("ukf_bias"), total("gyro")
+    assert scale_state < 0.35 * default and scale_state < 1.5 * gyro, (scale_state, default, gyro)
