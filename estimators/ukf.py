@@ -130,7 +130,8 @@ class UkfBiasParams(UkfCommonParams):
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
     # the gyro's relative scale error per axis in the state, with this initial std (rate = (gyr - b) * (1 - e)),
     # learned from the recording as it goes; it replaces the gyro scale-uncertainty term (gyr_scale_std is not
-    # used). None: off (not tuned across the corpora: docs/results.md, Known limits)
+    # used). None: off. Leave-one-recording-out across the corpora chooses 0.01
+    # (docs/tuning/ukf_bias_corpora_scale_state.md); not the default yet (docs/results.md, Known limits)
     gyr_scale_state_std: float | None = None
     gyr_scale_rw_sqrt_s: float = 0.0  # random walk of the scale states, 1/sqrt(s)
     POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
