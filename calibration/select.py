@@ -100,10 +100,10 @@ def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn
         for n in datasets:
             others = {root.name(m): fits[m] for m in every if m != n}
             out[n] = si_gyro.combine(others).to_toml()
-        return {"si_loo": out}
+        return {"si_trial": out}
     if kind == "self":
         fits = map_fn(si_gyro.fit_file, [root.trial_path(n) for n in datasets])
-        return {"si_self": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
+        return {"si_trial": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo or self)")
 
 
@@ -115,14 +115,12 @@ def si_gyro_for(kind: str, n: int, **args):
     if kind == "rig":
         return (si_gyro.SiGyroCalibration.from_toml_text(args["si_toml"], args["si_path"]),
                 f"gyro corrected by {args['si_path']}")
-    if kind == "loo":
-        if n not in args["si_loo"]:
-            raise InputError(f"no leave-one-out gyro calibration prepared for trial {n}")
-        cal = si_gyro.SiGyroCalibration.from_toml_text(args["si_loo"][n], f"loo-{n}")
+    if kind in ("loo", "self"):  # one calibration per trial (si_trial)
+        if n not in args["si_trial"]:
+            which = "leave-one-out" if kind == "loo" else "own-recording"
+            raise InputError(f"no {which} gyro calibration prepared for trial {n}")
+        cal = si_gyro.SiGyroCalibration.from_toml_text(args["si_trial"][n], f"{kind}-{n}")
+        if kind == "self":
+            return cal, "gyro corrected by the fit of its own recording"
         return cal, f"gyro corrected by the mean fit of the other {cal.source['n_recordings']} trials"
-    if kind == "self":
-        if n not in args["si_self"]:
-            raise InputError(f"no own-recording gyro calibration prepared for trial {n}")
-        return (si_gyro.SiGyroCalibration.from_toml_text(args["si_self"][n], f"self-{n}"),
-                "gyro corrected by the fit of its own recording")
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo or self)")
