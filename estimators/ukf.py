@@ -480,6 +480,7 @@ UkfWork = collections.namedtuple("UkfWork", (
     "Yq",  # (2n, 4) sigma-point attitudes after the step
     "Yx",  # (2n, n - 3) sigma-point vector states (omega, or the gyro bias [and scale errors])
     "rate",  # (2n, 3) each sigma point's rate over the step, rad/s
+    "rate_mean",  # (3,) the mean state's rate over the step, rad/s
     "Wp",  # (2n, n) sigma-point errors about the predicted mean
     "Z",  # (2n, m) predicted measurements
     "E",  # (2n, 3) attitude errors about the quaternion mean, rad
@@ -508,7 +509,7 @@ def work_buffers(m, n=N_ERR):
     """UkfWork for an m-dimensional measurement and an n-dimensional error state (attitude and n - 3 more)."""
     ns = 2 * n
     return UkfWork(np.empty((n, n)), np.empty((n, n)), np.empty((ns, 4)), np.empty((ns, 4)),
-                   np.empty((ns, n - 3)), np.empty((ns, 3)), np.empty((ns, n)), np.empty((ns, m)),
+                   np.empty((ns, n - 3)), np.empty((ns, 3)), np.empty(3), np.empty((ns, n)), np.empty((ns, m)),
                    np.empty((ns, 3)), np.empty(4), np.empty(4), np.empty(4), np.empty(3), np.empty(m),
                    np.empty(m), np.empty((m, m)), np.empty((n, m)), np.empty((n, m)), np.empty((m, m)),
                    np.empty(m), np.empty(n), np.empty(n - 3), np.empty((3, 3)), np.empty(3), np.empty(3),
@@ -537,30 +538,35 @@ def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unkno
 
 
 @jit_inline
+def _rate(gyr, x, control, out):
+    """The rate (rad/s) a vector state x implies: control False, x is omega; else gyr - bias (x of 3), or that times
+    (1 - e) per axis (x of 6: bias, the scale errors e)."""
+    if not control:
+        for i in range(3):
+            out[i] = x[i]
+        return
+    for i in range(3):
+        out[i] = gyr[i] - x[i]
+    if x.shape[0] == 6:
+        for i in range(3):
+            out[i] *= 1.0 - x[3 + i]
+
+
+@jit_inline
 def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, P):
     """Sigma points of wk.A about (q, x) through q * exp(rate dt); predicted mean wk.qbar, wk.xbar, covariance P.
 
-    control: x is the gyro bias and rate = gyr - x (gyr, rad/s, the rate over the step), or with x = (bias, scale
-    errors e) rate = (gyr - bias) * (1 - e) per axis; else x is omega and rate = x. False if wk.A is not
-    positive-definite."""
+    control: x holds the gyro bias (and the scale errors) and gyr (rad/s) is the rate over the step; else x is omega.
+    Each point's rate and the mean's: ``_rate``. False if wk.A is not positive-definite."""
     if not chol(wk.A, wk.L):
         return False
     sigma_points(q, x, wk.L, scale, wk.Xq, wk.Yx)
-    scaled = x.shape[0] > 3
     for s in range(wk.Xq.shape[0]):
-        for i in range(3):
-            wk.rate[s, i] = gyr[i] - wk.Yx[s, i] if control else wk.Yx[s, i]
-            if scaled:
-                wk.rate[s, i] *= 1.0 - wk.Yx[s, 3 + i]
+        _rate(gyr, wk.Yx[s], control, wk.rate[s])
         K.qexp(wk.rate[s, 0] * dt, wk.rate[s, 1] * dt, wk.rate[s, 2] * dt, wk.dq)
         K.qmul(wk.Xq[s], wk.dq, wk.Yq[s])
-    if control and scaled:
-        K.qexp((gyr[0] - x[0]) * (1.0 - x[3]) * dt, (gyr[1] - x[1]) * (1.0 - x[4]) * dt,
-               (gyr[2] - x[2]) * (1.0 - x[5]) * dt, wk.dq)
-    elif control:
-        K.qexp((gyr[0] - x[0]) * dt, (gyr[1] - x[1]) * dt, (gyr[2] - x[2]) * dt, wk.dq)
-    else:
-        K.qexp(x[0] * dt, x[1] * dt, x[2] * dt, wk.dq)
+    _rate(gyr, x, control, wk.rate_mean)
+    K.qexp(wk.rate_mean[0] * dt, wk.rate_mean[1] * dt, wk.rate_mean[2] * dt, wk.dq)
     K.qmul(q, wk.dq, wk.q0)
     predicted_moments(wk.Yq, wk.Yx, wk.q0, use_eigen, iters, tol, wk.qbar, wk.E, wk.xbar, wk.Wp, P)
     return True
