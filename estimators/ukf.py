@@ -41,7 +41,7 @@ import math
 
 import numpy as np
 
-from orientrack.data.model import G
+from orientrack.data.model import G, InputError
 from . import kernels as K
 from .base import Estimator, Params, resolve_scale_std, rest_statistics
 
@@ -129,15 +129,22 @@ class UkfBiasParams(UkfCommonParams):
     bias_learn_acc_m_s2: float = 0.5
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
     # the gyro's relative scale error per axis in the state, with this initial std (rate = (gyr - b) * (1 - e)),
-    # learned from the recording as it goes; it replaces the gyro scale-uncertainty term (gyr_scale_std is not
-    # used). None: off. Leave-one-recording-out across the corpora chooses 0.01
-    # (docs/tuning/ukf_bias_corpora_scale_state.md); not the default yet (docs/results.md, Known limits)
+    # learned from the recording as it goes (a calibration that states a larger scale uncertainty widens it to
+    # that); it replaces the gyro scale-uncertainty term (gyr_scale_std is then an error). None: off, the term.
+    # Leave-one-recording-out across the corpora chooses 0.01 (docs/tuning/ukf_bias_corpora_scale_state*.md);
+    # not the default (docs/results.md, Known limits)
     gyr_scale_state_std: float | None = None
     gyr_scale_rw_sqrt_s: float = 0.0  # random walk of the scale states, 1/sqrt(s)
     POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
                                            "bias_learn_acc_m_s2", "gyr_scale_state_std")
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s",
                                                  "gyr_scale_rw_sqrt_s")
+
+    def check(self):
+        if self.gyr_scale_std is not None and self.gyr_scale_state_std is not None:
+            raise InputError(f"{type(self).__name__}: gyr_scale_std ({self.gyr_scale_std}) is the scale-uncertainty "
+                             f"term, unused while the scale states are on (gyr_scale_state_std "
+                             f"{self.gyr_scale_state_std}); set gyr_scale_state_std = \"none\" to use it")
 
 
 # ------------------------------------------------------------------ kernel configuration: one named slot each
@@ -932,7 +939,8 @@ class UkfBias(_UkfBase):
         diag = [p.init_att_std_rad ** 2] * 3 + [p.init_bias_std_rad_s ** 2] * 3
         x = b0.copy()
         if p.gyr_scale_state_std is not None:  # the state's vector: bias, then the scale errors (start at 0)
-            diag += [p.gyr_scale_state_std ** 2] * 3
+            std = max(p.gyr_scale_state_std, self._input_kappa or 0.0)  # or the calibration's stated uncertainty
+            diag += [std ** 2] * 3
             x = np.concatenate([x, np.zeros(3)])
         return {"q": q0.copy(), "b": x, "P": np.diag(diag),
                 "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan]),

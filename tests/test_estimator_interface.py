@@ -105,6 +105,9 @@ def test_registry_errors():
     ("UkfParams", {"plain": 1}, r"UkfParams.plain: must be true or false"),
     ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
     ("UkfBiasParams", {"mean_iter": 2.5}, r"mean_iter: must be an integer"),
+    ("UkfBiasParams", {"gyr_scale_std": 0.003, "gyr_scale_state_std": 0.01},
+     r"gyr_scale_std \(0.003\) is the scale-uncertainty term, unused while the scale states are on .* "
+     r"set gyr_scale_state_std = \"none\""),
     ("SmootherParams", {"robust": "l1"}, r"SmootherParams.robust: must be one of none, huber"),
     ("SmootherParams", {"rest_min_s": 0.2}, r"rest_min_s \(0.2\) must span at least 3 rest_block_s"),
     ("FixedLagParams", {"delay_s": 5.0}, r"delay_s \(5.0\) must not exceed lag_s"),

@@ -262,3 +262,15 @@ def test_gyro_scale_state_learns_the_scale_and_spares_an_exact_gyro(tmp_path):
         return rms_deg(errors(quat.slerp(tr.t_s, tr.quat_wxyz, truth.t_s), truth.quat_wxyz)["total"])
     scale_state, default, gyro = total("ukf_bias", {"gyr_scale_state_std": 0.01}), total("ukf_bias"), total("gyro")
     assert scale_state < 0.35 * default and scale_state < 1.5 * gyro, (scale_state, default, gyro)
+
+
+def test_gyro_scale_state_prior_widens_to_the_calibrations_stated_uncertainty():
+    """The scale states start at the larger of gyr_scale_state_std and the scale uncertainty the input's calibration
+    states (the datasheet seed states 10 %); the bias's prior is untouched."""
+    spec = dataclasses.replace(SHORT.clean(), duration_s=5.0)
+    imu = imu_from_truth(sim.simulate(spec, seed=3)[4])
+    for stated, want in ((None, 0.01), (0.0, 0.01), (0.005, 0.01), (0.1, 0.1)):
+        est = estimators.make("ukf_bias", {"gyr_scale_state_std": 0.01})
+        est.initialise(dataclasses.replace(imu, gyr_scale_std=stated))
+        d = np.diag(est.state["P"])
+        assert d.shape == (9,) and np.allclose(d[6:], want ** 2) and np.allclose(d[3:6], 0.01 ** 2), (stated, d)
