@@ -9,7 +9,8 @@ gravity direction in the body frame (accelerometer) and omega (gyro); cross-cova
 
 ``ukf_bias``: x = (q_wb, gyro bias b), gyro as control input q * exp((gyr - b) dt), bias a random walk,
 accelerometer as the only measurement. With ``gyr_scale_state_std`` the gyro's relative scale error per axis e joins
-the state (9-dim error covariance, 18 sigma points) and the rate is (gyr - b) * (1 - e).
+the state (9-dim error covariance, 18 sigma points) and the rate is (gyr - b) * (1 - e); with
+``gyr_scale_state_form = "symmetric"`` a symmetric correction I - E (12-dim, 24 sigma points), rate (I - E)(gyr - b).
 
 Error rotation vectors are taken on the right (body frame) everywhere: sigma points q * exp(w), errors
 log(qbar^-1 * q_i), update q = qbar * exp(dx). (Kraft writes the errors as q_i * qbar^-1 while drawing
@@ -47,7 +48,7 @@ from .base import Estimator, Params, resolve_scale_std, rest_statistics
 
 jit = K.jit
 jit_inline = K.jit_inline
-N_ERR = 6  # the error state of Kraft's filter and of ukf_bias; ukf_bias with its gyro scale in the state has 9
+N_ERR = 6  # the error state of Kraft's filter and of ukf_bias; ukf_bias with its gyro scale in the state has 9 or 12
 
 
 class NumericalError(RuntimeError):
@@ -135,10 +136,14 @@ class UkfBiasParams(UkfCommonParams):
     # not the default (docs/results.md, Known limits)
     gyr_scale_state_std: float | None = None
     gyr_scale_rw_sqrt_s: float = 0.0  # random walk of the scale states, 1/sqrt(s)
+    # "diagonal": a scale error per axis; "symmetric": the gyro's correction I - E with E symmetric (its three scale
+    # errors and three axis couplings, the batch smoother's gyro-matrix fit's form), each entry with that std
+    gyr_scale_state_form: str = "diagonal"
     POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
                                            "bias_learn_acc_m_s2", "gyr_scale_state_std")
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s",
                                                  "gyr_scale_rw_sqrt_s")
+    CHOICES = {**UkfCommonParams.CHOICES, "gyr_scale_state_form": ("diagonal", "symmetric")}
 
     def check(self):
         if self.gyr_scale_std is not None and self.gyr_scale_state_std is not None:
@@ -546,8 +551,9 @@ def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unkno
 
 @jit_inline
 def _rate(gyr, x, control, out):
-    """The rate (rad/s) a vector state x implies: control False, x is omega; else gyr - bias (x of 3), or that times
-    (1 - e) per axis (x of 6: bias, the scale errors e)."""
+    """The rate (rad/s) a vector state x implies: control False, x is omega; else gyr - bias (x of 3), that times
+    (1 - e) per axis (x of 6: bias, the scale errors e), or (I - E) (gyr - bias) (x of 9: bias, then the symmetric
+    E's entries xx, yy, zz, xy, xz, yz)."""
     if not control:
         for i in range(3):
             out[i] = x[i]
@@ -557,6 +563,11 @@ def _rate(gyr, x, control, out):
     if x.shape[0] == 6:
         for i in range(3):
             out[i] *= 1.0 - x[3 + i]
+    elif x.shape[0] == 9:
+        u0, u1, u2 = out[0], out[1], out[2]
+        out[0] = u0 - (x[3] * u0 + x[6] * u1 + x[7] * u2)
+        out[1] = u1 - (x[6] * u0 + x[4] * u1 + x[8] * u2)
+        out[2] = u2 - (x[7] * u0 + x[8] * u1 + x[5] * u2)
 
 
 @jit_inline
@@ -748,7 +759,8 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
 @jit
 def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     """UKF with gyro bias: state (q, b), gyro as control input, accelerometer measurement. b holds the bias (3,) or
-    the bias and the gyro's relative scale errors e (6,) (rate = (gyr - bias) * (1 - e) per axis; P then 9 x 9).
+    the bias and the gyro's relative scale errors e (6,) (rate = (gyr - bias) * (1 - e) per axis; P then 9 x 9) or
+    the entries of a symmetric E (9,) (rate = (I - E) (gyr - bias); P then 12 x 12).
 
     cfg: the vector pack(BIAS_SLOTS, ...) builds (one named slot each); tw = [t_prev, gyr_prev (3),
     gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4)]. Over a step
@@ -929,7 +941,13 @@ class UkfBias(_UkfBase):
 
     @property
     def n_err(self) -> int:
-        return N_ERR + (3 if self.params.gyr_scale_state_std is not None else 0)
+        return N_ERR + len(self._scale_entries())
+
+    def _scale_entries(self) -> tuple:
+        p = self.params
+        if p.gyr_scale_state_std is None:
+            return ()
+        return ("xx", "yy", "zz") + (("xy", "xz", "yz") if p.gyr_scale_state_form == "symmetric" else ())
 
     def _kappa(self) -> float:
         return 0.0 if self.params.gyr_scale_state_std is not None else super()._kappa()
@@ -940,11 +958,29 @@ class UkfBias(_UkfBase):
         x = b0.copy()
         if p.gyr_scale_state_std is not None:  # the state's vector: bias, then the scale errors (start at 0)
             std = max(p.gyr_scale_state_std, self._input_kappa or 0.0)  # or the calibration's stated uncertainty
-            diag += [std ** 2] * 3
-            x = np.concatenate([x, np.zeros(3)])
+            k = len(self._scale_entries())
+            diag += [std ** 2] * k
+            x = np.concatenate([x, np.zeros(k)])
         return {"q": q0.copy(), "b": x, "P": np.diag(diag),
                 "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan]),
                 "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
         return self._run_kernel(ukf_bias, "b", "tw", t_s, gyr, acc, gyr_valid, acc_valid)
+
+    def gyro_correction(self) -> np.ndarray | None:
+        """The gyro correction S (3x3, corrected = S @ (gyr - bias)) the scale states hold now; None when off."""
+        names = self._scale_entries()
+        if not names:
+            return None
+        e = dict(zip(names, self.state["b"][3:]))
+        E = np.array([[e["xx"], e.get("xy", 0.0), e.get("xz", 0.0)], [e.get("xy", 0.0), e["yy"], e.get("yz", 0.0)],
+                      [e.get("xz", 0.0), e.get("yz", 0.0), e["zz"]]])
+        return np.eye(3) - E
+
+    def run(self, imu):
+        tr = super().run(imu)
+        S = self.gyro_correction()
+        if S is not None:  # the end of the recording's estimate, as the batch smoother reports its fit
+            tr.info["gyr_scale_state"] = S.tolist()
+        return tr

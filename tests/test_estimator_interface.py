@@ -15,6 +15,7 @@ STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
 VELOCITY = {"motion_model": "velocity"}  # the fixed lag's velocity model (data/configs/fixed_lag_velocity.toml)
 SCALE_STATE = {"gyr_scale_state_std": 0.01}  # ukf_bias with the gyro's scale errors in its state
+SCALE_SYM = {**SCALE_STATE, "gyr_scale_state_form": "symmetric"}  # ... and its axis couplings
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def imu(sim_root):
 @pytest.mark.parametrize("name, values",
                          [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"]),
                                                             ("smoother_fixed_lag", VELOCITY),
-                                                            ("ukf_bias", SCALE_STATE)])
+                                                            ("ukf_bias", SCALE_STATE), ("ukf_bias", SCALE_SYM)])
 def test_streaming_equals_batch(name, values, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -45,7 +46,8 @@ def test_streaming_equals_batch(name, values, imu):
 
 
 @pytest.mark.parametrize("name, extra", [("gyro", {}), ("ukf", {}), ("ukf_bias", {}), ("smoother_fixed_lag", {}),
-                                         ("smoother_fixed_lag", VELOCITY), ("ukf_bias", SCALE_STATE)])
+                                         ("smoother_fixed_lag", VELOCITY), ("ukf_bias", SCALE_STATE),
+                                         ("ukf_bias", SCALE_SYM)])
 def test_state_save_restore_mid_sequence(name, extra, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -105,6 +107,7 @@ def test_registry_errors():
     ("UkfParams", {"plain": 1}, r"UkfParams.plain: must be true or false"),
     ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
     ("UkfBiasParams", {"mean_iter": 2.5}, r"mean_iter: must be an integer"),
+    ("UkfBiasParams", {"gyr_scale_state_form": "full"}, r"gyr_scale_state_form: must be one of diagonal, symmetric"),
     ("UkfBiasParams", {"gyr_scale_std": 0.003, "gyr_scale_state_std": 0.01},
      r"gyr_scale_std \(0.003\) is the scale-uncertainty term, unused while the scale states are on .* "
      r"set gyr_scale_state_std = \"none\""),

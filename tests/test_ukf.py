@@ -274,3 +274,23 @@ def test_gyro_scale_state_prior_widens_to_the_calibrations_stated_uncertainty():
         est.initialise(dataclasses.replace(imu, gyr_scale_std=stated))
         d = np.diag(est.state["P"])
         assert d.shape == (9,) and np.allclose(d[6:], want ** 2) and np.allclose(d[3:6], 0.01 ** 2), (stated, d)
+
+
+def test_symmetric_gyro_correction_state_learns_the_axis_couplings(tmp_path):
+    """gyr_scale_state_form = "symmetric": on the fast-rotation trial with a gyro that reads m (scales 1.02 / 1 /
+    0.985, couplings 0.006 between x and y and -0.005 between y and z), the state's correction S (the track's info)
+    has each coupling within 0.003 of m^-1's, where the per-axis form has none (0.006 off), and the track is closer
+    to the truth than the per-axis form's (measured 2.01 against 2.86 deg; the scale-uncertainty term 4.05)."""
+    m = np.array([[1.02, 0.006, 0.0], [0.006, 1.0, -0.005], [0.0, -0.005, 0.985]])
+    path = sim.generate_broad(tmp_path / "coupled", 2, gyr_matrix=m) / "02_sim_fast_rotation.mat"
+    imu, truth = si_gyro.read_si(path), read_broad(path).truth
+    off = ~np.eye(3, dtype=bool)
+    out = {}
+    for form in ("diagonal", "symmetric"):
+        tr = estimators.make("ukf_bias", {"gyr_scale_state_std": 0.01, "gyr_scale_state_form": form}).run(imu)
+        S = np.array(tr.info["gyr_scale_state"])
+        assert S.shape == (3, 3) and np.allclose(S, S.T)
+        out[form] = (np.abs(S - np.linalg.inv(m))[off].max(),
+                     rms_deg(errors(quat.slerp(tr.t_s, tr.quat_wxyz, truth.t_s), truth.quat_wxyz)["total"]))
+    assert out["symmetric"][0] < 0.003 < out["diagonal"][0], out
+    assert out["symmetric"][1] < 0.85 * out["diagonal"][1], out
