@@ -55,7 +55,7 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
         si, what = select.si_gyro_for(calib_kind, n, **calib_args)
         if si is not None:
             ds.imu = si.apply(ds.imu)
-            ds.info.update(calibration=what, gyr_matrix=si.matrix.tolist())
+            ds.info.update(calibration=what, **si.info())
         offset = 0.0
     else:
         calib_for, clock_for = select.provider_from_args(calib_kind, root, **calib_args)
@@ -181,7 +181,8 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     si_note = {"seed": "", "rig": f"gyro corrected by {b['rig_file']}, ",
                "loo": "each trial's gyro corrected by the mean fit of the other trials (calibrate gyro, no truth), ",
                "self": "each trial's gyro corrected by the fit of its own recording (calibrate gyro, no truth; "
-                       "offline), "}
+                       "offline), ",
+               "causal": "each trial's gyro corrected by fits of its own past (no truth; causal), "}
     if broad:
         title = (f"orientrack bench: BROAD trials {datasets} in {root.root} (SI, truth in the IMU clock), "
                  f"{si_note[b['calibration']]}"

@@ -37,9 +37,10 @@ def bench_main(argv=None):
     ap.add_argument("--data-root", help="folder with imu/ vicon/ [cam/], or a folder of BROAD trials; default: "
                                         "simulated datasets")
     ap.add_argument("--estimators", help="comma-separated registry names (default: all available)")
-    ap.add_argument("--calibration", choices=["seed", "rig", "loo", "self"],
+    ap.add_argument("--calibration", choices=["seed", "rig", "loo", "self", "causal"],
                     help="SI trials: the gyro as recorded (seed), corrected by --rig-file (rig), by the mean fit of "
-                         "the other trials (loo) or by its own recording's fit (self, offline); raw: seed, rig, loo")
+                         "the other trials (loo), by its own recording's fit (self, offline) or by fits of its own "
+                         "past (causal); raw: seed, rig, loo")
     ap.add_argument("--rig-file", help="with --calibration rig: a raw rig's calibration TOML (default "
                                        "calibration/rigs/ese650.toml) or, for BROAD trials, an SI gyro calibration "
                                        "written by calibrate gyro")
@@ -143,8 +144,9 @@ def track_main(argv=None):
     ap.add_argument("--config", help="TOML config with [estimators.NAME] parameters")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="estimator parameter (KEY or NAME.KEY)")
-    ap.add_argument("--calibration", choices=["seed", "rig"], default="rig",
-                    help="for raw .mat files: the committed rig calibration (default) or the seed one")
+    ap.add_argument("--calibration", choices=["seed", "rig", "causal"], default="rig",
+                    help="for raw .mat files: the committed rig calibration (default) or the seed one; causal (SI "
+                         "recordings, not --live): the gyro also corrected by fits of the recording's own past")
     ap.add_argument("--rig-file", help="raw .mat files: the rig calibration TOML (default "
                                        "calibration/rigs/ese650.toml); SI recordings (BROAD .mat, .csv, --live): an "
                                        "SI gyro calibration written by calibrate gyro (default: the gyro as recorded)")
@@ -153,6 +155,9 @@ def track_main(argv=None):
     ap.add_argument("--live", action="store_true",
                     help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
     a = ap.parse_args(argv)
+    if a.live and a.calibration == "causal":
+        raise InputError("--calibration causal refits the gyro on the recording's past at 30 s, 60 s, ...: a batch "
+                         "solve per refit that --live would wait for; track the file without --live")
     if a.live:
         return _track_live(a)
     out = Path(a.out)
@@ -163,12 +168,18 @@ def track_main(argv=None):
     est = _estimator_from_args(a)
     p = Path(a.imu_file)
     raw = p.suffix == ".mat" and mat_kind(p) != "broad"
+    if raw and a.calibration == "causal":
+        raise InputError(f"{p}: --calibration causal corrects an SI recording's gyro from its own past; raw "
+                         f"recordings take seed or rig")
     if raw:
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
     elif p.suffix in (".mat", ".csv"):
         imu = read_si(p)
         si = _si_gyro(a)
         imu = imu if si is None else si.apply(imu)
+        if a.calibration == "causal":
+            from orientrack.calibration.si_gyro import causal_fits
+            imu = causal_fits(imu).apply(imu)
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     track = est.run(imu)

@@ -12,6 +12,8 @@ An SI recording (a BROAD trial) needs no calibration to SI units; its gyro can b
         recording is not used either, as for a new recording of the same IMU).
 - self: trial k's gyro corrected by the fit of its own recording (no truth involved; the fit sees the whole
         recording, so a filter scored this way is an offline two-pass method, as offline VQF is).
+- causal: trial k's gyro corrected from its own past only (``si_gyro.causal_fits``: refitted at 30 s, 60 s,
+        120 s, ... on the samples before each instant), so a filter scored this way stays causal.
 """
 from __future__ import annotations
 
@@ -51,8 +53,8 @@ def provider_args(kind: str, root: DataRoot, datasets: list[int], rig_file=None)
             others = [m for m in train if m != n]
             fits[n] = {"toml": fit.fit(root, others).to_toml(), "trained_on": others}
         return {"loo": fits}
-    if kind == "self":
-        raise InputError(f"{root.root}: calibration self fits an SI recording's gyro from the recording itself; raw "
+    if kind in ("self", "causal"):
+        raise InputError(f"{root.root}: calibration {kind} fits an SI recording's gyro from the recording itself; raw "
                          f"recordings take seed, rig or loo")
     raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")
 
@@ -82,7 +84,7 @@ def provider(kind: str, root: DataRoot, datasets: list[int], rig_file=None):
 
 def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map) -> dict:
     """Everything a worker needs to correct a folder of SI trials' gyros (picklable); ``map_fn`` maps
-    ``si_gyro.fit_file`` over the trial paths (a pool's map for loo and self)."""
+    ``si_gyro.fit_file`` (``causal_fit_file``) over the trial paths (a pool's map for loo, self and causal)."""
     from . import si_gyro
     if kind == "seed":
         return {}
@@ -104,7 +106,9 @@ def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn
     if kind == "self":
         fits = map_fn(si_gyro.fit_file, [root.trial_path(n) for n in datasets])
         return {"si_trial": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
-    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo or self)")
+    if kind == "causal":
+        return {"si_causal": dict(zip(datasets, map_fn(si_gyro.causal_fit_file, [root.trial_path(n) for n in datasets])))}
+    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")
 
 
 def si_gyro_for(kind: str, n: int, **args):
@@ -123,4 +127,10 @@ def si_gyro_for(kind: str, n: int, **args):
         if kind == "self":
             return cal, "gyro corrected by the fit of its own recording"
         return cal, f"gyro corrected by the mean fit of the other {cal.source['n_recordings']} trials"
-    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo or self)")
+    if kind == "causal":
+        if n not in args["si_causal"]:
+            raise InputError(f"no causal gyro correction prepared for trial {n}")
+        cal = si_gyro.causal_from_lists(args["si_causal"][n])
+        k = len(cal.pieces)
+        return cal, f"gyro corrected by fits of its own past ({k} refit{'' if k == 1 else 's'}, from {si_gyro.CAUSAL_FIRST_S:g} s on)"
+    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")

@@ -42,6 +42,10 @@ class SiGyroCalibration:
         """The recording with its body rates corrected (rad/s, body frame); accelerometer and stamps unchanged."""
         return dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s @ self.matrix.T)
 
+    def info(self) -> dict:
+        """What a run's info.json records of the correction."""
+        return {"gyr_matrix": self.matrix.tolist()}
+
     def to_toml(self) -> str:
         rows = ", ".join("[" + ", ".join(repr(float(x)) for x in r) + "]" for r in self.matrix)
         lines = [f"gyr_matrix = [{rows}]", "", "[source]"]
@@ -67,6 +71,70 @@ class SiGyroCalibration:
             raise InputError(f"{where}: source must be a table")
         m = check_matrix(d["gyr_matrix"], f"{where}: gyr_matrix")
         return cls(gyr_matrix=tuple(tuple(float(x) for x in r) for r in m), source=src)
+
+
+CAUSAL_FIRST_S = 30.0  # the first refit of a causal correction, s after the recording's start; then at each doubling
+
+
+@dataclass(frozen=True)
+class CausalGyroCorrection:
+    """A recording's gyro corrected from its own past only: from t_from_s on (each piece until the next), by the fit
+    of the recording's samples before t_from_s (``causal_fits``); the gyro as recorded before the first piece."""
+    pieces: tuple = ()  # ((t_from_s, S as a 3x3 tuple), ...), t_from_s increasing, on the recording's clock
+
+    def __post_init__(self):
+        t = [p[0] for p in self.pieces]
+        if any(b <= a for a, b in zip(t, t[1:])):
+            raise InputError(f"causal gyro correction: piece start times must increase, got {t}")
+        for t_from, m in self.pieces:
+            check_matrix(m, f"causal gyro correction from {t_from:.3f} s")
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The last piece's correction (the identity without pieces)."""
+        return np.asarray(self.pieces[-1][1], dtype=float) if self.pieces else np.eye(3)
+
+    def apply(self, imu: ImuSeq) -> ImuSeq:
+        """The recording with each sample's body rate corrected by the piece it falls in (rad/s, body frame)."""
+        gyr = imu.gyr_rad_s.copy()
+        starts = [p[0] for p in self.pieces] + [np.inf]
+        for (t_from, m), t_to in zip(self.pieces, starts[1:]):
+            sel = (imu.t_s >= t_from) & (imu.t_s < t_to)
+            gyr[sel] = imu.gyr_rad_s[sel] @ np.asarray(m, dtype=float).T
+        return dataclasses.replace(imu, gyr_rad_s=gyr)
+
+    def info(self) -> dict:
+        return {"gyr_matrices": [{"from_s": float(t), "matrix": np.asarray(m, dtype=float).tolist()}
+                                 for t, m in self.pieces]}
+
+
+def causal_fits(imu: ImuSeq, first_s: float = CAUSAL_FIRST_S) -> CausalGyroCorrection:
+    """The recording's causal gyro correction: at t0 + first_s * 2^k (k = 0, 1, ... while inside the recording) the
+    gyro matrix is fitted (``fit_recording``, no truth) on the samples before that instant, and corrects the samples
+    from it to the next refit. Nothing after an instant reaches the samples before it."""
+    if not first_s > 0:
+        raise InputError(f"causal gyro correction: first_s must be > 0, got {first_s!r}")
+    from .faults import rest_mask
+    t0, pieces, T = float(imu.t_s[0]), [], float(first_s)
+    while t0 + T < imu.t_s[-1]:
+        past = imu.select(imu.t_s < t0 + T)
+        # rest found again on the past alone (a still spell's test looks a little ahead)
+        past = dataclasses.replace(past, rest=rest_mask(past.t_s, past.gyr_rad_s, past.acc_m_s2,
+                                                        exclude=~past.gyr_valid_or_all()))
+        m = fit_recording(past)
+        pieces.append((t0 + T, tuple(tuple(float(x) for x in r) for r in m)))
+        T *= 2.0
+    return CausalGyroCorrection(pieces=tuple(pieces))
+
+
+def causal_fit_file(path, first_s: float = CAUSAL_FIRST_S) -> list:
+    """causal_fits of the SI recording at path as plain lists (a picklable job for a process pool)."""
+    return [[t, np.asarray(m).tolist()] for t, m in causal_fits(read_si(path), first_s).pieces]
+
+
+def causal_from_lists(pieces) -> CausalGyroCorrection:
+    return CausalGyroCorrection(pieces=tuple((float(t), tuple(tuple(float(x) for x in r) for r in m))
+                                            for t, m in pieces))
 
 
 def check_matrix(m, where: str) -> np.ndarray:

@@ -143,8 +143,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     merged = {**cfg["estimators"].get(name, {}), **params}
                     make_params(name, merged, f"{where} [estimators.{name}]")
                     cfg["estimators"][name] = merged
-    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self"):
-        raise InputError(f"calibration must be seed, rig, loo or self, got {cfg['bench']['calibration']!r}")
+    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self", "causal"):
+        raise InputError(f"calibration must be seed, rig, loo, self or causal, got {cfg['bench']['calibration']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):
         raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])

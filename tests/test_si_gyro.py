@@ -114,6 +114,68 @@ def test_bench_self_corrects_each_trial_with_its_own_fit(skewed, tmp_path, capsy
     assert not (tmp_path / "raw_self").exists()
 
 
+def test_causal_correction_is_fitted_on_the_past_only(skewed):
+    """causal_fits: at t0 + 15 s and t0 + 30 s (first_s 15, doubling, inside the 60 s recording) the gyro matrix is
+    fitted on the samples before that instant, so a change of the recording after 20 s leaves the first refit as it
+    was and moves the second; apply leaves the samples before the first refit as recorded and corrects each later
+    sample by the piece it falls in."""
+    imu = si_gyro.read_si(open_root(skewed).trial_path(1))
+    t0 = imu.t_s[0]
+    c = si_gyro.causal_fits(imu, first_s=15.0)
+    assert [round(t - t0, 9) for t, _ in c.pieces] == [15.0, 30.0]
+    later = imu.t_s >= t0 + 20.0
+    bent = dataclasses.replace(imu, gyr_rad_s=np.where(later[:, None], imu.gyr_rad_s * 1.03, imu.gyr_rad_s))
+    cb = si_gyro.causal_fits(bent, first_s=15.0)
+    assert np.array_equal(cb.pieces[0][1], c.pieces[0][1]) and not np.allclose(cb.pieces[1][1], c.pieces[1][1])
+    out = c.apply(imu)
+    first, second = (imu.t_s >= c.pieces[0][0]) & (imu.t_s < c.pieces[1][0]), imu.t_s >= c.pieces[1][0]
+    assert np.array_equal(out.gyr_rad_s[imu.t_s < c.pieces[0][0]], imu.gyr_rad_s[imu.t_s < c.pieces[0][0]])
+    assert np.allclose(out.gyr_rad_s[first], imu.gyr_rad_s[first] @ np.asarray(c.pieces[0][1]).T, atol=1e-15)
+    assert np.allclose(out.gyr_rad_s[second], imu.gyr_rad_s[second] @ np.asarray(c.pieces[1][1]).T, atol=1e-15)
+    assert np.array_equal(out.acc_m_s2, imu.acc_m_s2) and np.array_equal(out.t_s, imu.t_s)
+    with pytest.raises(InputError, match="piece start times must increase"):
+        si_gyro.CausalGyroCorrection(pieces=c.pieces[::-1])
+
+
+def test_bench_and_track_causal(skewed, tmp_path, capsys):
+    """--calibration causal on SI trials: each trial's gyro corrected by fits of its own past (one refit at 30 s in a
+    60 s trial), recorded in the run's info, the same correction track applies to the file; a raw folder, a raw
+    recording and --live are refused in one line each."""
+    assert bench_main(["--datasets", "1,3", "--data-root", str(skewed), "--calibration", "causal", "--estimators",
+                       "gyro", "--out", str(tmp_path / "causal"), "--no-plots"]) == 0
+    s = json.loads((tmp_path / "causal" / "summary.json").read_text())
+    assert "corrected by fits of its own past" in s["title"]
+    for row in s["rows"]:
+        want = si_gyro.causal_fit_file(open_root(skewed).trial_path(row["dataset"]))
+        got = row["info"]["gyr_matrices"]
+        assert [g["from_s"] for g in got] == [w[0] for w in want] and len(got) == 1
+        assert np.array_equal([g["matrix"] for g in got], [w[1] for w in want])
+        assert row["info"]["calibration"] == "gyro corrected by fits of its own past (1 refit, from 30 s on)"
+    trial = open_root(skewed).trial_path(1)
+    assert track_main([str(trial), "--estimator", "gyro", "--calibration", "causal", "--out",
+                       str(tmp_path / "t.tum")]) == 0
+    imu = si_gyro.read_si(trial)
+    from orientrack import estimators
+    want = estimators.make("gyro").run(si_gyro.causal_fits(imu).apply(imu))
+    got = read_track(tmp_path / "t.tum")
+    assert np.allclose(np.abs(np.sum(got.quat_wxyz * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
+    capsys.readouterr()
+    raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
+    for argv in (["--all-datasets", "--data-root", str(raw_root)], ):
+        assert bench_main(argv + ["--calibration", "causal", "--estimators", "gyro", "--no-plots", "--out",
+                                  str(tmp_path / "raw_causal")]) == 2
+        err = capsys.readouterr().err
+        assert "calibration causal fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "raw_causal").exists()
+    raw_file = str(next((raw_root / "imu").glob("*.mat")))
+    for argv, msg in (([raw_file, "--out", str(tmp_path / "r.tum")], "raw recordings take seed or rig"),
+                      ([str(trial), "--live", "--out", "-"], "track the file without --live")):
+        assert track_main(argv + ["--estimator", "gyro", "--calibration", "causal"]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "r.tum").exists()
+
+
 def test_bench_rig_applies_the_given_file_to_every_trial(skewed, tmp_path):
     """--calibration rig --rig-file FILE on SI trials: every trial's gyro is corrected by the file's matrix."""
     cal = si_gyro.SiGyroCalibration(gyr_matrix=tuple(map(tuple, np.linalg.inv(np.eye(3) + M))))
