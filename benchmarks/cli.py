@@ -156,8 +156,8 @@ def track_main(argv=None):
                     help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
     a = ap.parse_args(argv)
     if a.live and a.calibration == "causal":
-        raise InputError("--calibration causal refits the gyro on the recording's past at 30 s, 60 s, ...: a batch "
-                         "solve per refit that --live would wait for; track the file without --live")
+        raise InputError("--calibration causal refits the gyro on the recording's past as it turns: a batch solve "
+                         "per refit that --live would wait for; track the file without --live")
     if a.live:
         return _track_live(a)
     out = Path(a.out)

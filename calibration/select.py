@@ -12,11 +12,12 @@ An SI recording (a BROAD trial) needs no calibration to SI units; its gyro can b
         recording is not used either, as for a new recording of the same IMU).
 - self: trial k's gyro corrected by the fit of its own recording (no truth involved; the fit sees the whole
         recording, so a filter scored this way is an offline two-pass method, as offline VQF is).
-- causal: trial k's gyro corrected from its own past only (``si_gyro.causal_fits``: refitted at 30 s, 60 s,
-        120 s, ... on the samples before each instant), so a filter scored this way stays causal.
+- causal: trial k's gyro corrected from its own past only (``si_gyro.causal_fits``: refitted on the samples
+        before each instant at which it has turned 25, 50, 100, ... rad), so a filter scored this way stays causal.
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 from orientrack.data.io import DataRoot
@@ -82,7 +83,8 @@ def provider(kind: str, root: DataRoot, datasets: list[int], rig_file=None):
     return provider_from_args(kind, root, **provider_args(kind, root, datasets, rig_file))
 
 
-def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map) -> dict:
+def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map,
+                     causal_first_rad: float | None = None) -> dict:
     """Everything a worker needs to correct a folder of SI trials' gyros (picklable); ``map_fn`` maps
     ``si_gyro.fit_file`` (``causal_fit_file``) over the trial paths (a pool's map for loo, self and causal)."""
     from . import si_gyro
@@ -107,7 +109,10 @@ def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn
         fits = map_fn(si_gyro.fit_file, [root.trial_path(n) for n in datasets])
         return {"si_trial": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
     if kind == "causal":
-        return {"si_causal": dict(zip(datasets, map_fn(si_gyro.causal_fit_file, [root.trial_path(n) for n in datasets])))}
+        first = si_gyro.CAUSAL_FIRST_RAD if causal_first_rad is None else float(causal_first_rad)
+        fits = map_fn(functools.partial(si_gyro.causal_fit_file, first_rad=first),
+                      [root.trial_path(n) for n in datasets])
+        return {"si_causal": dict(zip(datasets, fits)), "first_rad": first}
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")
 
 
@@ -132,5 +137,6 @@ def si_gyro_for(kind: str, n: int, **args):
             raise InputError(f"no causal gyro correction prepared for trial {n}")
         cal = si_gyro.causal_from_lists(args["si_causal"][n])
         k = len(cal.pieces)
-        return cal, f"gyro corrected by fits of its own past ({k} refit{'' if k == 1 else 's'}, from {si_gyro.CAUSAL_FIRST_S:g} s on)"
+        return cal, (f"gyro corrected by fits of its own past ({k} refit{'' if k == 1 else 's'}, at each doubling "
+                     f"of its turn from {args['first_rad']:g} rad)")
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")

@@ -73,7 +73,8 @@ class SiGyroCalibration:
         return cls(gyr_matrix=tuple(tuple(float(x) for x in r) for r in m), source=src)
 
 
-CAUSAL_FIRST_S = 30.0  # the first refit of a causal correction, s after the recording's start; then at each doubling
+CAUSAL_FIRST_RAD = 25.0  # a causal correction's first refit once the recording has turned this far (rad); then at
+# each doubling (docs/results.md, "The gyro corrected from its own past")
 
 
 @dataclass(frozen=True)
@@ -108,28 +109,34 @@ class CausalGyroCorrection:
                                  for t, m in self.pieces]}
 
 
-def causal_fits(imu: ImuSeq, first_s: float = CAUSAL_FIRST_S) -> CausalGyroCorrection:
-    """The recording's causal gyro correction: at t0 + first_s * 2^k (k = 0, 1, ... while inside the recording) the
-    gyro matrix is fitted (``fit_recording``, no truth) on the samples before that instant, and corrects the samples
-    from it to the next refit. Nothing after an instant reaches the samples before it."""
-    if not first_s > 0:
-        raise InputError(f"causal gyro correction: first_s must be > 0, got {first_s!r}")
+def causal_fits(imu: ImuSeq, first_rad: float = CAUSAL_FIRST_RAD) -> CausalGyroCorrection:
+    """The recording's causal gyro correction: at the first sample by which the recording has turned first_rad * 2^k
+    (k = 0, 1, ...; ``turned_rad``'s measure, its bias from the first second) the gyro matrix is fitted
+    (``fit_recording``, no truth) on the samples before that instant, and corrects the samples from it to the next
+    refit. What tells a fit anything is rotation, so the refits follow it rather than the clock; nothing after an
+    instant reaches the samples before it."""
+    if not first_rad > 0:
+        raise InputError(f"causal gyro correction: first_rad must be > 0, got {first_rad!r}")
     from .faults import rest_mask
-    t0, pieces, T = float(imu.t_s[0]), [], float(first_s)
-    while t0 + T < imu.t_s[-1]:
-        past = imu.select(imu.t_s < t0 + T)
+    cum = np.concatenate([[0.0], np.cumsum(_turned_steps(imu, max(2, min(len(imu), int(imu.rate_hz)))))])
+    pieces, r = [], float(first_rad)
+    while True:
+        k = int(np.searchsorted(cum, r))
+        if k >= len(imu) - 1:
+            break
+        t = float(imu.t_s[k])
+        past = imu.select(imu.t_s < t)
         # rest found again on the past alone (a still spell's test looks a little ahead)
         past = dataclasses.replace(past, rest=rest_mask(past.t_s, past.gyr_rad_s, past.acc_m_s2,
                                                         exclude=~past.gyr_valid_or_all()))
-        m = fit_recording(past)
-        pieces.append((t0 + T, tuple(tuple(float(x) for x in r) for r in m)))
-        T *= 2.0
+        pieces.append((t, tuple(tuple(float(x) for x in row) for row in fit_recording(past))))
+        r *= 2.0
     return CausalGyroCorrection(pieces=tuple(pieces))
 
 
-def causal_fit_file(path, first_s: float = CAUSAL_FIRST_S) -> list:
+def causal_fit_file(path, first_rad: float = CAUSAL_FIRST_RAD) -> list:
     """causal_fits of the SI recording at path as plain lists (a picklable job for a process pool)."""
-    return [[t, np.asarray(m).tolist()] for t, m in causal_fits(read_si(path), first_s).pieces]
+    return [[t, np.asarray(m).tolist()] for t, m in causal_fits(read_si(path), first_rad).pieces]
 
 
 def causal_from_lists(pieces) -> CausalGyroCorrection:
@@ -216,6 +223,10 @@ def fit_file(path) -> list:
 def turned_rad(imu: ImuSeq) -> float:
     """How far a recording turns: the integral of |omega - rest bias| over it (rad), the bias from its first
     samples' mean (what tells a fit anything: a recording that hardly turns has a fit near the identity)."""
-    dt = np.diff(imu.t_s)
-    w = imu.gyr_rad_s[1:] - imu.gyr_rad_s[: max(2, min(len(imu) // 10, int(imu.rate_hz)))].mean(axis=0)
-    return float(np.sum(np.linalg.norm(w, axis=1) * dt))
+    return float(np.sum(_turned_steps(imu, max(2, min(len(imu) // 10, int(imu.rate_hz))))))
+
+
+def _turned_steps(imu: ImuSeq, n_bias: int) -> np.ndarray:
+    """|omega - bias| dt over each step (rad), the bias the mean of the first n_bias samples."""
+    w = imu.gyr_rad_s[1:] - imu.gyr_rad_s[:n_bias].mean(axis=0)
+    return np.linalg.norm(w, axis=1) * np.diff(imu.t_s)

@@ -14,8 +14,10 @@ DEFAULTS = {
         "cam_dir": "",  # camera folder when it is not <data_root>/cam
         "datasets": "all",  # "all", "1-9", "1,3,5" or a list of ints
         "estimators": [],  # empty: every estimator available in this installation
-        "calibration": "seed",  # seed | rig | loo | self. SI trials: the gyro as recorded | corrected by rig_file | by
-        # the other trials' mean fit | by its own recording's fit (offline). Raw recordings: seed | rig | loo
+        "calibration": "seed",  # seed | rig | loo | self | causal. SI trials: the gyro as recorded | corrected by
+        # rig_file | by the other trials' mean fit | by its own recording's fit (offline) | by fits of its own past.
+        # Raw recordings: seed | rig | loo
+        "causal_first_rad": 25.0,  # calibration causal: the first refit once a trial has turned this far (rad)
         # raw rigs: rig calibration TOML (empty: the committed calibration/rigs/ese650.toml); SI trials: an SI gyro
         # calibration (calibrate gyro), needed by rig
         "rig_file": "",
@@ -145,6 +147,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     cfg["estimators"][name] = merged
     if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self", "causal"):
         raise InputError(f"calibration must be seed, rig, loo, self or causal, got {cfg['bench']['calibration']!r}")
+    if not cfg["bench"]["causal_first_rad"] > 0:
+        raise InputError(f"[bench] causal_first_rad must be > 0, got {cfg['bench']['causal_first_rad']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):
         raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])

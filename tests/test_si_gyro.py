@@ -115,32 +115,37 @@ def test_bench_self_corrects_each_trial_with_its_own_fit(skewed, tmp_path, capsy
 
 
 def test_causal_correction_is_fitted_on_the_past_only(skewed):
-    """causal_fits: at t0 + 15 s and t0 + 30 s (first_s 15, doubling, inside the 60 s recording) the gyro matrix is
-    fitted on the samples before that instant, so a change of the recording after 20 s leaves the first refit as it
-    was and moves the second; apply leaves the samples before the first refit as recorded and corrects each later
-    sample by the piece it falls in."""
+    """causal_fits: a refit at the first sample by which the recording has turned first_rad, 2 first_rad, 4 first_rad,
+    ... (first_rad 10 here, inside the 60 s recording), each fitted on the samples before that instant, so a change of
+    the recording after the second refit leaves the first two as they were and moves the later ones; apply leaves the
+    samples before the first refit as recorded and corrects each later sample by the piece it falls in."""
     imu = si_gyro.read_si(open_root(skewed).trial_path(1))
-    t0 = imu.t_s[0]
-    c = si_gyro.causal_fits(imu, first_s=15.0)
-    assert [round(t - t0, 9) for t, _ in c.pieces] == [15.0, 30.0]
-    later = imu.t_s >= t0 + 20.0
+    c = si_gyro.causal_fits(imu, first_rad=10.0)
+    assert len(c.pieces) >= 3
+    steps = si_gyro._turned_steps(imu, int(imu.rate_hz))
+    for k, (t, _) in enumerate(c.pieces):  # the first sample by which it has turned 10 * 2^k rad
+        j = int(np.flatnonzero(imu.t_s == t)[0])
+        assert steps[:j].sum() >= 10.0 * 2 ** k > steps[:j - 1].sum()
+    later = imu.t_s > c.pieces[1][0]
     bent = dataclasses.replace(imu, gyr_rad_s=np.where(later[:, None], imu.gyr_rad_s * 1.03, imu.gyr_rad_s))
-    cb = si_gyro.causal_fits(bent, first_s=15.0)
-    assert np.array_equal(cb.pieces[0][1], c.pieces[0][1]) and not np.allclose(cb.pieces[1][1], c.pieces[1][1])
+    cb = si_gyro.causal_fits(bent, first_rad=10.0)
+    assert cb.pieces[:2] == c.pieces[:2] and not np.allclose(cb.pieces[2][1], c.pieces[2][1])
     out = c.apply(imu)
-    first, second = (imu.t_s >= c.pieces[0][0]) & (imu.t_s < c.pieces[1][0]), imu.t_s >= c.pieces[1][0]
-    assert np.array_equal(out.gyr_rad_s[imu.t_s < c.pieces[0][0]], imu.gyr_rad_s[imu.t_s < c.pieces[0][0]])
-    assert np.allclose(out.gyr_rad_s[first], imu.gyr_rad_s[first] @ np.asarray(c.pieces[0][1]).T, atol=1e-15)
-    assert np.allclose(out.gyr_rad_s[second], imu.gyr_rad_s[second] @ np.asarray(c.pieces[1][1]).T, atol=1e-15)
+    before = imu.t_s < c.pieces[0][0]
+    assert np.array_equal(out.gyr_rad_s[before], imu.gyr_rad_s[before])
+    ends = [p[0] for p in c.pieces[1:]] + [np.inf]
+    for (t_from, m), t_to in zip(c.pieces, ends):
+        sel = (imu.t_s >= t_from) & (imu.t_s < t_to)
+        assert sel.any() and np.allclose(out.gyr_rad_s[sel], imu.gyr_rad_s[sel] @ np.asarray(m).T, atol=1e-15)
     assert np.array_equal(out.acc_m_s2, imu.acc_m_s2) and np.array_equal(out.t_s, imu.t_s)
     with pytest.raises(InputError, match="piece start times must increase"):
         si_gyro.CausalGyroCorrection(pieces=c.pieces[::-1])
 
 
 def test_bench_and_track_causal(skewed, tmp_path, capsys):
-    """--calibration causal on SI trials: each trial's gyro corrected by fits of its own past (one refit at 30 s in a
-    60 s trial), recorded in the run's info, the same correction track applies to the file; a raw folder, a raw
-    recording and --live are refused in one line each."""
+    """--calibration causal on SI trials: each trial's gyro corrected by fits of its own past, recorded in the run's
+    info, the same correction track applies to the file; a raw folder, a raw recording and --live are refused in one
+    line each."""
     assert bench_main(["--datasets", "1,3", "--data-root", str(skewed), "--calibration", "causal", "--estimators",
                        "gyro", "--out", str(tmp_path / "causal"), "--no-plots"]) == 0
     s = json.loads((tmp_path / "causal" / "summary.json").read_text())
@@ -148,9 +153,23 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
     for row in s["rows"]:
         want = si_gyro.causal_fit_file(open_root(skewed).trial_path(row["dataset"]))
         got = row["info"]["gyr_matrices"]
-        assert [g["from_s"] for g in got] == [w[0] for w in want] and len(got) == 1
+        assert [g["from_s"] for g in got] == [w[0] for w in want] and len(got) >= 1
         assert np.array_equal([g["matrix"] for g in got], [w[1] for w in want])
-        assert row["info"]["calibration"] == "gyro corrected by fits of its own past (1 refit, from 30 s on)"
+        assert row["info"]["calibration"] == (f"gyro corrected by fits of its own past ({len(got)} refit"
+                                              f"{'' if len(got) == 1 else 's'}, at each doubling of its turn from "
+                                              f"25 rad)")
+    assert bench_main(["--datasets", "1", "--data-root", str(skewed), "--calibration", "causal", "--estimators",
+                       "gyro", "--set", "bench.causal_first_rad=10", "--out", str(tmp_path / "c10"), "--no-plots"]) == 0
+    row = json.loads((tmp_path / "c10" / "summary.json").read_text())["rows"][0]
+    want = si_gyro.causal_fit_file(open_root(skewed).trial_path(1), first_rad=10.0)
+    assert [g["from_s"] for g in row["info"]["gyr_matrices"]] == [w[0] for w in want]
+    assert "from 10 rad" in row["info"]["calibration"]
+    assert len(want) > len(si_gyro.causal_fit_file(open_root(skewed).trial_path(1)))  # one more doubling to go
+    capsys.readouterr()
+    assert bench_main(["--datasets", "1", "--data-root", str(skewed), "--calibration", "causal", "--estimators",
+                       "gyro", "--set", "bench.causal_first_rad=0", "--out", str(tmp_path / "c0"), "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "causal_first_rad must be > 0, got 0" in err and len(err.strip().splitlines()) == 1
     trial = open_root(skewed).trial_path(1)
     assert track_main([str(trial), "--estimator", "gyro", "--calibration", "causal", "--out",
                        str(tmp_path / "t.tum")]) == 0
