@@ -1,7 +1,7 @@
 """An SI IMU's gyro correction learned from its recordings without truth (calibration/si_gyro.py, ``calibrate
 gyro``): recovered on simulated recordings that share a gyro matrix, applied identically by bench, track and live
-tracking, never taken from the scored trial under leave-one-out (and only from it under self), and bad files
-refused in one line."""
+tracking, never taken from the scored trial under leave-one-out (only from it under self, and only from its past
+under causal), and bad files refused in one line."""
 import dataclasses
 import json
 from pathlib import Path
@@ -180,11 +180,10 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
     assert np.allclose(np.abs(np.sum(got.quat_wxyz * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
     capsys.readouterr()
     raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
-    for argv in (["--all-datasets", "--data-root", str(raw_root)], ):
-        assert bench_main(argv + ["--calibration", "causal", "--estimators", "gyro", "--no-plots", "--out",
-                                  str(tmp_path / "raw_causal")]) == 2
-        err = capsys.readouterr().err
-        assert "calibration causal fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
+    assert bench_main(["--all-datasets", "--data-root", str(raw_root), "--calibration", "causal", "--estimators",
+                       "gyro", "--no-plots", "--out", str(tmp_path / "raw_causal")]) == 2
+    err = capsys.readouterr().err
+    assert "calibration causal fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "raw_causal").exists()
     raw_file = str(next((raw_root / "imu").glob("*.mat")))
     for argv, msg in (([raw_file, "--out", str(tmp_path / "r.tum")], "raw recordings take seed or rig"),
