@@ -168,6 +168,7 @@ def track_main(argv=None):
     est = _estimator_from_args(a)
     p = Path(a.imu_file)
     raw = p.suffix == ".mat" and mat_kind(p) != "broad"
+    note = ""
     if raw and a.calibration == "causal":
         raise InputError(f"{p}: --calibration causal corrects an SI recording's gyro from its own past; raw "
                          f"recordings take seed or rig")
@@ -179,12 +180,15 @@ def track_main(argv=None):
         imu = imu if si is None else si.apply(imu)
         if a.calibration == "causal":
             from orientrack.calibration.si_gyro import causal_fits
-            imu = causal_fits(imu).apply(imu)
+            causal = causal_fits(imu)
+            imu = causal.apply(imu)
+            k = len(causal.pieces)
+            note = f"; gyro corrected from its own past ({k} refit{'' if k == 1 else 's'})"
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     track = est.run(imu)
     write_track(out, track, overwrite=a.force)
-    msg = f"track: {len(track)} samples, {imu.rate_hz:.1f} Hz, estimator {a.estimator} -> {out}"
+    msg = f"track: {len(track)} samples, {imu.rate_hz:.1f} Hz, estimator {a.estimator} -> {out}{note}"
     if imu.faults:
         msg += "; faults: " + "; ".join(imu.faults)
     print(msg)

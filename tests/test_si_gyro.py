@@ -171,9 +171,12 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "causal_first_rad must be > 0, got 0" in err and len(err.strip().splitlines()) == 1
     trial = open_root(skewed).trial_path(1)
+    capsys.readouterr()
     assert track_main([str(trial), "--estimator", "gyro", "--calibration", "causal", "--out",
                        str(tmp_path / "t.tum")]) == 0
     imu = si_gyro.read_si(trial)
+    k = len(si_gyro.causal_fits(imu).pieces)
+    assert f"gyro corrected from its own past ({k} refit" in capsys.readouterr().out
     from orientrack import estimators
     want = estimators.make("gyro").run(si_gyro.causal_fits(imu).apply(imu))
     got = read_track(tmp_path / "t.tum")
