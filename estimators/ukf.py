@@ -532,7 +532,7 @@ def work_buffers(m, n=N_ERR):
 def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown2, A, s_proc2=0.0):
     """A = P + Q dt. Q: attitude noise q_proc2 (rad^2/s), gyro-scale noise kappa2 w2 (w2 = |omega|^2) about
     world-horizontal axes, the tilt random walk unknown2 (rad^2/s) over a step without rate, vector-state noise
-    x_proc2 ((rad/s)^2/s) on x[0:3] and s_proc2 (1/s) on the gyro scale states x[3:6] if P has them. Yaw gets no
+    x_proc2 ((rad/s)^2/s) on x[0:3] and s_proc2 (1/s) on the gyro scale states x[3:] if P has them. Yaw gets no
     scale or unknown-rate noise: nothing observes it."""
     n = P.shape[0]
     for i in range(n):
@@ -941,13 +941,14 @@ class UkfBias(_UkfBase):
 
     @property
     def n_err(self) -> int:
-        return N_ERR + len(self._scale_entries())
+        return N_ERR + self._n_scale()
 
-    def _scale_entries(self) -> tuple:
+    def _n_scale(self) -> int:
+        """How many scale states (E's entries in velocity.SYM_ENTRIES' order, the diagonal's first): 0, 3 or 6."""
         p = self.params
         if p.gyr_scale_state_std is None:
-            return ()
-        return ("xx", "yy", "zz") + (("xy", "xz", "yz") if p.gyr_scale_state_form == "symmetric" else ())
+            return 0
+        return 6 if p.gyr_scale_state_form == "symmetric" else 3
 
     def _kappa(self) -> float:
         return 0.0 if self.params.gyr_scale_state_std is not None else super()._kappa()
@@ -958,7 +959,7 @@ class UkfBias(_UkfBase):
         x = b0.copy()
         if p.gyr_scale_state_std is not None:  # the state's vector: bias, then the scale errors (start at 0)
             std = max(p.gyr_scale_state_std, self._input_kappa or 0.0)  # or the calibration's stated uncertainty
-            k = len(self._scale_entries())
+            k = self._n_scale()
             diag += [std ** 2] * k
             x = np.concatenate([x, np.zeros(k)])
         return {"q": q0.copy(), "b": x, "P": np.diag(diag),
@@ -970,13 +971,10 @@ class UkfBias(_UkfBase):
 
     def gyro_correction(self) -> np.ndarray | None:
         """The gyro correction S (3x3, corrected = S @ (gyr - bias)) the scale states hold now; None when off."""
-        names = self._scale_entries()
-        if not names:
+        if not self._n_scale():
             return None
-        e = dict(zip(names, self.state["b"][3:]))
-        E = np.array([[e["xx"], e.get("xy", 0.0), e.get("xz", 0.0)], [e.get("xy", 0.0), e["yy"], e.get("yz", 0.0)],
-                      [e.get("xz", 0.0), e.get("yz", 0.0), e["zz"]]])
-        return np.eye(3) - E
+        from .velocity import sym_matrix  # E's entries, the diagonal first (its couplings zero in the per-axis form)
+        return np.eye(3) - sym_matrix(self.state["b"][3:])
 
     def run(self, imu):
         tr = super().run(imu)
