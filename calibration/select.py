@@ -135,7 +135,7 @@ def si_gyro_for(kind: str, n: int, **args):
     if kind == "causal":
         if n not in args["si_causal"]:
             raise InputError(f"no causal gyro correction prepared for trial {n}")
-        cal = si_gyro.causal_from_lists(args["si_causal"][n])
+        cal = args["si_causal"][n]
         k = len(cal.pieces)
         return cal, (f"gyro corrected by fits of its own past ({k} refit{'' if k == 1 else 's'}, at each doubling "
                      f"of its turn from {args['first_rad']:g} rad)")

@@ -70,7 +70,7 @@ class SiGyroCalibration:
         if not isinstance(src, dict):
             raise InputError(f"{where}: source must be a table")
         m = check_matrix(d["gyr_matrix"], f"{where}: gyr_matrix")
-        return cls(gyr_matrix=tuple(tuple(float(x) for x in r) for r in m), source=src)
+        return cls(gyr_matrix=_matrix_tuple(m), source=src)
 
 
 CAUSAL_FIRST_RAD = 25.0  # a causal correction's first refit once the recording has turned this far (rad); then at
@@ -129,19 +129,19 @@ def causal_fits(imu: ImuSeq, first_rad: float = CAUSAL_FIRST_RAD) -> CausalGyroC
         # rest found again on the past alone (a still spell's test looks a little ahead)
         past = dataclasses.replace(past, rest=rest_mask(past.t_s, past.gyr_rad_s, past.acc_m_s2,
                                                         exclude=~past.gyr_valid_or_all()))
-        pieces.append((t, tuple(tuple(float(x) for x in row) for row in fit_recording(past))))
+        pieces.append((t, _matrix_tuple(fit_recording(past))))
         r *= 2.0
     return CausalGyroCorrection(pieces=tuple(pieces))
 
 
-def causal_fit_file(path, first_rad: float = CAUSAL_FIRST_RAD) -> list:
-    """causal_fits of the SI recording at path as plain lists (a picklable job for a process pool)."""
-    return [[t, np.asarray(m).tolist()] for t, m in causal_fits(read_si(path), first_rad).pieces]
+def causal_fit_file(path, first_rad: float = CAUSAL_FIRST_RAD) -> CausalGyroCorrection:
+    """causal_fits of the SI recording at path (a picklable job for a process pool, and a picklable result)."""
+    return causal_fits(read_si(path), first_rad)
 
 
-def causal_from_lists(pieces) -> CausalGyroCorrection:
-    return CausalGyroCorrection(pieces=tuple((float(t), tuple(tuple(float(x) for x in r) for r in m))
-                                            for t, m in pieces))
+def _matrix_tuple(m) -> tuple:
+    """A 3x3 matrix as a tuple of row tuples of floats (a frozen dataclass's field)."""
+    return tuple(tuple(float(x) for x in row) for row in m)
 
 
 def check_matrix(m, where: str) -> np.ndarray:
@@ -192,7 +192,7 @@ def combine(fits: dict, source: dict | None = None) -> SiGyroCalibration:
     names = ["xyz"[i] + "xyz"[j] for i, j in SYM_ENTRIES]
     src = {**(source or {}), "recordings": ", ".join(map(str, fits)), "n_recordings": len(fits),
            "entry_spread_pct": ", ".join(f"{n} {v:.2f}" for n, v in zip(names, spread))}
-    return SiGyroCalibration(gyr_matrix=tuple(tuple(float(x) for x in r) for r in mats.mean(axis=0)), source=src)
+    return SiGyroCalibration(gyr_matrix=_matrix_tuple(mats.mean(axis=0)), source=src)
 
 
 def correction_pct(m) -> list[float]:

@@ -153,8 +153,8 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
     for row in s["rows"]:
         want = si_gyro.causal_fit_file(open_root(skewed).trial_path(row["dataset"]))
         got = row["info"]["gyr_matrices"]
-        assert [g["from_s"] for g in got] == [w[0] for w in want] and len(got) >= 1
-        assert np.array_equal([g["matrix"] for g in got], [w[1] for w in want])
+        assert [g["from_s"] for g in got] == [t for t, _ in want.pieces] and len(got) >= 1
+        assert np.array_equal([g["matrix"] for g in got], [m for _, m in want.pieces])
         assert row["info"]["calibration"] == (f"gyro corrected by fits of its own past ({len(got)} refit"
                                               f"{'' if len(got) == 1 else 's'}, at each doubling of its turn from "
                                               f"25 rad)")
@@ -162,9 +162,9 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
                        "gyro", "--set", "bench.causal_first_rad=10", "--out", str(tmp_path / "c10"), "--no-plots"]) == 0
     row = json.loads((tmp_path / "c10" / "summary.json").read_text())["rows"][0]
     want = si_gyro.causal_fit_file(open_root(skewed).trial_path(1), first_rad=10.0)
-    assert [g["from_s"] for g in row["info"]["gyr_matrices"]] == [w[0] for w in want]
+    assert [g["from_s"] for g in row["info"]["gyr_matrices"]] == [t for t, _ in want.pieces]
     assert "from 10 rad" in row["info"]["calibration"]
-    assert len(want) > len(si_gyro.causal_fit_file(open_root(skewed).trial_path(1)))  # one more doubling to go
+    assert len(want.pieces) > len(si_gyro.causal_fit_file(open_root(skewed).trial_path(1)).pieces)  # one more doubling
     capsys.readouterr()
     assert bench_main(["--datasets", "1", "--data-root", str(skewed), "--calibration", "causal", "--estimators",
                        "gyro", "--set", "bench.causal_first_rad=0", "--out", str(tmp_path / "c0"), "--no-plots"]) == 2
