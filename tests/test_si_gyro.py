@@ -88,6 +88,17 @@ def test_bench_loo_corrects_each_trial_with_the_other_trials_fits_only(skewed, t
         assert mean["loo"] < 0.75 * mean["seed"], (e, mean)
 
 
+def _bench_refuses_raw(kind, tmp_path, capsys):
+    """bench --calibration KIND on a raw folder: refused in one line, nothing written; the folder."""
+    raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
+    assert bench_main(["--all-datasets", "--data-root", str(raw_root), "--calibration", kind, "--estimators",
+                       "gyro", "--no-plots", "--out", str(tmp_path / f"raw_{kind}")]) == 2
+    err = capsys.readouterr().err
+    assert f"calibration {kind} fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / f"raw_{kind}").exists()
+    return raw_root
+
+
 def test_bench_self_corrects_each_trial_with_its_own_fit(skewed, tmp_path, capsys):
     """--calibration self on SI trials: trial k's gyro matrix is the fit of k's own recording (closer to the truth's
     inverse than the identity is, though shrunk by its prior on 60 s), and it lowers plain integration's mean error
@@ -106,12 +117,7 @@ def test_bench_self_corrects_each_trial_with_its_own_fit(skewed, tmp_path, capsy
         assert np.abs(np.asarray(fits[row["dataset"]]) - want).max() < np.abs(np.eye(3) - want).max()
     mean = {k: np.mean([r["results"]["gyro"]["scores"]["total_rmse_deg"] for r in s["rows"]]) for k, s in runs.items()}
     assert mean["self"] < 0.9 * mean["seed"], mean
-    raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
-    assert bench_main(["--all-datasets", "--data-root", str(raw_root), "--calibration", "self", "--estimators",
-                       "gyro", "--no-plots", "--out", str(tmp_path / "raw_self")]) == 2
-    err = capsys.readouterr().err
-    assert "calibration self fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "raw_self").exists()
+    _bench_refuses_raw("self", tmp_path, capsys)
 
 
 def test_causal_correction_is_fitted_on_the_past_only(skewed):
@@ -182,12 +188,7 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
     got = read_track(tmp_path / "t.tum")
     assert np.allclose(np.abs(np.sum(got.quat_wxyz * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
     capsys.readouterr()
-    raw_root = sim.generate(tmp_path / "raw", n_datasets=1, seed=2)
-    assert bench_main(["--all-datasets", "--data-root", str(raw_root), "--calibration", "causal", "--estimators",
-                       "gyro", "--no-plots", "--out", str(tmp_path / "raw_causal")]) == 2
-    err = capsys.readouterr().err
-    assert "calibration causal fits an SI recording's gyro" in err and len(err.strip().splitlines()) == 1
-    assert not (tmp_path / "raw_causal").exists()
+    raw_root = _bench_refuses_raw("causal", tmp_path, capsys)
     raw_file = str(next((raw_root / "imu").glob("*.mat")))
     for argv, msg in (([raw_file, "--out", str(tmp_path / "r.tum")], "raw recordings take seed or rig"),
                       ([str(trial), "--live", "--out", "-"], "track the file without --live")):
