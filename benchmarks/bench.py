@@ -159,7 +159,7 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     with executor(b["executor"], b["jobs"]) as ex:
         if broad:
             calib_args = select.si_provider_args(b["calibration"], root, datasets, b["rig_file"] or None, ex.map,
-                                                 b["causal_first_rad"])
+                                                 b["causal_first_rad"], b["causal_delay_s"])
         # a dataset without truth has no best: it takes the smoother, else the first estimator
         pano = {**cfg["panorama"], "unscored": "smoother" if "smoother" in est_names else est_names[0]} \
             if b["panorama"] else None

@@ -1,6 +1,7 @@
 """Thin command-line shells: ``bench`` and ``track``. Exit codes: 0 ok, 2 bad input or usage, 1 internal error."""
 from __future__ import annotations
 
+import math
 import os
 import sys
 from pathlib import Path
@@ -101,6 +102,10 @@ def _si_gyro(a):
     return SiGyroCalibration.from_toml(a.rig_file)
 
 
+def _refits(k: int, delay_s: float) -> str:
+    return f"{k} refit{'' if k == 1 else 's'}" + (f", each in force {delay_s:g} s after its instant" if delay_s else "")
+
+
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
     from . import live
@@ -117,17 +122,35 @@ def _track_live(a) -> int:
         sys.stdout.write(line)
         sys.stdout.flush()
 
-    if a.imu_file == "-":
-        counts = live.stream(est, sys.stdin, write, where="stdin", gyr_matrix=si)
-    else:
+    def run(causal=None):
+        if a.imu_file == "-":
+            return live.stream(est, sys.stdin, write, where="stdin", gyr_matrix=si, causal=causal)
         try:
             f = open(a.imu_file, errors="replace")
         except OSError as e:
             raise InputError(f"{a.imu_file}: cannot open ({e.strerror})") from None
         with f:
-            counts = live.stream(est, f, write, where=a.imu_file, gyr_matrix=si)
+            return live.stream(est, f, write, where=a.imu_file, gyr_matrix=si, causal=causal)
+
+    note = ""
+    if a.calibration == "causal":
+        import concurrent.futures as cf
+        import multiprocessing
+        from orientrack.calibration.si_gyro import CausalRefitter
+        # the refits solve in another process while the stream goes on (spawned, not forked: this one may be
+        # running gtsam's and numba's threads already)
+        with cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+            causal = CausalRefitter(delay_s=a.causal_delay_s, submit=ex.submit)
+            try:
+                counts = run(causal)
+            finally:
+                ex.shutdown(wait=True, cancel_futures=True)
+        k = len(causal.pieces)
+        note = f"; gyro corrected from its own past ({_refits(k, a.causal_delay_s)}; {causal.waited_s:.1f} s waited)"
+    else:
+        counts = run()
     sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}"
-                     + (f"; {counts['skipped']} NaN/inf rows skipped" if counts["skipped"] else "") + "\n")
+                     + (f"; {counts['skipped']} NaN/inf rows skipped" if counts["skipped"] else "") + note + "\n")
     return 0
 
 
@@ -146,7 +169,10 @@ def track_main(argv=None):
                     help="estimator parameter (KEY or NAME.KEY)")
     ap.add_argument("--calibration", choices=["seed", "rig", "causal"], default="rig",
                     help="for raw .mat files: the committed rig calibration (default) or the seed one; causal (SI "
-                         "recordings, not --live): the gyro also corrected by fits of the recording's own past")
+                         "recordings, --live too): the gyro also corrected by fits of the recording's own past")
+    ap.add_argument("--causal-delay-s", type=float, default=0.0, metavar="S",
+                    help="calibration causal: each refit corrects the samples from S seconds after the instant it is "
+                         "fitted up to (default 0: from that instant, which --live waits for while the refit solves)")
     ap.add_argument("--rig-file", help="raw .mat files: the rig calibration TOML (default "
                                        "calibration/rigs/ese650.toml); SI recordings (BROAD .mat, .csv, --live): an "
                                        "SI gyro calibration written by calibrate gyro (default: the gyro as recorded)")
@@ -155,9 +181,10 @@ def track_main(argv=None):
     ap.add_argument("--live", action="store_true",
                     help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
     a = ap.parse_args(argv)
-    if a.live and a.calibration == "causal":
-        raise InputError("--calibration causal refits the gyro on the recording's past as it turns: a batch solve "
-                         "per refit that --live would wait for; track the file without --live")
+    if not (a.causal_delay_s >= 0 and math.isfinite(a.causal_delay_s)):
+        raise InputError(f"--causal-delay-s {a.causal_delay_s}: must be a number of seconds >= 0")
+    if a.causal_delay_s and a.calibration != "causal":
+        raise InputError("--causal-delay-s delays the refits of --calibration causal; pass that too")
     if a.live:
         return _track_live(a)
     out = Path(a.out)
@@ -180,10 +207,9 @@ def track_main(argv=None):
         imu = imu if si is None else si.apply(imu)
         if a.calibration == "causal":
             from orientrack.calibration.si_gyro import causal_fits
-            causal = causal_fits(imu)
+            causal = causal_fits(imu, delay_s=a.causal_delay_s)
             imu = causal.apply(imu)
-            k = len(causal.pieces)
-            note = f"; gyro corrected from its own past ({k} refit{'' if k == 1 else 's'})"
+            note = f"; gyro corrected from its own past ({_refits(len(causal.pieces), a.causal_delay_s)})"
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     track = est.run(imu)

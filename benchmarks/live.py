@@ -30,10 +30,11 @@ def _parse(line: str, lineno: int, where: str):
 
 
 def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin",
-           gyr_matrix: np.ndarray | None = None) -> dict:
+           gyr_matrix: np.ndarray | None = None, causal=None) -> dict:
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
     (``t_s,qw,qx,qy,qz``, header first); each row's body rates are corrected to ``gyr_matrix @ rates`` first when
-    given (an SI gyro calibration). Returns counts (samples, skipped rows)."""
+    given (an SI gyro calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
+    Returns counts (samples, skipped rows)."""
     if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
@@ -80,6 +81,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         n += 1
         if gyr_matrix is not None:
             row[1:4] = (gyr_matrix @ row[1:4]).tolist()
+        if causal is not None:
+            row[1:4] = causal.push(row[0], row[1:4], row[4:7])
         if started:
             emit(row)
             continue

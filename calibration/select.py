@@ -84,7 +84,7 @@ def provider(kind: str, root: DataRoot, datasets: list[int], rig_file=None):
 
 
 def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map,
-                     causal_first_rad: float | None = None) -> dict:
+                     causal_first_rad: float | None = None, causal_delay_s: float = 0.0) -> dict:
     """Everything a worker needs to correct a folder of SI trials' gyros (picklable); ``map_fn`` maps
     ``si_gyro.fit_file`` (``causal_fit_file``) over the trial paths (a pool's map for loo, self and causal)."""
     from . import si_gyro
@@ -110,9 +110,9 @@ def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn
         return {"si_trial": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
     if kind == "causal":
         first = si_gyro.CAUSAL_FIRST_RAD if causal_first_rad is None else float(causal_first_rad)
-        fits = map_fn(functools.partial(si_gyro.causal_fit_file, first_rad=first),
+        fits = map_fn(functools.partial(si_gyro.causal_fit_file, first_rad=first, delay_s=causal_delay_s),
                       [root.trial_path(n) for n in datasets])
-        return {"si_causal": dict(zip(datasets, fits)), "first_rad": first}
+        return {"si_causal": dict(zip(datasets, fits)), "first_rad": first, "delay_s": float(causal_delay_s)}
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")
 
 
@@ -137,6 +137,7 @@ def si_gyro_for(kind: str, n: int, **args):
             raise InputError(f"no causal gyro correction prepared for trial {n}")
         cal = args["si_causal"][n]
         k = len(cal.pieces)
+        later = f", each in force {args['delay_s']:g} s after its instant" if args.get("delay_s") else ""
         return cal, (f"gyro corrected by fits of its own past ({k} refit{'' if k == 1 else 's'}, at each doubling "
-                     f"of its turn from {args['first_rad']:g} rad)")
+                     f"of its turn from {args['first_rad']:g} rad{later})")
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")

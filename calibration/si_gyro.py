@@ -13,6 +13,8 @@ estimator's input, the online ones included, on recordings that were not fitted.
 from __future__ import annotations
 
 import dataclasses
+import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -75,12 +77,14 @@ class SiGyroCalibration:
 
 CAUSAL_FIRST_RAD = 25.0  # a causal correction's first refit once the recording has turned this far (rad); then at
 # each doubling (docs/results.md, "The gyro corrected from its own past")
+CAUSAL_BIAS_S = 1.0  # the turned angle's bias: the mean rate over the recording's first second
 
 
 @dataclass(frozen=True)
 class CausalGyroCorrection:
     """A recording's gyro corrected from its own past only: from t_from_s on (each piece until the next), by the fit
-    of the recording's samples before t_from_s (``causal_fits``); the gyro as recorded before the first piece."""
+    of the recording's samples before an earlier instant (``causal_fits``); the gyro as recorded before the first
+    piece."""
     pieces: tuple = ()  # ((t_from_s, S as a 3x3 tuple), ...), t_from_s increasing, on the recording's clock
 
     def __post_init__(self):
@@ -109,34 +113,124 @@ class CausalGyroCorrection:
                                  for t, m in self.pieces]}
 
 
-def causal_fits(imu: ImuSeq, first_rad: float = CAUSAL_FIRST_RAD) -> CausalGyroCorrection:
-    """The recording's causal gyro correction: at the first sample by which the recording has turned first_rad * 2^k
-    (k = 0, 1, ...; ``turned_rad``'s measure, its bias from the first second) the gyro matrix is fitted
-    (``fit_recording``, no truth) on the samples before that instant, and corrects the samples from it to the next
-    refit. What tells a fit anything is rotation, so the refits follow it rather than the clock; nothing after an
-    instant reaches the samples before it."""
-    if not first_rad > 0:
-        raise InputError(f"causal gyro correction: first_rad must be > 0, got {first_rad!r}")
+class TurnTrigger:
+    """When a causal refit is due, sample by sample: ``push`` each sample's stamp (s) and body rate (rad/s) in time
+    order; True at the first sample by which the recording has turned first_rad * 2^k rad (k = 0, 1, ...): the sum
+    of |omega - bias| over each step, the step's rate its end sample's, the bias the mean rate over the first
+    ``CAUSAL_BIAS_S`` (at least 2 samples). No refit falls inside that first second."""
+
+    def __init__(self, first_rad: float = CAUSAL_FIRST_RAD):
+        if not first_rad > 0:
+            raise InputError(f"causal gyro correction: first_rad must be > 0, got {first_rad!r}")
+        self.next_rad = float(first_rad)
+        self.turned_rad = 0.0
+        self._head: list = []  # (t_s, rate) of the first second, until the bias is known
+        self._bias = None
+        self._last = None  # the previous sample's stamp
+
+    def push(self, t_s: float, gyr_rad_s) -> bool:
+        w = [float(x) for x in gyr_rad_s]
+        if self._bias is None:
+            if not self._head or t_s < self._head[0][0] + CAUSAL_BIAS_S or len(self._head) < 2:
+                self._head.append((t_s, w))
+                return False
+            self._bias = [sum(h[1][i] for h in self._head) / len(self._head) for i in range(3)]
+            for (t0, _), (t1, w1) in zip(self._head, self._head[1:]):
+                self.turned_rad += self._step(t1 - t0, w1)
+            self._last, self._head = self._head[-1][0], []
+        self.turned_rad += self._step(t_s - self._last, w)
+        self._last = t_s
+        if self.turned_rad < self.next_rad:
+            return False
+        while self.next_rad <= self.turned_rad:
+            self.next_rad *= 2.0
+        return True
+
+    def _step(self, dt_s: float, w: list) -> float:
+        b = self._bias
+        return math.sqrt((w[0] - b[0]) ** 2 + (w[1] - b[1]) ** 2 + (w[2] - b[2]) ** 2) * dt_s
+
+
+def fit_past(past: ImuSeq) -> tuple:
+    """The gyro correction (a 3x3 tuple) fitted on a recording's past, its rest found again on the past alone (a
+    still spell's test looks a little ahead); a picklable job for a worker process."""
     from .faults import rest_mask
-    cum = np.concatenate([[0.0], np.cumsum(_turned_steps(imu, max(2, min(len(imu), int(imu.rate_hz)))))])
-    pieces, r = [], float(first_rad)
-    while True:
-        k = int(np.searchsorted(cum, r))
-        if k >= len(imu) - 1:
+    past = dataclasses.replace(past, rest=rest_mask(past.t_s, past.gyr_rad_s, past.acc_m_s2,
+                                                    exclude=~past.gyr_valid_or_all()))
+    return _matrix_tuple(fit_recording(past))
+
+
+def causal_fits(imu: ImuSeq, first_rad: float = CAUSAL_FIRST_RAD, delay_s: float = 0.0) -> CausalGyroCorrection:
+    """The recording's causal gyro correction: at each sample at which ``TurnTrigger`` says a refit is due, the gyro
+    matrix is fitted (``fit_recording``, no truth) on the samples before it, and corrects the samples from delay_s
+    after it to the next piece. What tells a fit anything is rotation, so the refits follow it rather than the clock;
+    nothing after an instant reaches the samples before it (``CausalRefitter`` is the same, live)."""
+    delay_s = _check_delay(delay_s)
+    trig = TurnTrigger(first_rad)
+    t_last = float(imu.t_s[-1])
+    pieces = []
+    for j, (t, w) in enumerate(zip(imu.t_s.tolist(), imu.gyr_rad_s.tolist())):
+        if not trig.push(t, w):
+            continue
+        if t + delay_s > t_last:
             break
-        t = float(imu.t_s[k])
-        past = imu.select(imu.t_s < t)
-        # rest found again on the past alone (a still spell's test looks a little ahead)
-        past = dataclasses.replace(past, rest=rest_mask(past.t_s, past.gyr_rad_s, past.acc_m_s2,
-                                                        exclude=~past.gyr_valid_or_all()))
-        pieces.append((t, _matrix_tuple(fit_recording(past))))
-        r *= 2.0
+        pieces.append((t + delay_s, fit_past(imu.select(np.arange(len(imu)) < j))))
     return CausalGyroCorrection(pieces=tuple(pieces))
 
 
-def causal_fit_file(path, first_rad: float = CAUSAL_FIRST_RAD) -> CausalGyroCorrection:
+class CausalRefitter:
+    """``causal_fits`` as the samples arrive (live): ``push`` each sample (t_s, body rate rad/s, specific force
+    m/s^2) in time order and get its rate corrected by the piece in force at t_s. A due refit is handed to
+    ``submit(fit_past, past) -> future`` (a worker process's, so the stream goes on while it solves; None: solved at
+    once), and its correction is in force from delay_s after the sample that started it; a sample that falls due
+    before its fit is done waits for it, so the corrections are causal_fits' whatever the machine's speed."""
+
+    def __init__(self, first_rad: float = CAUSAL_FIRST_RAD, delay_s: float = 0.0, submit=None):
+        self.delay_s = _check_delay(delay_s)
+        self._trig = TurnTrigger(first_rad)
+        self._submit = submit
+        self._rows = np.empty((1024, 7))  # t_s, gyr_rad_s, acc_m_s2 of the samples so far (the first _n rows)
+        self._n = 0
+        self._pending: list = []  # (t_from_s, future or matrix), t_from_s increasing
+        self.pieces: list = []  # the pieces in force so far
+        self._m = None
+        self.waited_s = 0.0  # time spent waiting for fits that were due
+
+    def push(self, t_s: float, gyr_rad_s, acc_m_s2) -> list:
+        if self._trig.push(t_s, gyr_rad_s):
+            a = self._rows[:self._n]
+            past = ImuSeq(t_s=a[:, 0].copy(), gyr_rad_s=a[:, 1:4].copy(), acc_m_s2=a[:, 4:7].copy(), name="causal")
+            self._pending.append((t_s + self.delay_s,
+                                  fit_past(past) if self._submit is None else self._submit(fit_past, past)))
+        if self._n == len(self._rows):
+            self._rows = np.concatenate([self._rows, np.empty_like(self._rows)])
+        self._rows[self._n] = (t_s, *gyr_rad_s, *acc_m_s2)
+        self._n += 1
+        while self._pending and self._pending[0][0] <= t_s:
+            t_from, fut = self._pending.pop(0)
+            if not isinstance(fut, tuple):
+                t0 = time.perf_counter()
+                fut = fut.result()
+                self.waited_s += time.perf_counter() - t0
+            self.pieces.append((t_from, fut))
+            self._m = np.asarray(fut, dtype=float)
+        return list(gyr_rad_s) if self._m is None else (self._m @ np.asarray(gyr_rad_s, dtype=float)).tolist()
+
+    def correction(self) -> CausalGyroCorrection:
+        """The pieces in force so far (refits not yet due are not among them)."""
+        return CausalGyroCorrection(pieces=tuple(self.pieces))
+
+
+def _check_delay(delay_s) -> float:
+    if not (isinstance(delay_s, (int, float)) and not isinstance(delay_s, bool) and delay_s >= 0
+            and math.isfinite(delay_s)):
+        raise InputError(f"causal gyro correction: delay_s must be a number >= 0 (s), got {delay_s!r}")
+    return float(delay_s)
+
+
+def causal_fit_file(path, first_rad: float = CAUSAL_FIRST_RAD, delay_s: float = 0.0) -> CausalGyroCorrection:
     """causal_fits of the SI recording at path (a picklable job for a process pool, and a picklable result)."""
-    return causal_fits(read_si(path), first_rad)
+    return causal_fits(read_si(path), first_rad, delay_s)
 
 
 def _matrix_tuple(m) -> tuple:

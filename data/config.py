@@ -18,6 +18,7 @@ DEFAULTS = {
         # rig_file | by the other trials' mean fit | by its own recording's fit (offline) | by fits of its own past.
         # Raw recordings: seed | rig | loo
         "causal_first_rad": 25.0,  # calibration causal: the first refit once a trial has turned this far (rad)
+        "causal_delay_s": 0.0,  # calibration causal: each refit corrects the samples from this long after its instant
         # raw rigs: rig calibration TOML (empty: the committed calibration/rigs/ese650.toml); SI trials: an SI gyro
         # calibration (calibrate gyro), needed by rig
         "rig_file": "",
@@ -149,6 +150,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
         raise InputError(f"calibration must be seed, rig, loo, self or causal, got {cfg['bench']['calibration']!r}")
     if not cfg["bench"]["causal_first_rad"] > 0:
         raise InputError(f"[bench] causal_first_rad must be > 0, got {cfg['bench']['causal_first_rad']!r}")
+    if not cfg["bench"]["causal_delay_s"] >= 0:
+        raise InputError(f"[bench] causal_delay_s must be >= 0, got {cfg['bench']['causal_delay_s']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):
         raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])

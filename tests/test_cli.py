@@ -318,3 +318,38 @@ def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):
     assert bench_main(["--config", str(cfg), "--set", "bench.sim_datasets=1", "--no-plots", "--out", "run"]) == 0
     info = json.loads((tmp_path / "run" / "runs" / "1-smoother_fixed_lag" / "info.json").read_text())
     assert info["motion_model"] == "velocity", info
+
+
+def test_replay_writes_each_row_when_it_is_due(sim_root, tmp_path, capsys):
+    """benchmarks.replay: the recording's rows in write_imu_csv's format, none before its stamp's time since the
+    first (over the speed) on the clock it is given; a recording that is not SI is refused in one line."""
+    from orientrack.benchmarks.replay import replay, replay_main
+    from orientrack.calibration import model as cm, pipeline
+    from orientrack.data.io import read_imu_raw
+    imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
+    imu = imu.select(imu.t_s < imu.t_s[0] + 2.0)
+    write_imu_csv(tmp_path / "i.csv", imu)
+    imu = read_imu_csv(tmp_path / "i.csv")
+    now = [0.0]
+    out = []
+
+    def sleep(s):
+        assert s > 0
+        now[0] += s
+
+    replay(imu, lambda text: out.append((now[0], text)), speed=2.0, clock=lambda: now[0], sleep=sleep)
+    assert "".join(t for _, t in out) == (tmp_path / "i.csv").read_text()
+    k = 0
+    for at, text in out[1:]:
+        for line in text.splitlines():
+            assert at >= (imu.t_s[k] - imu.t_s[0]) / 2.0 and float(line.split(",")[0]) == imu.t_s[k]
+            k += 1
+    assert k == len(imu) and now[0] >= (imu.t_s[-1] - imu.t_s[0]) / 2.0
+    capsys.readouterr()
+    assert replay_main([str(tmp_path / "i.csv"), "--speed", "1000"]) == 0
+    assert capsys.readouterr().out == (tmp_path / "i.csv").read_text()
+    for argv, msg in (([str(DataRoot(sim_root).imu_path(1))], "replay takes an SI recording"),
+                      ([str(tmp_path / "i.csv"), "--speed", "0"], "speed must be a number > 0")):
+        assert replay_main(argv) == 2
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1, err

@@ -122,16 +122,17 @@ def test_bench_self_corrects_each_trial_with_its_own_fit(skewed, tmp_path, capsy
 
 def test_causal_correction_is_fitted_on_the_past_only(skewed):
     """causal_fits: a refit at the first sample by which the recording has turned first_rad, 2 first_rad, 4 first_rad,
-    ... (first_rad 10 here, inside the 60 s recording), each fitted on the samples before that instant, so a change of
-    the recording after the second refit leaves the first two as they were and moves the later ones; apply leaves the
-    samples before the first refit as recorded and corrects each later sample by the piece it falls in."""
+    ... (first_rad 10 here, inside the 60 s recording; the bias the mean rate of the first second), each fitted on
+    the samples before that instant, so a change of the recording after the second refit leaves the first two as they
+    were and moves the later ones; apply leaves the samples before the first refit as recorded and corrects each later
+    sample by the piece it falls in; with a delay each piece is the same fit, in force that much later."""
     imu = si_gyro.read_si(open_root(skewed).trial_path(1))
     c = si_gyro.causal_fits(imu, first_rad=10.0)
     assert len(c.pieces) >= 3
-    steps = si_gyro._turned_steps(imu, int(imu.rate_hz))
+    steps = si_gyro._turned_steps(imu, int(np.sum(imu.t_s < imu.t_s[0] + 1.0)))
     for k, (t, _) in enumerate(c.pieces):  # the first sample by which it has turned 10 * 2^k rad
         j = int(np.flatnonzero(imu.t_s == t)[0])
-        assert steps[:j].sum() >= 10.0 * 2 ** k > steps[:j - 1].sum()
+        assert steps[:j].sum() > 10.0 * 2 ** k - 1e-9 and steps[:j - 1].sum() < 10.0 * 2 ** k + 1e-9
     later = imu.t_s > c.pieces[1][0]
     bent = dataclasses.replace(imu, gyr_rad_s=np.where(later[:, None], imu.gyr_rad_s * 1.03, imu.gyr_rad_s))
     cb = si_gyro.causal_fits(bent, first_rad=10.0)
@@ -144,8 +145,27 @@ def test_causal_correction_is_fitted_on_the_past_only(skewed):
         sel = (imu.t_s >= t_from) & (imu.t_s < t_to)
         assert sel.any() and np.allclose(out.gyr_rad_s[sel], imu.gyr_rad_s[sel] @ np.asarray(m).T, atol=1e-15)
     assert np.array_equal(out.acc_m_s2, imu.acc_m_s2) and np.array_equal(out.t_s, imu.t_s)
+    late = si_gyro.causal_fits(imu, first_rad=10.0, delay_s=3.0)
+    assert late.pieces == tuple((t + 3.0, m) for t, m in c.pieces if t + 3.0 <= imu.t_s[-1])
     with pytest.raises(InputError, match="piece start times must increase"):
         si_gyro.CausalGyroCorrection(pieces=c.pieces[::-1])
+    with pytest.raises(InputError, match="delay_s must be a number >= 0"):
+        si_gyro.causal_fits(imu, delay_s=-1.0)
+
+
+def test_live_refits_are_the_batch_ones(skewed):
+    """CausalRefitter fed sample by sample (its fits handed to an executor, as live tracking does) corrects every
+    sample exactly as causal_fits' correction of the whole recording does, with and without a delay."""
+    import concurrent.futures as cf
+    imu = si_gyro.read_si(open_root(skewed).trial_path(1))
+    for delay in (0.0, 2.5):
+        want = si_gyro.causal_fits(imu, first_rad=10.0, delay_s=delay)
+        with cf.ThreadPoolExecutor(1) as ex:
+            r = si_gyro.CausalRefitter(first_rad=10.0, delay_s=delay, submit=ex.submit)
+            got = np.array([r.push(t, w, a) for t, w, a in zip(imu.t_s.tolist(), imu.gyr_rad_s.tolist(),
+                                                                 imu.acc_m_s2.tolist())])
+        assert r.correction().pieces == want.pieces and len(want.pieces) >= 3
+        assert np.allclose(got, want.apply(imu).gyr_rad_s, atol=1e-15, rtol=0)
 
 
 def test_bench_and_track_causal(skewed, tmp_path, capsys):
@@ -191,11 +211,42 @@ def test_bench_and_track_causal(skewed, tmp_path, capsys):
     raw_root = _bench_refuses_raw("causal", tmp_path, capsys)
     raw_file = str(next((raw_root / "imu").glob("*.mat")))
     for argv, msg in (([raw_file, "--out", str(tmp_path / "r.tum")], "raw recordings take seed or rig"),
-                      ([str(trial), "--live", "--out", "-"], "track the file without --live")):
-        assert track_main(argv + ["--estimator", "gyro", "--calibration", "causal"]) == 2
+                      ([str(trial), "--causal-delay-s", "-1", "--out", str(tmp_path / "d.tum")],
+                       "--causal-delay-s -1.0: must be a number of seconds >= 0"),
+                      ([str(trial), "--causal-delay-s", "2", "--calibration", "rig", "--out", str(tmp_path / "d.tum")],
+                       "--causal-delay-s delays the refits of --calibration causal")):
+        assert track_main(["--estimator", "gyro", "--calibration", "causal"] + argv) == 2
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1, err
-    assert not (tmp_path / "r.tum").exists()
+    assert not (tmp_path / "r.tum").exists() and not (tmp_path / "d.tum").exists()
+
+
+def test_track_live_causal_is_the_file_run(skewed, tmp_path, capsys):
+    """track --live --calibration causal (the refits solved in a worker process while the stream goes on) writes
+    the track that the file run with the same delay writes, and says how many refits it made; bench's
+    causal_delay_s puts each piece that much later."""
+    imu = read_broad(open_root(skewed).trial_path(1)).imu
+    write_imu_csv(tmp_path / "rec.csv", imu)
+    opts = ["--estimator", "ukf", "--calibration", "causal", "--causal-delay-s", "2"]
+    assert track_main([str(tmp_path / "rec.csv"), *opts, "--out", str(tmp_path / "file.csv")]) == 0
+    k = len(si_gyro.causal_fits(si_gyro.read_si(tmp_path / "rec.csv"), delay_s=2.0).pieces)
+    assert k >= 1
+    note = f"gyro corrected from its own past ({k} refit{'' if k == 1 else 's'}, each in force 2 s after its instant"
+    assert note in capsys.readouterr().out
+    assert track_main([str(tmp_path / "rec.csv"), *opts, "--live", "--out", "-"]) == 0
+    cap = capsys.readouterr()
+    assert note in cap.err and "s waited)" in cap.err
+    (tmp_path / "live.csv").write_text(cap.out)
+    a, b = read_track(tmp_path / "file.csv"), read_track(tmp_path / "live.csv")
+    assert np.allclose(a.quat_wxyz, b.quat_wxyz, atol=1e-8)
+    assert track_main([str(tmp_path / "rec.csv"), "--estimator", "ukf", "--out", str(tmp_path / "none.csv")]) == 0
+    assert not np.allclose(a.quat_wxyz, read_track(tmp_path / "none.csv").quat_wxyz, atol=1e-4)
+    assert bench_main(["--datasets", "1", "--data-root", str(skewed), "--calibration", "causal", "--estimators",
+                       "gyro", "--set", "bench.causal_delay_s=2", "--out", str(tmp_path / "b2"), "--no-plots"]) == 0
+    row = json.loads((tmp_path / "b2" / "summary.json").read_text())["rows"][0]
+    want = si_gyro.causal_fit_file(open_root(skewed).trial_path(1), delay_s=2.0)
+    assert [g["from_s"] for g in row["info"]["gyr_matrices"]] == [t for t, _ in want.pieces]
+    assert row["info"]["calibration"].endswith("from 25 rad, each in force 2 s after its instant)")
 
 
 def test_bench_rig_applies_the_given_file_to_every_trial(skewed, tmp_path):
