@@ -11,11 +11,21 @@ from pathlib import Path
 
 import numpy as np
 
+from orientrack.data.cli import guarded
+from orientrack.data.model import InputError
+
 KEYS = {"incl": "inclination_rmse_deg", "head": "heading_rmse_deg", "total": "total_rmse_deg"}
 
 
 def compact(run_dir, metrics=("incl", "head", "total")) -> str:
-    s = json.loads((Path(run_dir) / "summary.json").read_text())
+    bad = [m for m in metrics if m not in KEYS]
+    if bad or not metrics:
+        raise InputError(f"--metric {','.join(metrics)}: each must be one of {', '.join(KEYS)}")
+    f = Path(run_dir) / "summary.json"
+    try:
+        s = json.loads(f.read_text())
+    except (OSError, ValueError) as e:
+        raise InputError(f"{f}: not a bench run's summary ({getattr(e, 'strerror', None) or e})") from None
     ests = s["estimators"]
     out = ["| dataset | " + " | ".join(ests) + " |", "|---|" + "---|" * len(ests)]
     acc = {e: {m: [] for m in metrics} for e in ests}
@@ -36,6 +46,7 @@ def compact(run_dir, metrics=("incl", "head", "total")) -> str:
     return "\n".join(out)
 
 
+@guarded(prog="compact")
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.compact")
     ap.add_argument("run_dir")
