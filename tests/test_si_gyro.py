@@ -324,3 +324,25 @@ def test_bad_gyro_calibration_files_are_refused_in_one_line(skewed, tmp_path, ca
     assert "not a folder of BROAD trials" in capsys.readouterr().err and not (tmp_path / "g.toml").exists()
     assert calibrate_main(["gyro", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "g.toml")]) == 2
     assert "no such file or folder" in capsys.readouterr().err
+
+
+def test_causal_horizon_scores_the_fit_of_each_past(skewed, capsys):
+    """benchmarks.causal_horizon: the fit of the samples before each end (the whole recording for 'all', which is
+    calibrate gyro's fit of the trial), applied from the start and scored as bench scores it; the fit of the whole
+    recording undoes more of the simulated gyro's error than the gyro as recorded; bad ends are one line."""
+    from orientrack.benchmarks import causal_horizon
+    root = open_root(skewed)
+    rows = causal_horizon.horizon_rows(root, 1, [20.0, "all"], "gyro")
+    assert [r["end"] for r in rows] == ["recorded", 20.0, "all"]
+    assert rows[0]["correction_pct"] == [0.0] * 6
+    assert np.allclose(rows[2]["correction_pct"], si_gyro.correction_pct(si_gyro.fit_file(root.trial_path(1))),
+                       atol=1e-12)
+    assert rows[2]["total"] < rows[0]["total"]
+    assert causal_horizon.main(["--data-root", str(skewed), "--datasets", "1", "--ends", "20,all",
+                                "--estimator", "gyro"]) == 0
+    out = capsys.readouterr().out
+    assert "fit on the samples before END" in out and f"{rows[2]['total']:.2f}" in out
+    for ends, msg in (("0", "each must be seconds > 0 or 'all'"), ("x", "each must be seconds > 0 or 'all'")):
+        assert causal_horizon.main(["--data-root", str(skewed), "--ends", ends]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1, err
