@@ -10,12 +10,9 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-import numpy as np
-
 from orientrack import estimators
-from orientrack.data import quat
 from orientrack.data.io import DataRoot, atomic_dir, open_root, write_track
-from orientrack.data.model import G, InputError
+from orientrack.data.model import InputError
 from . import report
 from orientrack.data.config import parse_datasets, to_toml
 from .evaluate import evaluate, load_dataset
@@ -64,12 +61,9 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     out = {"dataset": n, "has_gt": ds.gt is not None, "info": {**ds.info, "clock_offset_s": offset},
            "results": {}, "tracks": {}, "truths": {}, "plot": {}}
     if ds.gt is not None and want_plot:
-        gt = ds.gt.in_imu_clock(offset)
-        m = (gt.t_s >= ds.imu.t_s[0]) & (gt.t_s <= ds.imu.t_s[-1])
-        out["plot"]["gt"] = {"t": gt.t_s[m], "rpy_deg": np.degrees(quat.to_euler_zyx(gt.quat_wxyz[m]))}
-    if want_plot:  # what the motion was: |a| - g and |omega| beside the errors
-        out["plot"]["motion"] = {"t": ds.imu.t_s, "acc_dev_m_s2": np.linalg.norm(ds.imu.acc_m_s2, axis=1) - G,
-                                 "gyr_norm_rad_s": np.linalg.norm(ds.imu.gyr_rad_s, axis=1)}
+        out["plot"]["gt"] = report.plot_truth(ds.gt.in_imu_clock(offset), ds.imu.t_s[0], ds.imu.t_s[-1])
+    if want_plot:
+        out["plot"]["motion"] = report.plot_motion(ds.imu)
     for name in est_names:
         params = estimators.make_params(name, est_params.get(name, {}))
         res = evaluate(name, ds.imu, ds.gt, params, skip_s=skip_s, clock_offset_s=offset, max_gap_s=max_gap_s,
@@ -80,14 +74,7 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
         out["tracks"][name] = res.track
         out["truths"][name] = res.truth_track
         if want_plot:
-            p = {"t": res.track.t_s, "bias": res.track.bias_rad_s}
-            q = res.track.quat_wxyz
-            if res.scores is not None:
-                q = quat.mul(quat.yaw_quat(-np.radians(res.scores.heading_offset_deg)), q)
-                p["t_err"] = res.errors["t_s"]
-                p["total_err_deg"] = np.degrees(res.errors["total"])
-            p["rpy_deg"] = np.degrees(quat.to_euler_zyx(q))
-            out["plot"][name] = p
+            out["plot"][name] = report.plot_estimate(res.track, res.scores, res.errors)
     if pano is not None:
         out["panorama"] = _panorama_job(root, n, ds, out, offset, pano)
     return out

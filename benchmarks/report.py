@@ -141,6 +141,34 @@ def _jsonable(o):
     raise TypeError(type(o).__name__)
 
 
+def plot_motion(imu) -> dict:
+    """plot_dataset's "motion": what the motion was, |a| - g (m/s^2) and |omega| (rad/s), beside the errors."""
+    from orientrack.data.model import G
+    return {"t": imu.t_s, "acc_dev_m_s2": np.linalg.norm(imu.acc_m_s2, axis=1) - G,
+            "gyr_norm_rad_s": np.linalg.norm(imu.gyr_rad_s, axis=1)}
+
+
+def plot_truth(gt, t_first_s: float, t_last_s: float) -> dict:
+    """plot_dataset's "gt": the truth's roll, pitch, yaw (deg) over the recording's span (s, one clock)."""
+    from orientrack.data import quat
+    m = (gt.t_s >= t_first_s) & (gt.t_s <= t_last_s)
+    return {"t": gt.t_s[m], "rpy_deg": np.degrees(quat.to_euler_zyx(gt.quat_wxyz[m]))}
+
+
+def plot_estimate(track, scores=None, errors=None) -> dict:
+    """plot_dataset's entry of one estimate: its roll, pitch, yaw (deg; the scored heading offset removed), its
+    gyro bias, and with scores and errors (``metrics.score``'s) its total error over time."""
+    from orientrack.data import quat
+    p = {"t": track.t_s, "bias": track.bias_rad_s}
+    q = track.quat_wxyz
+    if scores is not None:
+        q = quat.mul(quat.yaw_quat(-np.radians(scores.heading_offset_deg)), q)
+        p["t_err"] = errors["t_s"]
+        p["total_err_deg"] = np.degrees(errors["total"])
+    p["rpy_deg"] = np.degrees(quat.to_euler_zyx(q))
+    return p
+
+
 def plot_dataset(path: Path, dataset: int, plot: dict) -> None:
     """plot: {"gt": {t, rpy_deg}, "motion": {t, acc_dev_m_s2, gyr_norm_rad_s}, est: {t, rpy_deg, total_err_deg,
     t_err, bias}}: the estimates against the truth, the error over time beside |a| - g and |omega| (when and why an
