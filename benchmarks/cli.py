@@ -180,18 +180,31 @@ def track_main(argv=None):
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--live", action="store_true",
                     help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
+    ap.add_argument("--truth", help="a truth track in the recording's clock (TUM or t_s,qw,qx,qy,qz CSV): the track "
+                                    "is also scored against it, as score scores it")
+    ap.add_argument("--plot", help="also draw the track, its error over time (with --truth) beside |a| - g, |omega| "
+                                   "and the gyro-bias estimate into this .png (bench's figure)")
     a = ap.parse_args(argv)
     if not (a.causal_delay_s >= 0 and math.isfinite(a.causal_delay_s)):
         raise InputError(f"--causal-delay-s {a.causal_delay_s}: must be a number of seconds >= 0")
     if a.causal_delay_s and a.calibration != "causal":
         raise InputError("--causal-delay-s delays the refits of --calibration causal; pass that too")
     if a.live:
+        if a.truth or a.plot:
+            raise InputError("--truth and --plot score and draw a whole track: track the file without --live")
         return _track_live(a)
     out = Path(a.out)
     if out.suffix not in (".tum", ".csv"):
         raise InputError(f"{out}: --out must end in .tum or .csv")
-    if out.exists() and not a.force:
-        raise InputError(f"{out}: exists already (pass --force to overwrite)")
+    for f in [out] + ([Path(a.plot)] if a.plot else []):
+        if f.exists() and not a.force:
+            raise InputError(f"{f}: exists already (pass --force to overwrite)")
+    if a.plot and Path(a.plot).suffix != ".png":
+        raise InputError(f"{a.plot}: --plot must end in .png")
+    gt = None
+    if a.truth:
+        from orientrack.data.io import read_track
+        gt = read_track(a.truth, strict_unit=True)
     est = _estimator_from_args(a)
     p = Path(a.imu_file)
     raw = p.suffix == ".mat" and mat_kind(p) != "broad"
@@ -213,12 +226,34 @@ def track_main(argv=None):
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     track = est.run(imu)
+    res = None
+    if gt is not None:
+        from .metrics import score_tracks
+        res = score_tracks(track, gt, where=f"{out} vs {a.truth}", keep=True)
     write_track(out, track, overwrite=a.force)
     msg = f"track: {len(track)} samples, {imu.rate_hz:.1f} Hz, estimator {a.estimator} -> {out}{note}"
     if imu.faults:
         msg += "; faults: " + "; ".join(imu.faults)
     print(msg)
+    if res is not None:
+        print(_score_line(res))
+    if a.plot:
+        from orientrack.data.io import atomic_path
+        from . import report
+        plot = {"motion": report.plot_motion(imu),
+                a.estimator: report.plot_estimate(track, *((res["scores"], res["errors"]) if res else ()))}
+        if gt is not None:
+            plot["gt"] = report.plot_truth(gt, imu.t_s[0], imu.t_s[-1])
+        with atomic_path(a.plot, overwrite=True) as tmp:
+            report.plot_dataset(tmp, 0, plot, title=f"{p.name}: {a.estimator}"
+                                + (" (heading offset removed) vs truth" if gt is not None else ""))
+        print(f"plot -> {a.plot}")
     return 0
+
+
+def _score_line(res: dict) -> str:
+    return (f"incl {res['incl_rmse_deg']:.3f} heading {res['heading_rmse_deg']:.3f} total {res['total_rmse_deg']:.3f} "
+            f"deg ({res['n_scored']} samples scored, heading offset {res['heading_offset_deg']:.2f} deg)")
 
 
 @guarded
@@ -243,8 +278,7 @@ def score_main(argv=None):
     est = read_track(a.track, strict_unit=True)
     gt = read_track(a.truth, strict_unit=True)
     res = score_tracks(est, gt, skip_s=a.skip_s, where=f"{a.track} vs {a.truth}")
-    print(f"incl {res['incl_rmse_deg']:.3f} heading {res['heading_rmse_deg']:.3f} total {res['total_rmse_deg']:.3f} "
-          f"deg ({res['n_scored']} samples scored, heading offset {res['heading_offset_deg']:.2f} deg)")
+    print(_score_line(res))
     if res["n_outside_truth"]:
         sys.stderr.write(f"score: {res['n_outside_truth']} track stamps outside the truth's span "
                          f"({res['t_truth_s'][0]:.3f}..{res['t_truth_s'][1]:.3f} s) not scored\n")

@@ -120,15 +120,17 @@ def score(est: Track, gt: Track, **match_kw) -> tuple[Scores, dict]:
 
 
 def score_tracks(est: Track, gt: Track, skip_s: float = 0.0, max_gap_s: float = TRUTH_MAX_GAP_S,
-                 where: str = "") -> dict:
+                 where: str = "", keep: bool = False) -> dict:
     """``score`` for two tracks in one clock, as the ``score`` command reports it: RMSEs (deg), samples scored,
-    heading offset, and how many track stamps fall outside the truth's span (not scored)."""
+    heading offset, and how many track stamps fall outside the truth's span (not scored); with ``keep`` also
+    ``score``'s Scores and per-sample errors (keys "scores", "errors")."""
     t = est.t_s
     outside = int(np.sum((t < gt.t_s[0]) | (t > gt.t_s[-1])))
     if outside == len(t):
         raise InputError(f"{where or est.name}: no overlap in time (track {t[0]:.3f}..{t[-1]:.3f} s, truth "
                          f"{gt.t_s[0]:.3f}..{gt.t_s[-1]:.3f} s)")
-    s, _ = score(est, gt, skip_s=skip_s, max_gap_s=max_gap_s)
-    return {"incl_rmse_deg": s.inclination_rmse_deg, "heading_rmse_deg": s.heading_rmse_deg,
-            "total_rmse_deg": s.total_rmse_deg, "n_scored": s.n_matched, "heading_offset_deg": s.heading_offset_deg,
-            "n_outside_truth": outside, "t_truth_s": [float(gt.t_s[0]), float(gt.t_s[-1])]}
+    s, errs = score(est, gt, skip_s=skip_s, max_gap_s=max_gap_s)
+    out = {"incl_rmse_deg": s.inclination_rmse_deg, "heading_rmse_deg": s.heading_rmse_deg,
+           "total_rmse_deg": s.total_rmse_deg, "n_scored": s.n_matched, "heading_offset_deg": s.heading_offset_deg,
+           "n_outside_truth": outside, "t_truth_s": [float(gt.t_s[0]), float(gt.t_s[-1])]}
+    return {**out, "scores": s, "errors": errs} if keep else out

@@ -169,10 +169,11 @@ def plot_estimate(track, scores=None, errors=None) -> dict:
     return p
 
 
-def plot_dataset(path: Path, dataset: int, plot: dict) -> None:
+def plot_dataset(path: Path, dataset: int, plot: dict, title: str | None = None) -> None:
     """plot: {"gt": {t, rpy_deg}, "motion": {t, acc_dev_m_s2, gyr_norm_rad_s}, est: {t, rpy_deg, total_err_deg,
-    t_err, bias}}: the estimates against the truth, the error over time beside |a| - g and |omega| (when and why an
-    estimator lost its way), and the gyro-bias estimates."""
+    t_err, bias}} (plot_motion, plot_truth, plot_estimate): the estimates against the truth, the error over time beside
+    |a| - g and |omega| (when and why an estimator lost its way), and the gyro-bias estimates; title: the figure's
+    (default: the dataset's)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -203,7 +204,7 @@ def plot_dataset(path: Path, dataset: int, plot: dict) -> None:
     ax[5].set_ylabel("|omega| [rad/s]")
     ax[6].set_ylabel("gyro bias [deg/s]")
     ax[6].set_xlabel("time [s]")
-    ax[0].set_title(f"dataset {dataset}: estimates (heading offset removed) vs truth")
+    ax[0].set_title(title or f"dataset {dataset}: estimates (heading offset removed) vs truth")
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -1,4 +1,5 @@
 """One smoke test per command and config file, plus config errors."""
+import dataclasses
 import json
 import subprocess
 import sys
@@ -120,6 +121,40 @@ def test_track_mat_and_csv(sim_root, tmp_path, capsys):
     assert track_main([str(tmp_path / "i.csv"), "--estimator", "gyro", "--set", "init_s=0.1",
                        "--out", str(tmp_path / "b.csv")]) == 0
     assert np.allclose(read_track(tmp_path / "b.csv").quat_wxyz[:, 0], 1.0)
+
+
+def test_track_scores_and_plots_against_a_truth_file(tmp_path, capsys):
+    """track --truth scores the track as score does (the same line), --plot draws bench's figure of it into a .png;
+    outputs that exist are not overwritten without --force, and a truth that does not overlap the recording, a
+    --plot that is not .png and --live with either are refused in one line with nothing written."""
+    from orientrack.benchmarks.cli import score_main
+    from orientrack.calibration import sim
+    from orientrack.data.io import read_broad, write_track
+    root = sim.generate_broad(tmp_path / "b", 1, seed=4, spec=dataclasses.replace(sim.BROAD_SPEC, duration_s=12.0))
+    rec = read_broad(sorted(Path(root).glob("*.mat"))[0])
+    write_imu_csv(tmp_path / "i.csv", rec.imu)
+    write_track(tmp_path / "truth.tum", rec.truth)
+    args = [str(tmp_path / "i.csv"), "--estimator", "ukf", "--out", str(tmp_path / "t.tum"), "--truth",
+            str(tmp_path / "truth.tum")]
+    assert track_main(args + ["--plot", str(tmp_path / "p.png")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert score_main([str(tmp_path / "t.tum"), "--truth", str(tmp_path / "truth.tum")]) == 0
+    assert out[1] == capsys.readouterr().out.strip() and out[1].startswith("incl ")
+    assert (tmp_path / "p.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert out[2] == f"plot -> {tmp_path / 'p.png'}"
+    late = rec.truth.__class__(t_s=rec.truth.t_s + 1000.0, quat_wxyz=rec.truth.quat_wxyz)
+    write_track(tmp_path / "late.tum", late)
+    cases = (([*args[:4], str(tmp_path / "u.tum"), "--plot", str(tmp_path / "p.png")], "p.png: exists already"),
+             ([*args[:4], str(tmp_path / "u.tum"), "--truth", str(tmp_path / "late.tum")], "no overlap in time"),
+             ([*args[:4], str(tmp_path / "u.tum"), "--plot", str(tmp_path / "u.svg")], "--plot must end in .png"),
+             ([str(tmp_path / "i.csv"), "--estimator", "ukf", "--live", "--out", "-", "--truth",
+               str(tmp_path / "truth.tum")], "track the file without --live"))
+    for argv, msg in cases:
+        assert track_main(argv) == 2
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "u.tum").exists() and not (tmp_path / "u.svg").exists()
+    assert track_main(args + ["--force", "--plot", str(tmp_path / "p.png")]) == 0
 
 
 def test_track_bad_input_exit_2_one_line(tmp_path):
