@@ -136,10 +136,11 @@ def _track_live(a) -> int:
     if a.calibration == "causal":
         import concurrent.futures as cf
         import multiprocessing
-        from orientrack.calibration.si_gyro import CausalRefitter
+        from orientrack.calibration.si_gyro import CausalRefitter, warm_up_fit
         # the refits solve in another process while the stream goes on (spawned, not forked: this one may be
-        # running gtsam's and numba's threads already)
+        # running gtsam's and numba's threads already), which loads the solver while the first samples arrive
         with cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
+            ex.submit(warm_up_fit)
             causal = CausalRefitter(delay_s=a.causal_delay_s, submit=ex.submit)
             try:
                 counts = run(causal)

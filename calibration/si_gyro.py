@@ -160,6 +160,14 @@ def fit_past(past: ImuSeq) -> tuple:
     return _matrix_tuple(fit_recording(past))
 
 
+def warm_up_fit() -> None:
+    """fit_past on 3 s of a still-tilted turn about the vertical (100 Hz): a worker process that runs it first has
+    the solver's modules and compiled kernels loaded before its first refit is due."""
+    t = np.arange(300) / 100.0
+    fit_past(ImuSeq(t_s=t, gyr_rad_s=np.tile([0.0, 0.0, 1.0], (300, 1)), acc_m_s2=np.tile([0.0, 0.0, 9.81], (300, 1)),
+                    name="warm-up"))
+
+
 def causal_fits(imu: ImuSeq, first_rad: float = CAUSAL_FIRST_RAD, delay_s: float = 0.0) -> CausalGyroCorrection:
     """The recording's causal gyro correction: at each sample at which ``TurnTrigger`` says a refit is due, the gyro
     matrix is fitted (``fit_recording``, no truth) on the samples before it, and corrects the samples from delay_s
