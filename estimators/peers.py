@@ -135,8 +135,15 @@ class FusionParams(Params):
     init_s: float = 1.0  # the head of a stream that initialise() is given, s
     gain: float = 0.5  # imufusion's AHRS gain
     acceleration_rejection_deg: float = 10.0  # accelerometer ignored beyond this disagreement, deg
-    rejection_timeout_samples: int = 5  # imufusion re-initialises after rejecting this many samples (its own unit)
-    POSITIVE = ("init_s", "gain", "acceleration_rejection_deg", "rejection_timeout_samples")
+    # after ignoring the accelerometer this long (s) imufusion takes it again (its recovery); 5 s as in its examples
+    rejection_timeout_s: float = 5.0
+    # imufusion's own gyro bias algorithm (Bias: the offset learned while the gyro reads still), run before the AHRS
+    # as its examples run it; False: the rates as given
+    gyro_bias: bool = True
+    # imufusion's start-up (3 s of a high gain with the heading held at zero, for a sensor that starts at rest);
+    # False: it starts from initialise()'s attitude instead
+    startup: bool = True
+    POSITIVE = ("init_s", "gain", "acceleration_rejection_deg", "rejection_timeout_s")
 
 
 class Fusion(Estimator):
@@ -146,6 +153,23 @@ class Fusion(Estimator):
     Params = FusionParams
 
     def _init_state(self, q0, b0):
+        return {"ahrs": self._ahrs(100.0), "bias": self._bias(100.0), "t_prev": None, "start_timed": False,
+                "gyr_prev": None, "q0": q0}
+
+    def _bias(self, rate_hz: float):
+        """imufusion's gyro bias algorithm for samples at rate_hz (its default thresholds), or None when off."""
+        if not self.params.gyro_bias:
+            return None
+        imufusion = _require("imufusion")
+        b = imufusion.Bias()
+        s = imufusion.BiasSettings()
+        s.sample_rate = float(rate_hz)
+        b.set_settings(s)
+        return b
+
+    def _ahrs(self, rate_hz: float):
+        """imufusion's AHRS for samples at rate_hz: its sample rate sets its start-up ramp (3 s) and turns the
+        rejection timeout (s) into samples."""
         imufusion = _require("imufusion")
         a = imufusion.Ahrs()
         s = imufusion.AhrsSettings()
@@ -153,10 +177,10 @@ class Fusion(Estimator):
         s.gain = self.params.gain
         s.acceleration_rejection = self.params.acceleration_rejection_deg
         s.gyroscope_range = 2000.0
-        s.sample_rate = 100.0
-        s.rejection_timeout = self.params.rejection_timeout_samples
+        s.sample_rate = float(rate_hz)
+        s.rejection_timeout = self.params.rejection_timeout_s
         a.set_settings(s)
-        return {"ahrs": a, "t_prev": None, "start_timed": False, "gyr_prev": None}
+        return a
 
     def get_state(self):
         raise InputError("fusion: imufusion does not expose its internal state, so it cannot be saved")
@@ -164,19 +188,30 @@ class Fusion(Estimator):
     def initialise(self, imu: ImuSeq) -> dict:
         info = super().initialise(imu)
         self.state["start_timed"] = imu.sample_timing == "start"
+        self.state["ahrs"] = self._ahrs(imu.rate_hz)
+        self.state["bias"] = self._bias(imu.rate_hz)
+        if not self.params.startup:
+            self.state["ahrs"].set_quaternion(np.asarray(self.state["q0"], dtype=float))
+            self.state["ahrs"].skip_startup()
+        info["sample_rate_hz"] = imu.rate_hz
         return info
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
-        a = self.state["ahrs"]
+        a, bias = self.state["ahrs"], self.state["bias"]
         out = np.empty((len(t_s), 4))
+        offset = None if bias is None else np.empty((len(t_s), 3))
         gd = np.degrees(_end_timed_rates(self.state, gyr))
         ag = acc / G
         tp = self.state["t_prev"]
         for k in range(len(t_s)):
             dt = 0.01 if tp is None else t_s[k] - tp
+            g = gd[k]
+            if bias is not None:
+                g = bias.update(g)
+                offset[k] = bias.get_offset()
             a.set_sample_period(dt)
-            a.update_no_magnetometer(gd[k], ag[k])
+            a.update_no_magnetometer(g, ag[k])
             out[k] = a.get_quaternion()
             tp = t_s[k]
         self.state["t_prev"] = tp
-        return out, None, None
+        return out, None if offset is None else np.radians(offset), None

@@ -6,7 +6,7 @@ import pytest
 
 from orientrack import estimators
 from orientrack.data.io import DataRoot, read_imu_raw
-from orientrack.data.model import InputError
+from orientrack.data.model import ImuSeq, InputError
 from orientrack.calibration import model as cm, pipeline
 
 STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
@@ -157,3 +157,19 @@ def test_unavailable_estimator_says_why(monkeypatch):
     with pytest.raises(InputError, match=r"'broken' is not available.*ModuleNotFoundError.*no_such_module"):
         estimators.estimator_class("broken")
     assert "broken" not in estimators.available()
+
+
+@pytest.mark.parametrize("rate_hz", [100.0, 400.0])
+def test_fusion_rejects_the_accelerometer_for_its_timeout_in_seconds(rate_hz):
+    """imufusion is set to the recording's own sample rate: 4 s of a steady 3 m/s^2 push (17 deg off gravity) while
+    still, under its 5 s rejection timeout, leave its tilt where the gyro holds it, at 100 Hz and at 400 Hz alike."""
+    if "fusion" not in estimators.available():
+        pytest.skip("imufusion not installed")
+    t = np.arange(int(12 * rate_hz)) / rate_hz
+    acc = np.tile([0.0, 0.0, 9.81], (len(t), 1))
+    push = (t >= 4.0) & (t < 8.0)
+    acc[push, 0] = 3.0
+    imu = ImuSeq(t_s=t, gyr_rad_s=np.zeros((len(t), 3)), acc_m_s2=acc)
+    q = estimators.make("fusion").run(imu).quat_wxyz
+    tilt_deg = np.degrees(2 * np.arcsin(np.clip(np.hypot(q[:, 1], q[:, 2]), 0, 1)))
+    assert tilt_deg[push].max() < 1.0, tilt_deg[push].max()

@@ -71,13 +71,15 @@ def test_peers_read_a_start_timed_recording_one_sample_later(fast_rotation, name
         pytest.skip(f"{name} not installed")
     truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
     start, end = _as(fast_rotation, "start"), _as(fast_rotation, "end")
-    a, b = estimators.make(name).run(start), estimators.make(name).run(end)
+    # imufusion's start-up wants 3 s at rest, which this motion has not: it starts from the initial window instead
+    values = {"startup": False} if name == "fusion" else None
+    a, b = estimators.make(name, values).run(start), estimators.make(name, values).run(end)
     assert np.allclose(np.abs(np.sum(a.quat_wxyz * b.quat_wxyz, axis=1)), 1.0, atol=1e-9)
     right = score(a, truth)[0]
-    wrong = score(estimators.make(name).run(dataclasses.replace(start, sample_timing="end")), truth)[0]
+    wrong = score(estimators.make(name, values).run(dataclasses.replace(start, sample_timing="end")), truth)[0]
     assert right.total_rmse_deg < 0.5 * wrong.total_rmse_deg, (right, wrong)
     if name != "vqf_offline":  # a stream initialised with the recording reads it the same way
-        est = estimators.make(name)
+        est = estimators.make(name, values)
         est.initialise(start)
         q = np.array([est.update(t, g, acc) for t, g, acc in zip(start.t_s, start.gyr_rad_s, start.acc_m_s2)])
         assert np.allclose(np.abs(np.sum(q * a.quat_wxyz, axis=1)), 1.0, atol=1e-12)
