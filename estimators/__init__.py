@@ -16,8 +16,10 @@ REGISTRY = {
     "vqf": ("orientrack.estimators.peers", "Vqf"),
     "vqf_offline": ("orientrack.estimators.peers", "VqfOffline"),
     "fusion": ("orientrack.estimators.peers", "Fusion"),
+    "madgwick": ("orientrack.estimators.peers", "Madgwick"),
+    "mahony": ("orientrack.estimators.peers", "Mahony"),
 }
-PEERS = ("vqf", "vqf_offline", "fusion")
+PEERS = {"vqf": "vqf", "vqf_offline": "vqf", "fusion": "imufusion", "madgwick": "ahrs", "mahony": "ahrs"}  # their packages
 
 
 def available() -> list[str]:
@@ -30,7 +32,7 @@ def available() -> list[str]:
             continue
         if name in PEERS:
             try:
-                importlib.import_module("vqf" if name.startswith("vqf") else "imufusion")
+                importlib.import_module(PEERS[name])
             except ImportError:
                 continue
         out.append(name)

@@ -215,3 +215,79 @@ class Fusion(Estimator):
             tp = t_s[k]
         self.state["t_prev"] = tp
         return out, None if offset is None else np.radians(offset), None
+
+
+@dataclasses.dataclass(frozen=True)
+class AhrsPeerParams(Params):
+    init_s: float = 1.0  # the initial window: the starting tilt (and the rest bias), s
+    # the filters of the ahrs package have no gyro bias state (Mahony's integral term only follows a change): the
+    # initial rest's bias, as `gyro` takes it, is removed from the rates first; False: the rates as given
+    rest_bias: bool = True
+    POSITIVE = ("init_s",)
+
+
+@dataclasses.dataclass(frozen=True)
+class MadgwickParams(AhrsPeerParams):
+    gain: float = 0.033  # ahrs' default gain of the gyro + accelerometer filter
+    POSITIVE = AhrsPeerParams.POSITIVE + ("gain",)
+
+
+@dataclasses.dataclass(frozen=True)
+class MahonyParams(AhrsPeerParams):
+    k_p: float = 1.0  # ahrs' default proportional gain
+    k_i: float = 0.3  # ahrs' default integral gain
+    POSITIVE = AhrsPeerParams.POSITIVE + ("k_p", "k_i")  # ahrs refuses a zero gain
+
+
+class _AhrsPeer(Estimator):
+    """A filter of the ahrs package (Garcia), gyro + accelerometer, at the recording's sample rate, started from the
+    initial window's tilt; each sample's rate over the period before it (its updateIMU), its own time steps."""
+
+    def _init_state(self, q0, b0):
+        return {"q": q0.copy(), "b0": b0.copy(), "filter": self._filter(100.0), "t_prev": None,
+                "start_timed": False, "gyr_prev": None}
+
+    def _filter(self, rate_hz: float):
+        raise NotImplementedError
+
+    def initialise(self, imu: ImuSeq) -> dict:
+        info = super().initialise(imu)
+        self.state["filter"] = self._filter(imu.rate_hz)
+        self.state["start_timed"] = imu.sample_timing == "start"
+        info["sample_rate_hz"] = imu.rate_hz
+        return info
+
+    def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
+        f, q, tp = self.state["filter"], self.state["q"], self.state["t_prev"]
+        b = self.state["b0"] if self.params.rest_bias else np.zeros(3)
+        w = _end_timed_rates(self.state, gyr) - b
+        out = np.empty((len(t_s), 4))
+        for k in range(len(t_s)):
+            dt = f.Dt if tp is None else float(t_s[k] - tp)
+            q = f.updateIMU(q, w[k], acc[k], dt=dt)
+            out[k] = q
+            tp = t_s[k]
+        self.state["q"], self.state["t_prev"] = np.asarray(q, dtype=float), tp
+        return out, np.broadcast_to(b, (len(t_s), 3)).copy(), None
+
+
+class Madgwick(_AhrsPeer):
+    """Madgwick's gradient-descent filter (ahrs.filters.Madgwick), no magnetometer."""
+
+    name = "madgwick"
+    Params = MadgwickParams
+
+    def _filter(self, rate_hz: float):
+        ahrs = _require("ahrs")
+        return ahrs.filters.Madgwick(frequency=float(rate_hz), gain=self.params.gain)
+
+
+class Mahony(_AhrsPeer):
+    """Mahony's complementary filter on SO(3) (ahrs.filters.Mahony), no magnetometer."""
+
+    name = "mahony"
+    Params = MahonyParams
+
+    def _filter(self, rate_hz: float):
+        ahrs = _require("ahrs")
+        return ahrs.filters.Mahony(frequency=float(rate_hz), k_P=self.params.k_p, k_I=self.params.k_i)

@@ -9,7 +9,7 @@ from orientrack.data.io import DataRoot, read_imu_raw
 from orientrack.data.model import ImuSeq, InputError
 from orientrack.calibration import model as cm, pipeline
 
-STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion"]
+STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion", "madgwick", "mahony"]
 # update() returns the filtered estimate (from the samples up to it); the fixed lag's default run() output is its lagged one, streamed as
 # update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
@@ -47,7 +47,7 @@ def test_streaming_equals_batch(name, values, imu):
 
 @pytest.mark.parametrize("name, extra", [("gyro", {}), ("ukf", {}), ("ukf_bias", {}), ("smoother_fixed_lag", {}),
                                          ("smoother_fixed_lag", VELOCITY), ("ukf_bias", SCALE_STATE),
-                                         ("ukf_bias", SCALE_SYM)])
+                                         ("ukf_bias", SCALE_SYM), ("madgwick", {}), ("mahony", {})])
 def test_state_save_restore_mid_sequence(name, extra, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")

@@ -62,7 +62,7 @@ def test_kraft_order_is_kept_where_asked(fast_rotation):
         assert timed.total_rmse_deg < 0.5 * kraft.total_rmse_deg, (values, timed, kraft)
 
 
-@pytest.mark.parametrize("name", ["vqf", "vqf_offline", "fusion"])
+@pytest.mark.parametrize("name", ["vqf", "vqf_offline", "fusion", "madgwick", "mahony"])
 def test_peers_read_a_start_timed_recording_one_sample_later(fast_rotation, name):
     """The peers integrate each sample over the period before it: a start-timed recording reaches them with its rates
     one sample later, so the same motion sampled either way gives them the same track, where the start-timed rates
