@@ -111,7 +111,7 @@ def _versions() -> dict:
     out = {"python": sys.version.split()[0], "platform": platform.platform(), "machine": platform.machine(),
            "cpus": os.cpu_count()}
     for pkg in ("orientrack", "numpy", "scipy", "numba", "gtsam", "opencv-python-headless", "matplotlib", "vqf",
-                "imufusion"):
+                "imufusion", "ahrs"):
         try:
             out[pkg] = metadata.version(pkg)
         except metadata.PackageNotFoundError:
