@@ -1,9 +1,11 @@
-"""Adapters for peer packages (the ``peers`` extra): VQF (online and offline) and imufusion (Fusion AHRS).
+"""Adapters for peer packages (the ``peers`` extra): VQF (online and offline), imufusion (Fusion AHRS) and the ahrs
+package's Madgwick and Mahony filters.
 
 They are here so every benchmark shows where we stand against them in the same run. Their outputs are
-already body -> world quaternions in (w, x, y, z) with world z up (VQF: ENU; Fusion: NWU). Both integrate each
-sample's rate over the period before it: a start-timed recording (the ESE650 rig, ``ImuSeq.sample_timing``) reaches
-them with its rates one sample later, in ``run`` and in a stream that ``initialise`` was given it.
+already body -> world quaternions in (w, x, y, z) with world z up (VQF: ENU; Fusion: NWU; ahrs: the frame of the
+initial attitude it is given). All integrate each sample's rate over the period before it: a start-timed recording
+(the ESE650 rig, ``ImuSeq.sample_timing``) reaches them with its rates one sample later, in ``run`` and in a stream
+that ``initialise`` was given it.
 """
 from __future__ import annotations
 
