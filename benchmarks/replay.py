@@ -12,17 +12,9 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from orientrack.data.cli import guarded
-from orientrack.data.io import IMU_CSV_HEADER
+from orientrack.data.io import imu_csv_text
 from orientrack.data.model import ImuSeq, InputError
-
-
-def rows(imu: ImuSeq) -> list[str]:
-    """The recording's samples as SI CSV rows (``write_imu_csv``'s format, no header)."""
-    a = np.column_stack([imu.t_s, imu.gyr_rad_s, imu.acc_m_s2])
-    return [",".join(f"{x:.9f}" for x in r) for r in a.tolist()]
 
 
 def replay(imu: ImuSeq, write, speed: float = 1.0, clock=time.perf_counter, sleep=time.sleep) -> None:
@@ -30,9 +22,9 @@ def replay(imu: ImuSeq, write, speed: float = 1.0, clock=time.perf_counter, slee
     first sample, over ``speed`` (rows that are due together go in one call)."""
     if not (speed > 0 and math.isfinite(speed)):
         raise InputError(f"replay: speed must be a number > 0, got {speed!r}")
-    lines = rows(imu)
+    header, *lines = imu_csv_text(imu).splitlines()
     due = ((imu.t_s - imu.t_s[0]) / speed).tolist()
-    write(IMU_CSV_HEADER + "\n")
+    write(header + "\n")
     w0, i = clock(), 0
     while i < len(lines):
         j = i

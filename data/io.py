@@ -396,11 +396,16 @@ def read_imu_csv(path, name: str | None = None) -> ImuSeq:
     return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name or Path(path).stem, faults=faults)
 
 
-def write_imu_csv(path, imu: ImuSeq) -> None:
+def imu_csv_text(imu: ImuSeq) -> str:
+    """The recording as SI CSV text: the header line, then one line per sample."""
     a = np.column_stack([imu.t_s, imu.gyr_rad_s, imu.acc_m_s2])
     buf = io.StringIO()
     np.savetxt(buf, a, delimiter=",", fmt="%.9f", header=IMU_CSV_HEADER, comments="")
-    write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_imu_csv(path, imu: ImuSeq) -> None:
+    write_text(path, imu_csv_text(imu))
 
 
 def write_track(path, track: Track, overwrite: bool = True) -> None:

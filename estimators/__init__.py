@@ -19,7 +19,8 @@ REGISTRY = {
     "madgwick": ("orientrack.estimators.peers", "Madgwick"),
     "mahony": ("orientrack.estimators.peers", "Mahony"),
 }
-PEERS = {"vqf": "vqf", "vqf_offline": "vqf", "fusion": "imufusion", "madgwick": "ahrs", "mahony": "ahrs"}  # their packages
+# each peer's package
+PEERS = {"vqf": "vqf", "vqf_offline": "vqf", "fusion": "imufusion", "madgwick": "ahrs", "mahony": "ahrs"}
 
 
 def available() -> list[str]:
