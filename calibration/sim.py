@@ -227,15 +227,24 @@ BROAD_GYR_NOISE_RAD_S = 0.004  # white noise per sample of the simulated SI gyro
 BROAD_ACC_NOISE_M_S2 = 0.03
 
 
-def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fraction: float = 0.01,
-                noiseless: bool = False, gyr_matrix=None) -> SimTruth:
-    """A BROAD-format trial (imu_gyr, imu_acc, opt_quat, sampling_rate, movement) from the simulator's truth.
+@dataclass
+class SiSamples:
+    """A simulated SI recording: stamps (s), gyro (rad/s), specific force (m/s^2), the truth with NaN rows
+    (w, x, y, z, sensor to world), the scoring mask, and the simulator's truth."""
+    t_s: np.ndarray
+    gyr_rad_s: np.ndarray
+    acc_m_s2: np.ndarray
+    truth_quat_wxyz: np.ndarray
+    movement: np.ndarray
+    truth: SimTruth
 
-    SI samples at k / rate_hz, each covering the interval that ends at its stamp: true rate (times ``gyr_matrix``
+
+def simulate_si(spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fraction: float = 0.01,
+                noiseless: bool = False, gyr_matrix=None) -> SiSamples:
+    """SI samples at k / rate_hz, each covering the interval that ends at its stamp: true rate (times ``gyr_matrix``
     if given: the gyro's scales and axis couplings) + gyro bias walk + white noise, true specific force + white noise;
-    opt_quat the true orientation with short NaN runs (truth_nan_fraction of the rows); movement from the end
-    of the initial rest to 0.5 s before the end."""
-    import scipy.io
+    the true orientation with short NaN runs (truth_nan_fraction of the rows); movement from the end of the
+    initial rest to 0.5 s before the end."""
     spec = replace(spec, stamp_jitter_s=0.0)
     _, _, _, _, truth = simulate(spec, seed)
     rng = np.random.default_rng(seed + 7)
@@ -244,7 +253,7 @@ def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fract
     k_gyr = 0.0 if noiseless else BROAD_GYR_NOISE_RAD_S
     k_acc = 0.0 if noiseless else BROAD_ACC_NOISE_M_S2
     bias = 0.0 if noiseless else truth.gyr_bias_rad_s + np.array([0.01, -0.02, 0.015])
-    # the simulator's rate k holds over [t_k, t_k+1]; a BROAD sample covers the interval that ends at its stamp
+    # the simulator's rate k holds over [t_k, t_k+1]; an SI sample covers the interval that ends at its stamp
     w_end = np.concatenate([truth.gyr_rad_s[:1], truth.gyr_rad_s[:-1]], axis=0)
     if gyr_matrix is not None:
         w_end = w_end @ np.asarray(gyr_matrix, dtype=float).T
@@ -257,13 +266,23 @@ def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fract
         m = int(min(n_nan, rng.integers(3, 20)))
         q[a:a + m] = np.nan
         n_nan -= m
-    move = ((t >= spec.rest_start_s + 0.5) & (t <= spec.duration_s - 0.5)).astype(np.uint8)[:, None]
+    move = (t >= spec.rest_start_s + 0.5) & (t <= spec.duration_s - 0.5)
+    sim_truth = SimTruth(t_s=t, quat_wxyz=truth.quat_wxyz, gyr_rad_s=truth.gyr_rad_s, acc_m_s2=truth.acc_m_s2,
+                         gyr_bias_rad_s=np.broadcast_to(bias, (n, 3)).copy(), rest_windows=[(0.0, spec.rest_start_s)])
+    return SiSamples(t_s=t, gyr_rad_s=gyr, acc_m_s2=acc, truth_quat_wxyz=q, movement=move, truth=sim_truth)
+
+
+def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fraction: float = 0.01,
+                noiseless: bool = False, gyr_matrix=None) -> SimTruth:
+    """A BROAD-format trial (imu_gyr, imu_acc, opt_quat, sampling_rate, movement) of ``simulate_si``'s samples."""
+    import scipy.io
+    s = simulate_si(spec, seed, truth_nan_fraction, noiseless, gyr_matrix)
     path = Path(path)
     with atomic_path(path) as tmp:
-        scipy.io.savemat(str(tmp), {"imu_gyr": gyr, "imu_acc": acc, "opt_quat": q,
-                                    "sampling_rate": np.array([[spec.rate_hz]]), "movement": move})
-    return SimTruth(t_s=t, quat_wxyz=truth.quat_wxyz, gyr_rad_s=truth.gyr_rad_s, acc_m_s2=truth.acc_m_s2,
-                    gyr_bias_rad_s=np.broadcast_to(bias, (n, 3)).copy(), rest_windows=[(0.0, spec.rest_start_s)])
+        scipy.io.savemat(str(tmp), {"imu_gyr": s.gyr_rad_s, "imu_acc": s.acc_m_s2, "opt_quat": s.truth_quat_wxyz,
+                                    "sampling_rate": np.array([[spec.rate_hz]]),
+                                    "movement": s.movement.astype(np.uint8)[:, None]})
+    return s.truth
 
 
 def generate_broad(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC, gyr_matrix=None) -> Path:
