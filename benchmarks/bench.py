@@ -19,6 +19,7 @@ from .evaluate import evaluate, load_dataset
 from .executor import executor
 
 SIM_CACHE = Path("results") / ".sim"
+SI_KINDS = ("broad", "si")  # data roots of SI recordings: BROAD trials, a user's recordings with truth files
 
 
 def resolve_root(cfg: dict) -> tuple[DataRoot, bool]:
@@ -47,7 +48,7 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     """One job: all estimators on dataset n. Returns plain data (picklable) for the report."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
-    if root.kind == "broad":  # SI with truth in the IMU clock: no calibration to SI units, no clock offset
+    if root.kind in SI_KINDS:  # SI with truth in the IMU clock: no calibration to SI units, no clock offset
         ds = load_dataset(root, n, repair=repair)
         si, what = select.si_gyro_for(calib_kind, n, **calib_args)
         if si is not None:
@@ -119,6 +120,38 @@ def _versions() -> dict:
     return out
 
 
+def _row_notes(r: dict, kind: str) -> list[str]:
+    """The printed notes on one dataset of a run (root kind ``kind``): what was scored, the truth's state and each
+    estimator's heading offset."""
+    info = r["info"]
+    if not r["has_gt"]:
+        return [info.get("trial", ""), "no truth file: not scored"] if kind == "si" else ["no ground truth: not scored"]
+    first = next(iter(r["results"].values()))
+    n = first["scores"]["n_matched"] if first["scores"] else None
+    tinfo = info.get("truth", {})
+    if kind == "broad":
+        out = [info.get("trial", "")] + ([f"{n} movement samples scored"] if n is not None else [])
+        out.append(f"truth NaN rows {tinfo.get('truth_nan_rows', 0)} "
+                   f"({tinfo.get('truth_nan_in_movement', 0)} in the movement phase, not scored)")
+    elif kind == "si":
+        out = [info.get("trial", "")] + ([f"{n} samples scored"] if n is not None else [])
+        out.append(f"truth {tinfo['frames']} frames, {tinfo['span_s'][0]:.2f}-{tinfo['span_s'][1]:.2f} s")
+    else:
+        vinfo = info.get("vicon", {})
+        out = [f"{n} samples matched"] if n is not None else []
+        out.append(f"clock offset {info['clock_offset_s'] * 1e3:.1f} ms")
+        out.append(f"vicon NaN frames {vinfo.get('nan_frames', 0)}, stamp jitter {vinfo.get('stamp_jitter_ms', 0):.1f} ms")
+        if vinfo.get("glitch_frames"):
+            spans = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in vinfo["glitch_intervals_s"])
+            out.append(f"vicon glitch frames dropped {vinfo['glitch_frames']} ({spans} of the Vicon clock)")
+        elif vinfo.get("jumps"):
+            out.append(f"vicon jumps without a return {vinfo['jumps']} (kept; scores may be off)")
+    offs = ", ".join(f"{e} {res['scores']['heading_offset_deg']:.1f}" for e, res in r["results"].items()
+                     if res["scores"])
+    out.append(f"heading offsets deg: {offs}")
+    return out
+
+
 def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=None, echo=print) -> dict:
     """Run the benchmark described by ``cfg``; write results atomically to ``out_dir``; return the summary."""
     b = cfg["bench"]
@@ -128,8 +161,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     datasets = all_ds if want is None else want
     missing = [n for n in datasets if n not in all_ds]
     broad = root.kind == "broad"
+    si = root.kind in SI_KINDS
     if missing:
-        what = "trial file" if broad else "imuRaw file"
+        what = {"broad": "trial file", "si": "recording"}.get(root.kind, "imuRaw file")
         raise InputError(f"{root.root}: no {what} for dataset(s) {missing} (found {all_ds})")
     est_names = list(b["estimators"]) or [e for e in estimators.available()]
     for e in est_names:
@@ -140,11 +174,11 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     if out.exists() and not force:
         raise InputError(f"{out}: exists already (choose another --out or pass --force)")
     from orientrack.calibration import select
-    calib_args = {} if broad else select.provider_args(b["calibration"], root, datasets, b["rig_file"] or None)
+    calib_args = {} if si else select.provider_args(b["calibration"], root, datasets, b["rig_file"] or None)
     t_start = time.perf_counter()
     rows = {}
     with executor(b["executor"], b["jobs"]) as ex:
-        if broad:
+        if si:
             calib_args = select.si_provider_args(b["calibration"], root, datasets, b["rig_file"] or None, ex.map,
                                                  b["causal_first_rad"], b["causal_delay_s"])
         # a dataset without truth has no best: it takes the smoother, else the first estimator
@@ -176,13 +210,18 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                  f"{si_note[b['calibration']]}"
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg over each trial's movement samples after "
                  f"constant heading offset removal; kS/s = thousand IMU samples per second")
+    elif si:
+        title = (f"orientrack bench: SI recordings {datasets} in {root.root} (truth files in the recordings' clock), "
+                 f"{si_note[b['calibration']]}"
+                 f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg after constant heading offset removal, "
+                 f"first {b['skip_s']} s skipped; kS/s = thousand IMU samples per second")
     else:
         title = (f"orientrack bench: {'simulated' if simulated else root.root} datasets {datasets}, "
                  f"{cal_note[b['calibration']]}{'' if b['repair'] else ', faults NOT repaired'}; RMSE deg after "
                  f"constant heading offset removal, first {b['skip_s']} s skipped; kS/s = thousand IMU samples per "
                  f"second")
     text = report.metric_tables(rows, est_names)  # the full table: summary.csv / summary.md
-    group_header, group_cells = report.group_rows(rows, est_names) if broad else (None, None)
+    group_header, group_cells = report.group_rows(rows, est_names) if si else (None, None)
     pano_rows = [(r["dataset"], r["panorama"]) for r in rows if r.get("panorama")]
     pano_text = report.panorama_table(pano_rows) if pano_rows else ""
     summary = {"run_id": run_id, "title": title, "datasets": datasets, "estimators": est_names,
@@ -229,35 +268,7 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
         echo(report.format_text(group_header, group_cells))
     for r in rows:
         faults = r["info"].get("faults") or []
-        vinfo = r["info"].get("vicon", {})
-        extra = []
-        if r["has_gt"] and broad:
-            first = next(iter(r["results"].values()))
-            tinfo = r["info"].get("truth", {})
-            extra.append(r["info"].get("trial", ""))
-            if first["scores"]:
-                extra.append(f"{first['scores']['n_matched']} movement samples scored")
-            extra.append(f"truth NaN rows {tinfo.get('truth_nan_rows', 0)} "
-                         f"({tinfo.get('truth_nan_in_movement', 0)} in the movement phase, not scored)")
-            offs = ", ".join(f"{e} {res['scores']['heading_offset_deg']:.1f}" for e, res in r["results"].items()
-                             if res["scores"])
-            extra.append(f"heading offsets deg: {offs}")
-        elif r["has_gt"]:
-            first = next(iter(r["results"].values()))
-            if first["scores"]:
-                extra.append(f"{first['scores']['n_matched']} samples matched")
-            extra.append(f"clock offset {r['info']['clock_offset_s'] * 1e3:.1f} ms")
-            extra.append(f"vicon NaN frames {vinfo.get('nan_frames', 0)}, stamp jitter {vinfo.get('stamp_jitter_ms', 0):.1f} ms")
-            if vinfo.get("glitch_frames"):
-                spans = ", ".join(f"{a:.2f}-{b:.2f} s" for a, b in vinfo["glitch_intervals_s"])
-                extra.append(f"vicon glitch frames dropped {vinfo['glitch_frames']} ({spans} of the Vicon clock)")
-            elif vinfo.get("jumps"):
-                extra.append(f"vicon jumps without a return {vinfo['jumps']} (kept; scores may be off)")
-            offs = ", ".join(f"{e} {res['scores']['heading_offset_deg']:.1f}" for e, res in r["results"].items()
-                             if res["scores"])
-            extra.append(f"heading offsets deg: {offs}")
-        else:
-            extra.append("no ground truth: not scored")
+        extra = _row_notes(r, root.kind)
         rest = r["info"].get("rest_intervals_s") or []
         if rest:
             extra.append("rest " + ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in rest))

@@ -34,8 +34,9 @@ def bench_main(argv=None):
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--all-datasets", action="store_true", help="every dataset under the data root")
     g.add_argument("--dataset", "--datasets", dest="dataset", type=str,
-                   help="one dataset (BROAD: trial) number, a range 1-9 or a list 1,3,5")
-    ap.add_argument("--data-root", help="folder with imu/ vicon/ [cam/], or a folder of BROAD trials; default: "
+                   help="one dataset (BROAD, SI folder: trial) number, a range 1-9 or a list 1,3,5")
+    ap.add_argument("--data-root", help="folder with imu/ vicon/ [cam/], a folder of BROAD trials, or a folder of SI "
+                                        "recordings NN_name.csv with their truth NN_name.truth.csv or .tum; default: "
                                         "simulated datasets")
     ap.add_argument("--estimators", help="comma-separated registry names (default: all available)")
     ap.add_argument("--calibration", choices=["seed", "rig", "loo", "self", "causal"],

@@ -8,8 +8,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orientrack import estimators
-from orientrack.data.io import DataRoot, read_broad, read_imu_raw, read_vicon, vicon_track
-from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, Track
+from orientrack.data.io import DataRoot, read_broad, read_imu_csv, read_imu_raw, read_track, read_vicon, vicon_track
+from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, InputError, Track
 from .metrics import Scores, score
 
 
@@ -48,25 +48,53 @@ def sha256(path) -> str:
     return h.hexdigest()
 
 
+def _si_info(root, n: int, path, imu: ImuSeq) -> dict:
+    """A numbered SI recording's info: its file, samples, rate, faults, rest intervals, name and groups."""
+    from orientrack.calibration.faults import intervals
+    rest = [] if imu.rest is None else [(round(a, 2), round(b, 2)) for a, b in intervals(imu.rest, imu.t_s - imu.t_s[0])]
+    return {"imu_file": str(path), "imu_sha256": sha256(path), "samples": len(imu), "rate_hz": imu.rate_hz,
+            "calibration": "none (SI recording)", "faults": list(imu.faults), "rest_intervals_s": rest,
+            "trial": root.name(n), "groups": root.groups(n)}
+
+
 def load_broad(root, n: int, repair: bool = True) -> Dataset:
     """BROAD trial n: SI samples (gaps bridged and rest found when ``repair``), optical truth, movement mask."""
     from orientrack.calibration import pipeline
-    from orientrack.calibration.faults import intervals
     path = root.trial_path(n)
     rec = read_broad(path)
     imu = pipeline.repair_si(rec.imu) if repair else rec.imu
-    rest = [] if imu.rest is None else [(round(a, 2), round(b, 2)) for a, b in intervals(imu.rest, imu.t_s - imu.t_s[0])]
-    info = {"imu_file": str(path), "imu_sha256": sha256(path), "samples": len(imu), "rate_hz": imu.rate_hz,
-            "calibration": "none (SI recording)", "faults": list(imu.faults), "rest_intervals_s": rest,
-            "trial": root.name(n), "groups": root.groups(n), "truth": rec.info}
+    info = {**_si_info(root, n, path, imu), "truth": rec.info}
     return Dataset(number=n, imu=imu, gt=rec.truth, info=info, score_mask=rec.score_mask)
+
+
+def load_si(root, n: int, repair: bool = True) -> Dataset:
+    """Recording n of a folder of SI recordings (data.io.SiRoot): its samples (gaps bridged and rest found when
+    ``repair``) and its truth file, if it has one (in the recording's clock; scored from skip_s on)."""
+    from orientrack.calibration import pipeline
+    path = root.trial_path(n)
+    raw = read_imu_csv(path)
+    imu = pipeline.repair_si(raw) if repair else raw
+    info = _si_info(root, n, path, imu)
+    gt = None
+    tp = root.truth_path(n)
+    if tp is not None:
+        gt = read_track(tp, strict_unit=True)
+        if gt.t_s[-1] < imu.t_s[0] or gt.t_s[0] > imu.t_s[-1]:
+            raise InputError(f"{tp}: the truth ({gt.t_s[0]:.3f}..{gt.t_s[-1]:.3f} s) does not overlap its recording "
+                             f"{path.name} ({imu.t_s[0]:.3f}..{imu.t_s[-1]:.3f} s): both must be in the recording's clock")
+        info.update(truth_file=str(tp), truth_sha256=sha256(tp),
+                    truth={"frames": len(gt), "span_s": [float(gt.t_s[0]), float(gt.t_s[-1])]})
+    return Dataset(number=n, imu=imu, gt=gt, info=info)
 
 
 def load_dataset(root: DataRoot, n: int, calib_for=None, repair: bool = True, refresh_bias: bool = False) -> Dataset:
     """Raw IMU calibrated with ``calib_for(n)`` (default: the seed calibration), Vicon as a Track if present; a BROAD
-    root's trial as it is (SI, no calibration)."""
-    if getattr(root, "kind", "") == "broad":
+    root's trial or an SI folder's recording as it is (SI, no calibration)."""
+    kind = getattr(root, "kind", "")
+    if kind == "broad":
         return load_broad(root, n, repair)
+    if kind == "si":
+        return load_si(root, n, repair)
     from orientrack.calibration import model as cm
     from orientrack.calibration import pipeline
 

@@ -69,9 +69,9 @@ def _gyro(a, argv) -> int:
         p = Path(inp)
         if p.is_dir():
             root = open_root(p)
-            if root.kind != "broad":
-                raise InputError(f"{p}: not a folder of BROAD trials (a raw rig's gyro is calibrated against Vicon "
-                                 f"by calibrate fit)")
+            if root.kind not in ("broad", "si"):
+                raise InputError(f"{p}: not a folder of BROAD trials or SI recordings (a raw rig's gyro is "
+                                 f"calibrated against Vicon by calibrate fit)")
             ns = root.datasets() if want is None else want
             missing = [n for n in ns if n not in root.datasets()]
             if missing:

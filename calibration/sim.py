@@ -285,16 +285,43 @@ def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fract
     return s.truth
 
 
-def generate_broad(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC, gyr_matrix=None) -> Path:
-    """A folder of simulated BROAD trials NN_sim_*.mat with a trials.json (groups: slow / fast rotation), every
-    trial's gyro reading ``gyr_matrix`` times the rate if given (write_broad)."""
+def write_si(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, gyr_matrix=None) -> SimTruth:
+    """An SI CSV recording of ``simulate_si``'s samples at ``path`` (``NN_name.csv``) and its truth beside it
+    (``NN_name.truth.csv``: the rows with truth, t_s,qw,qx,qy,qz), as data.io.SiRoot reads a user's folder."""
+    from orientrack.data.io import write_imu_csv, write_track
+    from orientrack.data.model import ImuSeq, Track
+    s = simulate_si(spec, seed, gyr_matrix=gyr_matrix)
+    path = Path(path)
+    ok = np.isfinite(s.truth_quat_wxyz).all(axis=1)
+    write_imu_csv(path, ImuSeq(t_s=s.t_s, gyr_rad_s=s.gyr_rad_s, acc_m_s2=s.acc_m_s2))
+    write_track(path.with_suffix(".truth.csv"), Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok]))
+    return s.truth
+
+
+def _generate_trials(root, n_trials: int, seed: int, spec: SimSpec, write, suffix: str) -> Path:
+    """n_trials simulated recordings NN_sim_*<suffix> under root, each written by ``write(path, spec, seed)``,
+    with a trials.json (groups: slow / fast rotation)."""
     root = Path(root)
     meta = {"groups": [{"name": "all_trials"}, {"name": "slow"}, {"name": "fast"}], "trials": {}}
     for k in range(1, n_trials + 1):
         fast = k % 2 == 0
         name = f"{k:02d}_sim_{'fast' if fast else 'slow'}_rotation"
         s = replace(spec, max_rate_rad_s=spec.max_rate_rad_s * (2.0 if fast else 1.0))
-        write_broad(root / f"{name}.mat", s, seed=seed * 1000 + k, gyr_matrix=gyr_matrix)
+        write(root / f"{name}{suffix}", s, seed * 1000 + k)
         meta["trials"][name] = {"description": "simulated", "groups": ["all_trials", "fast" if fast else "slow"]}
     write_text(root / "trials.json", json.dumps(meta, indent=1))
     return root
+
+
+def generate_broad(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC, gyr_matrix=None) -> Path:
+    """A folder of simulated BROAD trials NN_sim_*.mat with a trials.json (groups: slow / fast rotation), every
+    trial's gyro reading ``gyr_matrix`` times the rate if given (write_broad)."""
+    return _generate_trials(root, n_trials, seed, spec,
+                            lambda p, s, sd: write_broad(p, s, seed=sd, gyr_matrix=gyr_matrix), ".mat")
+
+
+def generate_si(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC) -> Path:
+    """A folder of simulated SI recordings NN_sim_*.csv, each with its NN_sim_*.truth.csv, and a trials.json:
+    the same trials as generate_broad's, as a user's own recordings (data.io.SiRoot)."""
+    return _generate_trials(root, n_trials, seed, spec, lambda p, s, sd: write_si(p, s, seed=sd), ".csv")
+

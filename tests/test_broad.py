@@ -9,7 +9,8 @@ import scipy.io
 
 from orientrack.benchmarks.cli import bench_main, score_main, track_main
 from orientrack.calibration import sim
-from orientrack.data.io import BroadRoot, open_root, read_broad, read_track, write_track
+from orientrack.calibration.cli import calibrate_main
+from orientrack.data.io import BroadRoot, SiRoot, open_root, read_broad, read_track, write_track
 from orientrack.data.model import InputError, Track
 
 BROAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "broad"
@@ -170,6 +171,117 @@ def test_score_reproduces_bench_and_paper_metric_on_simulated_trials(broad_sim, 
         paper = _paper_scores_of_run(run, open_root(broad_sim).trial_path(n))
         assert np.allclose(paper, [stats["inclination_rmse_deg"], stats["heading_rmse_deg"],
                                    stats["total_rmse_deg"]], atol=0.01)
+
+
+@pytest.fixture(scope="module")
+def si_sim(tmp_path_factory):
+    """broad_sim's two trials as a user's SI recordings, each NN_name.csv with its NN_name.truth.csv."""
+    return sim.generate_si(tmp_path_factory.mktemp("si"), n_trials=2, seed=5)
+
+
+def _tum_quats(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    a = np.loadtxt(path)
+    return a[:, 0], np.column_stack([a[:, 7], a[:, 4:7]])
+
+
+def test_bench_on_si_recordings_scores_them_against_their_truth_files(si_sim, broad_sim, tmp_path, capsys):
+    """A folder of SI CSV recordings with truth files: the IMU stamps from skip_s on where the truth file has rows
+    are scored (the truth slerped across its short gaps), the scores are the paper's metric of the written track
+    and truth, and the estimator sees the BROAD-format trial's samples (the same track within 1e-6)."""
+    root = open_root(si_sim)
+    assert isinstance(root, SiRoot) and root.datasets() == [1, 2] and root.groups(2) == ["all_trials", "fast"]
+    out = tmp_path / "run"
+    assert bench_main(["--all-datasets", "--data-root", str(si_sim), "--estimators", "ukf", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "SI recordings [1, 2]" in text and "first 2.0 s skipped" in text and "group means" in text
+    assert "01_sim_slow_rotation; " in text and " samples scored; truth " in text
+    assert (out / "plots/dataset2.png").is_file() and (out / "groups.csv").is_file()
+    broad = tmp_path / "broad"
+    assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "ukf", "--no-plots",
+                       "--out", str(broad)]) == 0
+    capsys.readouterr()
+    for n in (1, 2):
+        run = out / "runs" / f"{n}-ukf"
+        t, q_est = _tum_quats(run / "track.tum")
+        gt = read_track(si_sim / f"{root.name(n)}.truth.csv")
+        t_sc, q_sc = _tum_quats(run / "truth.tum")
+        idx = np.searchsorted(t, t_sc)
+        assert np.allclose(t[idx], t_sc, atol=1e-9, rtol=0) and t_sc[0] >= t[0] + 2.0
+        has = np.isin(np.round(t, 6), np.round(gt.t_s, 6))
+        rows = np.flatnonzero(has & np.roll(has, 1) & np.roll(has, -1) & (t >= t[0] + 2.0))
+        assert set(rows) <= set(idx)  # every stamp with truth rows about it is scored
+        at = np.searchsorted(t_sc, t[rows])
+        assert np.allclose(q_sc[at], gt.quat_wxyz[np.searchsorted(gt.t_s, t[rows] - 1e-7)], atol=1e-9)
+        stats = json.loads((run / "stats.json").read_text())["scores"]
+        assert np.allclose(paper_metric(q_est[idx], q_sc), [stats["inclination_rmse_deg"], stats["heading_rmse_deg"],
+                                                           stats["total_rmse_deg"]], atol=0.01)
+        _, q_broad = _tum_quats(broad / "runs" / f"{n}-ukf" / "track.tum")
+        assert np.abs(q_broad - q_est).max() < 1e-6
+    cal = tmp_path / "gyro.toml"
+    assert calibrate_main(["gyro", str(si_sim), "--out", str(cal)]) == 0
+    assert "2 SI recording(s)" in capsys.readouterr().out
+    assert bench_main(["--datasets", "2", "--data-root", str(si_sim), "--calibration", "loo", "--estimators", "gyro",
+                       "--no-plots", "--out", str(tmp_path / "loo")]) == 0
+    assert "corrected by the mean fit of the other trials" in capsys.readouterr().out
+
+
+def _si_folder(tmp_path: Path, si_sim: Path) -> Path:
+    d = tmp_path / "mine"
+    d.mkdir()
+    for p in si_sim.iterdir():
+        (d / p.name).write_bytes(p.read_bytes())
+    return d
+
+
+def test_si_recording_without_truth_is_run_and_not_scored(si_sim, tmp_path, capsys):
+    d = _si_folder(tmp_path, si_sim)
+    (d / "02_sim_fast_rotation.truth.csv").unlink()
+    assert bench_main(["--all-datasets", "--data-root", str(d), "--estimators", "gyro", "--no-plots",
+                       "--out", str(tmp_path / "r")]) == 0
+    assert "dataset 2: 02_sim_fast_rotation; no truth file: not scored" in capsys.readouterr().out
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert [r["has_gt"] for r in s["rows"]] == [True, False]
+    assert (tmp_path / "r" / "runs" / "2-gyro" / "track.tum").is_file()
+
+
+def _nan_truth_row(d: Path):
+    p = d / "01_sim_slow_rotation.truth.csv"
+    lines = p.read_text().splitlines()
+    lines[5] = lines[5].split(",")[0] + ",nan,0,0,0"
+    p.write_text("\n".join(lines) + "\n")
+
+
+def _late_truth(d: Path):
+    p = d / "01_sim_slow_rotation.truth.csv"
+    g = read_track(p)
+    write_track(p, Track(t_s=g.t_s + 1000.0, quat_wxyz=g.quat_wxyz))
+
+
+@pytest.mark.parametrize("change, message", [
+    (_nan_truth_row, "01_sim_slow_rotation.truth.csv: quaternion in row 5 is NaN or inf"),
+    (lambda d: (d / "01_sim_slow_rotation.truth.tum").write_text("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n"),
+     "recording 1 has two truth files"),
+    (lambda d: (d / "01_other.csv").write_bytes((d / "01_sim_slow_rotation.csv").read_bytes()),
+     "two recordings numbered 1"),
+    (_late_truth, "does not overlap its recording 01_sim_slow_rotation.csv"),
+    (lambda d: (d / "02_sim_fast_rotation.csv").write_text("t,gx\n0,1\n"), "02_sim_fast_rotation.csv: header is"),
+], ids=["nan-truth", "two-truth-files", "duplicate-number", "truth-in-another-clock", "bad-header"])
+def test_bad_si_folders_are_one_line_errors(si_sim, tmp_path, capsys, change, message):
+    d = _si_folder(tmp_path, si_sim)
+    change(d)
+    out = tmp_path / "run"
+    rc = bench_main(["--all-datasets", "--data-root", str(d), "--estimators", "gyro", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_an_unrecognised_folder_names_the_three_layouts(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("x")
+    assert bench_main(["--all-datasets", "--data-root", str(tmp_path), "--estimators", "gyro",
+                       "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "imuRawN.mat" in err and "NN_name.mat" in err and "NN_name.csv" in err
 
 
 def test_track_reads_a_broad_trial(broad_sim, tmp_path, capsys):
