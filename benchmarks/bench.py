@@ -44,8 +44,10 @@ def resolve_root(cfg: dict) -> tuple[DataRoot, bool]:
 
 def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_params: dict, calib_kind: str,
                 calib_args: dict, skip_s: float, max_gap_s: float, want_plot: bool, pano: dict | None = None,
-                repair: bool = True, refresh_bias: bool = False) -> dict:
-    """One job: all estimators on dataset n. Returns plain data (picklable) for the report."""
+                repair: bool = True, refresh_bias: bool = False, truth_max_offset_s: float | None = None) -> dict:
+    """One job: all estimators on dataset n. Returns plain data (picklable) for the report. truth_max_offset_s (a
+    folder of SI recordings): the truth's clock offset is estimated within +/- that; None: the truth is in the
+    recording's clock."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
     if root.kind in SI_KINDS:  # SI with truth in the IMU clock: no calibration to SI units, no clock offset
@@ -55,6 +57,10 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
             ds.imu = si.apply(ds.imu)
             ds.info.update(calibration=what, **si.info())
         offset = 0.0
+        if truth_max_offset_s is not None and ds.gt is not None:
+            from orientrack.calibration.clock import estimate_offset
+            offset = estimate_offset(ds.imu, ds.gt, max_lag_s=truth_max_offset_s, where=ds.info["truth_file"])
+            ds.info["truth_clock"] = "estimated"
     else:
         calib_for, clock_for = select.provider_from_args(calib_kind, root, **calib_args)
         ds = load_dataset(root, n, calib_for, repair, refresh_bias)
@@ -136,6 +142,8 @@ def _row_notes(r: dict, kind: str) -> list[str]:
     elif kind == "si":
         out = [info.get("trial", "")] + ([f"{n} samples scored"] if n is not None else [])
         out.append(f"truth {tinfo['frames']} frames, {tinfo['span_s'][0]:.2f}-{tinfo['span_s'][1]:.2f} s")
+        if info.get("truth_clock") == "estimated":
+            out.append(f"truth clock offset {info['clock_offset_s'] * 1e3:+.1f} ms (estimated)")
     else:
         vinfo = info.get("vicon", {})
         out = [f"{n} samples matched"] if n is not None else []
@@ -173,6 +181,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     out = Path(out_dir) if out_dir else Path("results") / run_id
     if out.exists() and not force:
         raise InputError(f"{out}: exists already (choose another --out or pass --force)")
+    if b["truth_clock"] == "estimate" and root.kind != "si":
+        raise InputError(f"{root.root}: truth_clock = \"estimate\" is for a folder of SI recordings with truth files "
+                         f"(BROAD scores its truth as given; ESE650's clock offset comes with --calibration rig or loo)")
     from orientrack.calibration import select
     calib_args = {} if si else select.provider_args(b["calibration"], root, datasets, b["rig_file"] or None)
     t_start = time.perf_counter()
@@ -189,7 +200,7 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                              f"({', '.join(est_names)}); add it or --set panorama.estimator=best")
         futs = {ex.submit(run_dataset, str(root.root), str(root.cam_dir), n, est_names, cfg["estimators"],
                           b["calibration"], calib_args, b["skip_s"], b["max_gap_s"], b["plots"], pano, b["repair"],
-                          b["refresh_bias"]): n
+                          b["refresh_bias"], b["truth_max_offset_s"] if b["truth_clock"] == "estimate" else None): n
                 for n in datasets}
         for i, f in enumerate(cf.as_completed(futs)):
             rows[futs[f]] = f.result()
@@ -211,7 +222,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg over each trial's movement samples after "
                  f"constant heading offset removal; kS/s = thousand IMU samples per second")
     elif si:
-        title = (f"orientrack bench: SI recordings {datasets} in {root.root} (truth files in the recordings' clock), "
+        clock = ("each truth file's clock offset estimated" if b["truth_clock"] == "estimate"
+                 else "truth files in the recordings' clock")
+        title = (f"orientrack bench: SI recordings {datasets} in {root.root} ({clock}), "
                  f"{si_note[b['calibration']]}"
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg after constant heading offset removal, "
                  f"first {b['skip_s']} s skipped; kS/s = thousand IMU samples per second")

@@ -25,6 +25,10 @@ DEFAULTS = {
         "repair": True,  # handle frozen gyro, gaps, NaN samples and saturation (calibration/pipeline.py)
         "refresh_bias": False,  # re-measure the gyro bias in every detected rest interval (interpolated between)
         "skip_s": 2.0,  # seconds skipped at the start of each recording when scoring
+        # a folder of SI recordings: each truth file's clock is the recording's ("given") or offset from it by what
+        # the angular rates' cross-correlation finds ("estimate"), within +/- truth_max_offset_s
+        "truth_clock": "given",
+        "truth_max_offset_s": 0.5,
         "max_gap_s": TRUTH_MAX_GAP_S,  # truth gaps longer than this are not scored
         "jobs": 1,  # local worker processes (or threads of a dask://local cluster)
         "executor": "",  # empty: the local pool; "dask://HOST:PORT": that dask.distributed scheduler's workers
@@ -152,6 +156,10 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
         raise InputError(f"[bench] causal_first_rad must be > 0, got {cfg['bench']['causal_first_rad']!r}")
     if not cfg["bench"]["causal_delay_s"] >= 0:
         raise InputError(f"[bench] causal_delay_s must be >= 0, got {cfg['bench']['causal_delay_s']!r}")
+    if cfg["bench"]["truth_clock"] not in ("given", "estimate"):
+        raise InputError(f"[bench] truth_clock must be given or estimate, got {cfg['bench']['truth_clock']!r}")
+    if not cfg["bench"]["truth_max_offset_s"] > 0:
+        raise InputError(f"[bench] truth_max_offset_s must be > 0, got {cfg['bench']['truth_max_offset_s']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):
         raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])

@@ -276,6 +276,55 @@ def test_bad_si_folders_are_one_line_errors(si_sim, tmp_path, capsys, change, me
     assert not out.exists()
 
 
+def _shift_truth(d: Path, n_name: str, dt_s: float) -> None:
+    p = d / f"{n_name}.truth.csv"
+    g = read_track(p)
+    write_track(p, Track(t_s=g.t_s + dt_s, quat_wxyz=g.quat_wxyz))
+
+
+def test_si_truth_clock_offset_is_estimated_where_asked(si_sim, tmp_path, capsys):
+    """Truth files 37 ms late: as given they cost degrees; with truth_clock = "estimate" the offset is found within
+    1 ms and the scores are the in-clock truth's within 0.02 deg; an offset beyond the search, or on a BROAD
+    folder, is refused in one line."""
+    d = _si_folder(tmp_path, si_sim)
+    for name in ("01_sim_slow_rotation", "02_sim_fast_rotation"):
+        _shift_truth(d, name, 0.037)
+    runs = {}
+    for label, root, extra in (("clock", si_sim, []), ("given", d, []),
+                               ("estimate", d, ["--set", 'bench.truth_clock="estimate"'])):
+        assert bench_main(["--all-datasets", "--data-root", str(root), "--estimators", "ukf", "--no-plots",
+                           "--out", str(tmp_path / label)] + extra) == 0
+        runs[label] = json.loads((tmp_path / label / "summary.json").read_text())
+    text = capsys.readouterr().out
+    assert "each truth file's clock offset estimated" in text and "truth clock offset +37." in text
+    for k in range(2):
+        tot = {lb: r["rows"][k]["results"]["ukf"]["scores"]["total_rmse_deg"] for lb, r in runs.items()}
+        assert abs(runs["estimate"]["rows"][k]["info"]["clock_offset_s"] - 0.037) < 1e-3
+        assert abs(tot["estimate"] - tot["clock"]) < 0.02 and tot["given"] > tot["clock"] + 1.0, tot
+    _shift_truth(d, "01_sim_slow_rotation", 0.6)
+    assert bench_main(["--all-datasets", "--data-root", str(d), "--estimators", "gyro", "--no-plots", "--set",
+                       'bench.truth_clock="estimate"', "--out", str(tmp_path / "far")]) == 2
+    err = capsys.readouterr().err
+    assert "01_sim_slow_rotation.truth.csv: the truth's clock offset is at the edge of the search (+/- 0.5 s)" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "far").exists()
+    assert bench_main(["--all-datasets", "--data-root", str(d), "--estimators", "gyro", "--no-plots", "--set",
+                       'bench.truth_clock="estimate"', "--set", "bench.truth_max_offset_s=1",
+                       "--out", str(tmp_path / "wide")]) == 0
+    s = json.loads((tmp_path / "wide" / "summary.json").read_text())
+    assert abs(s["rows"][0]["info"]["clock_offset_s"] - 0.637) < 1e-3
+    capsys.readouterr()
+
+
+def test_truth_clock_estimate_is_refused_where_the_clock_is_fixed(broad_sim, tmp_path, capsys):
+    assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "gyro", "--set",
+                       'bench.truth_clock="estimate"', "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "is for a folder of SI recordings" in err and len(err.strip().splitlines()) == 1
+    assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "gyro", "--set",
+                       'bench.truth_clock="later"', "--out", str(tmp_path / "r")]) == 2
+    assert "truth_clock must be given or estimate" in capsys.readouterr().err
+
+
 def test_an_unrecognised_folder_names_the_three_layouts(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("x")
     assert bench_main(["--all-datasets", "--data-root", str(tmp_path), "--estimators", "gyro",
