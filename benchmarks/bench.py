@@ -45,8 +45,8 @@ def resolve_root(cfg: dict) -> tuple[DataRoot, bool]:
 def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_params: dict, calib_kind: str,
                 calib_args: dict, skip_s: float, max_gap_s: float, want_plot: bool, pano: dict | None = None,
                 repair: bool = True, refresh_bias: bool = False, truth_max_offset_s: float | None = None) -> dict:
-    """One job: all estimators on dataset n. Returns plain data (picklable) for the report. truth_max_offset_s (a
-    folder of SI recordings): the truth's clock offset is estimated within +/- that; None: the truth is in the
+    """One job: all estimators on dataset n. Returns plain data (picklable) for the report. truth_max_offset_s (SI
+    recordings and BROAD trials): the truth's clock offset is estimated within +/- that; None: the truth is in the
     recording's clock."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
@@ -59,7 +59,8 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
         offset = 0.0
         if truth_max_offset_s is not None and ds.gt is not None:
             from orientrack.calibration.clock import estimate_offset
-            offset = estimate_offset(ds.imu, ds.gt, max_lag_s=truth_max_offset_s, where=ds.info["truth_file"])
+            offset = estimate_offset(ds.imu, ds.gt, max_lag_s=truth_max_offset_s,
+                                     where=ds.info.get("truth_file", ds.info["imu_file"]))
             ds.info["truth_clock"] = "estimated"
     else:
         calib_for, clock_for = select.provider_from_args(calib_kind, root, **calib_args)
@@ -142,8 +143,6 @@ def _row_notes(r: dict, kind: str) -> list[str]:
     elif kind == "si":
         out = [info.get("trial", "")] + ([f"{n} samples scored"] if n is not None else [])
         out.append(f"truth {tinfo['frames']} frames, {tinfo['span_s'][0]:.2f}-{tinfo['span_s'][1]:.2f} s")
-        if info.get("truth_clock") == "estimated":
-            out.append(f"truth clock offset {info['clock_offset_s'] * 1e3:+.1f} ms (estimated)")
     else:
         vinfo = info.get("vicon", {})
         out = [f"{n} samples matched"] if n is not None else []
@@ -154,6 +153,8 @@ def _row_notes(r: dict, kind: str) -> list[str]:
             out.append(f"vicon glitch frames dropped {vinfo['glitch_frames']} ({spans} of the Vicon clock)")
         elif vinfo.get("jumps"):
             out.append(f"vicon jumps without a return {vinfo['jumps']} (kept; scores may be off)")
+    if info.get("truth_clock") == "estimated":
+        out.append(f"truth clock offset {info['clock_offset_s'] * 1e3:+.2f} ms (estimated)")
     offs = ", ".join(f"{e} {res['scores']['heading_offset_deg']:.1f}" for e, res in r["results"].items()
                      if res["scores"])
     out.append(f"heading offsets deg: {offs}")
@@ -181,9 +182,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     out = Path(out_dir) if out_dir else Path("results") / run_id
     if out.exists() and not force:
         raise InputError(f"{out}: exists already (choose another --out or pass --force)")
-    if b["truth_clock"] == "estimate" and root.kind != "si":
-        raise InputError(f"{root.root}: truth_clock = \"estimate\" is for a folder of SI recordings with truth files "
-                         f"(BROAD scores its truth as given; ESE650's clock offset comes with --calibration rig or loo)")
+    if b["truth_clock"] == "estimate" and not si:
+        raise InputError(f"{root.root}: truth_clock = \"estimate\" is for SI recordings and BROAD trials (a raw rig's "
+                         f"clock offset is estimated with --calibration rig or loo)")
     from orientrack.calibration import select
     calib_args = {} if si else select.provider_args(b["calibration"], root, datasets, b["rig_file"] or None)
     t_start = time.perf_counter()
@@ -217,7 +218,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                        "offline), ",
                "causal": "each trial's gyro corrected by fits of its own past (no truth; causal), "}
     if broad:
-        title = (f"orientrack bench: BROAD trials {datasets} in {root.root} (SI, truth in the IMU clock), "
+        clock = ("truth clock offsets estimated from the angular rates: NOT the BROAD protocol, which scores the "
+                 "truth as given" if b["truth_clock"] == "estimate" else "truth in the IMU clock")
+        title = (f"orientrack bench: BROAD trials {datasets} in {root.root} (SI, {clock}), "
                  f"{si_note[b['calibration']]}"
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg over each trial's movement samples after "
                  f"constant heading offset removal; kS/s = thousand IMU samples per second")

@@ -186,7 +186,15 @@ def track_main(argv=None):
                                     "is also scored against it, as score scores it")
     ap.add_argument("--plot", help="also draw the track, its error over time (with --truth) beside |a| - g, |omega| "
                                    "and the gyro-bias estimate into this .png (bench's figure)")
+    ap.add_argument("--truth-clock", choices=["given", "estimate"], default="given",
+                    help="with --truth: the truth is in the recording's clock (given, default), or estimate its "
+                         "offset from the angular rates within +/- --truth-max-offset-s (as bench.truth_clock)")
+    ap.add_argument("--truth-max-offset-s", type=float, default=0.5, metavar="S")
     a = ap.parse_args(argv)
+    if a.truth_clock == "estimate" and not a.truth:
+        raise InputError("--truth-clock estimate estimates the offset of --truth's clock; pass --truth too")
+    if not (a.truth_max_offset_s > 0 and math.isfinite(a.truth_max_offset_s)):
+        raise InputError(f"--truth-max-offset-s {a.truth_max_offset_s}: must be a number of seconds > 0")
     if not (a.causal_delay_s >= 0 and math.isfinite(a.causal_delay_s)):
         raise InputError(f"--causal-delay-s {a.causal_delay_s}: must be a number of seconds >= 0")
     if a.causal_delay_s and a.calibration != "causal":
@@ -227,6 +235,11 @@ def track_main(argv=None):
             note = f"; gyro corrected from its own past ({_refits(len(causal.pieces), a.causal_delay_s)})"
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
+    if gt is not None and a.truth_clock == "estimate":
+        from orientrack.calibration.clock import estimate_offset
+        offset = estimate_offset(imu, gt, max_lag_s=a.truth_max_offset_s, where=a.truth)
+        gt = gt.in_imu_clock(offset, name=gt.name)
+        note += f"; truth clock offset {offset * 1e3:+.2f} ms (estimated)"
     track = est.run(imu)
     res = None
     if gt is not None:

@@ -296,7 +296,7 @@ def test_si_truth_clock_offset_is_estimated_where_asked(si_sim, tmp_path, capsys
                            "--out", str(tmp_path / label)] + extra) == 0
         runs[label] = json.loads((tmp_path / label / "summary.json").read_text())
     text = capsys.readouterr().out
-    assert "each truth file's clock offset estimated" in text and "truth clock offset +37." in text
+    assert "each truth file's clock offset estimated" in text and "truth clock offset +36." in text and "ms (estimated)" in text
     for k in range(2):
         tot = {lb: r["rows"][k]["results"]["ukf"]["scores"]["total_rmse_deg"] for lb, r in runs.items()}
         assert abs(runs["estimate"]["rows"][k]["info"]["clock_offset_s"] - 0.037) < 1e-3
@@ -315,11 +315,18 @@ def test_si_truth_clock_offset_is_estimated_where_asked(si_sim, tmp_path, capsys
     capsys.readouterr()
 
 
-def test_truth_clock_estimate_is_refused_where_the_clock_is_fixed(broad_sim, tmp_path, capsys):
-    assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "gyro", "--set",
+def test_truth_clock_estimate_on_broad_is_marked_and_refused_on_a_raw_rig(broad_sim, sim_root, tmp_path, capsys):
+    """On BROAD trials (simulated in the IMU clock) the estimate is a diagnostic the title marks as outside the
+    protocol, and finds about 0; a raw rig's clock comes with its calibration kind."""
+    assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "gyro", "--no-plots", "--set",
+                       'bench.truth_clock="estimate"', "--out", str(tmp_path / "b")]) == 0
+    assert "NOT the BROAD protocol" in capsys.readouterr().out
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert all(abs(r["info"]["clock_offset_s"]) < 5e-4 for r in s["rows"])
+    assert bench_main(["--all-datasets", "--data-root", str(sim_root), "--estimators", "gyro", "--set",
                        'bench.truth_clock="estimate"', "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err
-    assert "is for a folder of SI recordings" in err and len(err.strip().splitlines()) == 1
+    assert "is for SI recordings and BROAD trials" in err and len(err.strip().splitlines()) == 1
     assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "gyro", "--set",
                        'bench.truth_clock="later"', "--out", str(tmp_path / "r")]) == 2
     assert "truth_clock must be given or estimate" in capsys.readouterr().err

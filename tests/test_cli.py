@@ -157,6 +157,32 @@ def test_track_scores_and_plots_against_a_truth_file(tmp_path, capsys):
     assert track_main(args + ["--force", "--plot", str(tmp_path / "p.png")]) == 0
 
 
+def test_track_estimates_the_truth_clock_where_asked(tmp_path, capsys):
+    """track --truth-clock estimate: a truth 20 ms late scores as the truth in the recording's clock does (within
+    0.02 deg; as given it costs more than a degree), the offset is printed; asked without --truth it is refused."""
+    from orientrack.calibration import sim
+    from orientrack.data.io import read_broad, write_track
+    root = sim.generate_broad(tmp_path / "b", 2, seed=4, spec=dataclasses.replace(sim.BROAD_SPEC, duration_s=20.0))
+    rec = read_broad(sorted(Path(root).glob("*.mat"))[1])
+    write_imu_csv(tmp_path / "i.csv", rec.imu)
+    write_track(tmp_path / "truth.tum", rec.truth)
+    write_track(tmp_path / "late.tum", rec.truth.__class__(t_s=rec.truth.t_s + 0.02, quat_wxyz=rec.truth.quat_wxyz))
+    total = {}
+    for label, truth, extra in (("clock", "truth.tum", []), ("given", "late.tum", []),
+                                ("estimate", "late.tum", ["--truth-clock", "estimate"])):
+        assert track_main([str(tmp_path / "i.csv"), "--estimator", "ukf", "--out", str(tmp_path / f"{label}.tum"),
+                           "--truth", str(tmp_path / truth)] + extra) == 0
+        out = capsys.readouterr().out.splitlines()
+        total[label] = float(out[1].split(" total ")[1].split()[0])
+        if label == "estimate":
+            assert "; truth clock offset +" in out[0] and " ms (estimated)" in out[0]
+            assert abs(float(out[0].split("truth clock offset ")[1].split()[0]) - 20.0) < 1.0
+    assert abs(total["estimate"] - total["clock"]) < 0.02 and total["given"] > total["clock"] + 1.0, total
+    assert track_main([str(tmp_path / "i.csv"), "--estimator", "ukf", "--out", str(tmp_path / "x.tum"),
+                       "--truth-clock", "estimate"]) == 2
+    assert "pass --truth too" in capsys.readouterr().err and not (tmp_path / "x.tum").exists()
+
+
 def test_track_bad_input_exit_2_one_line(tmp_path):
     bad = tmp_path / "x.mat"
     bad.write_bytes(b"garbage")
