@@ -403,6 +403,16 @@ def test_real_broad_trials_read(tmp_path):
         assert "undisturbed" in root.groups(n) or "disturbed" in root.groups(n)
 
 
+def test_real_broad_truth_is_2_ms_from_its_imu_by_the_rates():
+    """BROAD's truth clock against its IMU's, from the angular rates alone (docs/results.md, Sample timing): -2.42 ms
+    on average over the 20 trials; on a slow and a fast rotation trial within 0.2 ms of that."""
+    from orientrack.calibration.clock import estimate_offset
+    root = open_root(require_broad())
+    for n in (1, 6):
+        rec = read_broad(root.trial_path(n))
+        assert abs(estimate_offset(rec.imu, rec.truth) * 1e3 + 2.42) < 0.2, n
+
+
 def test_vqf_offline_on_a_real_trial_matches_the_paper_metric(tmp_path, capsys):
     pytest.importorskip("vqf")
     root = require_broad()
