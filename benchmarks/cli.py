@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from orientrack.data.cli import Parser, guarded
-from orientrack.data.model import InputError
+from orientrack.data.model import TRUTH_MAX_GAP_S, InputError
 
 
 def _progress_bar():
@@ -190,7 +190,9 @@ def track_main(argv=None):
                     help="with --truth: the truth is in the recording's clock (given, default), or estimate its "
                          "offset from the angular rates within +/- --truth-max-offset-s (as bench.truth_clock)")
     ap.add_argument("--truth-max-offset-s", type=float, default=0.5, metavar="S")
+    _max_gap_arg(ap)
     a = ap.parse_args(argv)
+    _check_max_gap(a)
     if a.truth_clock == "estimate" and not a.truth:
         raise InputError("--truth-clock estimate estimates the offset of --truth's clock; pass --truth too")
     if not (a.truth_max_offset_s > 0 and math.isfinite(a.truth_max_offset_s)):
@@ -244,7 +246,7 @@ def track_main(argv=None):
     res = None
     if gt is not None:
         from .metrics import score_tracks
-        res = score_tracks(track, gt, where=f"{out} vs {a.truth}", keep=True)
+        res = score_tracks(track, gt, max_gap_s=a.max_gap_s, where=f"{out} vs {a.truth}", keep=True)
     write_track(out, track, overwrite=a.force)
     msg = f"track: {len(track)} samples, {imu.rate_hz:.1f} Hz, estimator {a.estimator} -> {out}{note}"
     if imu.faults:
@@ -266,6 +268,16 @@ def track_main(argv=None):
     return 0
 
 
+def _max_gap_arg(ap) -> None:
+    ap.add_argument("--max-gap-s", type=float, default=TRUTH_MAX_GAP_S, metavar="S",
+                    help=f"truth frames further apart than this are not slerped across (default {TRUTH_MAX_GAP_S:g})")
+
+
+def _check_max_gap(a) -> None:
+    if not (a.max_gap_s > 0 and math.isfinite(a.max_gap_s)):
+        raise InputError(f"--max-gap-s {a.max_gap_s}: must be a number of seconds > 0")
+
+
 def _score_line(res: dict) -> str:
     return (f"incl {res['incl_rmse_deg']:.3f} heading {res['heading_rmse_deg']:.3f} total {res['total_rmse_deg']:.3f} "
             f"deg ({res['n_scored']} samples scored, heading offset {res['heading_offset_deg']:.2f} deg)")
@@ -283,16 +295,18 @@ def score_main(argv=None):
     ap.add_argument("track", help="estimated track, .tum or .csv")
     ap.add_argument("--truth", required=True, help="truth track, .tum or .csv (slerped to the track's stamps)")
     ap.add_argument("--skip-s", type=float, default=0.0, help="seconds after the track's start not scored")
+    _max_gap_arg(ap)
     ap.add_argument("--json", help="also write the numbers to this JSON file")
     ap.add_argument("--force", action="store_true", help="overwrite --json if it exists")
     a = ap.parse_args(argv)
     if not (a.skip_s >= 0):
         raise InputError(f"--skip-s {a.skip_s}: must be >= 0")
+    _check_max_gap(a)
     if a.json and Path(a.json).exists() and not a.force:
         raise InputError(f"{a.json}: exists already (pass --force to overwrite)")
     est = read_track(a.track, strict_unit=True)
     gt = read_track(a.truth, strict_unit=True)
-    res = score_tracks(est, gt, skip_s=a.skip_s, where=f"{a.track} vs {a.truth}")
+    res = score_tracks(est, gt, skip_s=a.skip_s, max_gap_s=a.max_gap_s, where=f"{a.track} vs {a.truth}")
     print(_score_line(res))
     if res["n_outside_truth"]:
         sys.stderr.write(f"score: {res['n_outside_truth']} track stamps outside the truth's span "

@@ -10,6 +10,7 @@ total RMSE (angle of e'), and roll/pitch/yaw RMSE (ZYX Euler differences of the 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -67,7 +68,12 @@ def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.
         m = in_truth(tg, t, max_gap_s) & (t >= lo) & (t <= hi)
     idx = np.flatnonzero(m)
     if idx.size == 0:
-        raise InputError(f"{est.name or 'estimate'} and {gt.name or 'ground truth'}: no overlapping time range "
+        where = f"{est.name or 'estimate'} and {gt.name or 'ground truth'}"
+        step = float(np.median(np.diff(tg))) if len(tg) > 1 else math.inf
+        if t[-1] >= tg[0] and t[0] <= tg[-1] and step > max_gap_s:
+            raise InputError(f"{where}: the truth's frames are {step:.3f} s apart (median), more than the "
+                             f"{max_gap_s:g} s gap that is slerped across, so no sample is scored: raise it (bench.max_gap_s; score and track: --max-gap-s)")
+        raise InputError(f"{where}: no overlapping time range "
                          f"(estimate {t[0]:.3f}..{t[-1]:.3f} s, truth {tg[0]:.3f}..{tg[-1]:.3f} s)")
     q_gt = quat.slerp(tg, gt.quat_wxyz, t[idx])
     return Matched(t_s=t[idx], q_est=est.quat_wxyz[idx], q_gt=q_gt, index=idx)

@@ -332,6 +332,36 @@ def test_truth_clock_estimate_on_broad_is_marked_and_refused_on_a_raw_rig(broad_
     assert "truth_clock must be given or estimate" in capsys.readouterr().err
 
 
+def test_a_sparse_truth_says_to_raise_max_gap_s(si_sim, tmp_path, capsys):
+    """Truth frames 0.14 s apart (7 Hz) are further apart than the 0.05 s slerped across: bench, track and score say
+    so in one line and name the setting; with it raised they score the same samples alike."""
+    d = _si_folder(tmp_path, si_sim)
+    (d / "02_sim_fast_rotation.csv").unlink()
+    (d / "02_sim_fast_rotation.truth.csv").unlink()
+    p = d / "01_sim_slow_rotation.truth.csv"
+    g = read_track(p)
+    write_track(p, Track(t_s=g.t_s[::40], quat_wxyz=g.quat_wxyz[::40]))
+    csv, tum = str(d / "01_sim_slow_rotation.csv"), str(tmp_path / "t.tum")
+    calls = ((bench_main, ["--all-datasets", "--data-root", str(d), "--estimators", "gyro", "--no-plots", "--out",
+                           str(tmp_path / "r")], ["--set", "bench.max_gap_s=0.2"]),
+             (track_main, [csv, "--estimator", "gyro", "--out", tum, "--truth", str(p)], ["--max-gap-s", "0.2"]))
+    for main, argv, wider in calls:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "the truth's frames are 0.140 s apart (median), more than the 0.05 s gap" in err, err
+        assert "--max-gap-s" in err and len(err.strip().splitlines()) == 1
+        assert main(argv + wider) == 0
+    out = capsys.readouterr().out
+    stats = json.loads((tmp_path / "r" / "runs" / "1-gyro" / "stats.json").read_text())["scores"]
+    assert score_main([tum, "--truth", str(p), "--skip-s", "2"]) == 2
+    assert "raise it" in capsys.readouterr().err
+    j = tmp_path / "s.json"
+    assert score_main([tum, "--truth", str(p), "--skip-s", "2", "--max-gap-s", "0.2", "--json", str(j)]) == 0
+    got = json.loads(j.read_text())
+    assert got["n_scored"] == stats["n_matched"] and abs(got["total_rmse_deg"] - stats["total_rmse_deg"]) < 1e-6
+    assert "incl " in out
+
+
 def test_an_unrecognised_folder_names_the_three_layouts(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("x")
     assert bench_main(["--all-datasets", "--data-root", str(tmp_path), "--estimators", "gyro",
