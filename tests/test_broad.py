@@ -152,10 +152,17 @@ def test_datasets_select_trials_by_number(broad_sim, tmp_path, capsys):
     assert "no trial file for dataset(s) [3]" in capsys.readouterr().err
 
 
-def test_score_reproduces_bench_and_paper_metric_on_simulated_trials(broad_sim, tmp_path, capsys):
-    out = tmp_path / "run"
+@pytest.fixture(scope="module")
+def broad_ukf_run(broad_sim, tmp_path_factory):
+    """bench's ukf run on broad_sim (no plots): the result folder."""
+    out = tmp_path_factory.mktemp("broad_ukf") / "run"
     assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "ukf", "--no-plots",
                        "--out", str(out)]) == 0
+    return out
+
+
+def test_score_reproduces_bench_and_paper_metric_on_simulated_trials(broad_sim, broad_ukf_run, tmp_path, capsys):
+    out = broad_ukf_run
     capsys.readouterr()
     for n in (1, 2):
         run = out / "runs" / f"{n}-ukf"
@@ -184,7 +191,7 @@ def _tum_quats(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return a[:, 0], np.column_stack([a[:, 7], a[:, 4:7]])
 
 
-def test_bench_on_si_recordings_scores_them_against_their_truth_files(si_sim, broad_sim, tmp_path, capsys):
+def test_bench_on_si_recordings_scores_them_against_their_truth_files(si_sim, broad_ukf_run, tmp_path, capsys):
     """A folder of SI CSV recordings with truth files: the IMU stamps from skip_s on where the truth file has rows
     are scored (the truth slerped across its short gaps), the scores are the paper's metric of the written track
     and truth, and the estimator sees the BROAD-format trial's samples (the same track within 1e-6)."""
@@ -196,10 +203,6 @@ def test_bench_on_si_recordings_scores_them_against_their_truth_files(si_sim, br
     assert "SI recordings [1, 2]" in text and "first 2.0 s skipped" in text and "group means" in text
     assert "01_sim_slow_rotation; " in text and " samples scored; truth " in text
     assert (out / "plots/dataset2.png").is_file() and (out / "groups.csv").is_file()
-    broad = tmp_path / "broad"
-    assert bench_main(["--all-datasets", "--data-root", str(broad_sim), "--estimators", "ukf", "--no-plots",
-                       "--out", str(broad)]) == 0
-    capsys.readouterr()
     for n in (1, 2):
         run = out / "runs" / f"{n}-ukf"
         t, q_est = _tum_quats(run / "track.tum")
@@ -215,7 +218,7 @@ def test_bench_on_si_recordings_scores_them_against_their_truth_files(si_sim, br
         stats = json.loads((run / "stats.json").read_text())["scores"]
         assert np.allclose(paper_metric(q_est[idx], q_sc), [stats["inclination_rmse_deg"], stats["heading_rmse_deg"],
                                                            stats["total_rmse_deg"]], atol=0.01)
-        _, q_broad = _tum_quats(broad / "runs" / f"{n}-ukf" / "track.tum")
+        _, q_broad = _tum_quats(broad_ukf_run / "runs" / f"{n}-ukf" / "track.tum")
         assert np.abs(q_broad - q_est).max() < 1e-6
     cal = tmp_path / "gyro.toml"
     assert calibrate_main(["gyro", str(si_sim), "--out", str(cal)]) == 0
