@@ -50,7 +50,7 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     recording's clock."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
-    if root.kind in SI_KINDS:  # SI with truth in the IMU clock: no calibration to SI units, no clock offset
+    if root.kind in SI_KINDS:  # SI, the truth in the IMU clock unless its offset is estimated: no calibration to SI
         ds = load_dataset(root, n, repair=repair)
         si, what = select.si_gyro_for(calib_kind, n, **calib_args)
         if si is not None:

@@ -81,7 +81,8 @@ def load_si(root, n: int, repair: bool = True) -> Dataset:
         gt = read_track(tp, strict_unit=True)
         if gt.t_s[-1] < imu.t_s[0] or gt.t_s[0] > imu.t_s[-1]:
             raise InputError(f"{tp}: the truth ({gt.t_s[0]:.3f}..{gt.t_s[-1]:.3f} s) does not overlap its recording "
-                             f"{path.name} ({imu.t_s[0]:.3f}..{imu.t_s[-1]:.3f} s): both must be in the recording's clock")
+                             f"{path.name} ({imu.t_s[0]:.3f}..{imu.t_s[-1]:.3f} s): both must be in the recording's "
+                             f"clock")
         info.update(truth_file=str(tp), truth_sha256=sha256(tp),
                     truth={"frames": len(gt), "span_s": [float(gt.t_s[0]), float(gt.t_s[-1])]})
     return Dataset(number=n, imu=imu, gt=gt, info=info)

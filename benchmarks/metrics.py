@@ -72,7 +72,8 @@ def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.
         step = float(np.median(np.diff(tg))) if len(tg) > 1 else math.inf
         if t[-1] >= tg[0] and t[0] <= tg[-1] and step > max_gap_s:
             raise InputError(f"{where}: the truth's frames are {step:.3f} s apart (median), more than the "
-                             f"{max_gap_s:g} s gap that is slerped across, so no sample is scored: raise it (bench.max_gap_s; score and track: --max-gap-s)")
+                             f"{max_gap_s:g} s gap that is slerped across, so no sample is scored: raise it "
+                             f"(bench.max_gap_s; score and track: --max-gap-s)")
         raise InputError(f"{where}: no overlapping time range "
                          f"(estimate {t[0]:.3f}..{t[-1]:.3f} s, truth {tg[0]:.3f}..{tg[-1]:.3f} s)")
     q_gt = quat.slerp(tg, gt.quat_wxyz, t[idx])

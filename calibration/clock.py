@@ -34,7 +34,8 @@ def estimate_offset(imu: ImuSeq, gt: Track, max_lag_s: float = 0.5, grid_hz: flo
     if hi - lo < 5.0:
         if where:
             raise InputError(f"{where}: the truth and its recording overlap for {max(hi - lo, 0.0):.1f} s beyond the "
-                             f"+/- {max_lag_s:g} s search: too little to estimate the truth's clock offset (5 s needed)")
+                             f"+/- {max_lag_s:g} s search: too little to estimate the truth's clock offset (5 s "
+                             f"needed)")
         return 0.0
     g = np.arange(lo, hi, 1.0 / grid_hz)
     a = np.interp(g, t_imu, mi)

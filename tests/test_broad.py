@@ -299,7 +299,8 @@ def test_si_truth_clock_offset_is_estimated_where_asked(si_sim, tmp_path, capsys
                            "--out", str(tmp_path / label)] + extra) == 0
         runs[label] = json.loads((tmp_path / label / "summary.json").read_text())
     text = capsys.readouterr().out
-    assert "each truth file's clock offset estimated" in text and "truth clock offset +36." in text and "ms (estimated)" in text
+    assert "each truth file's clock offset estimated" in text
+    assert "truth clock offset +36." in text and "ms (estimated)" in text
     for k in range(2):
         tot = {lb: r["rows"][k]["results"]["ukf"]["scores"]["total_rmse_deg"] for lb, r in runs.items()}
         assert abs(runs["estimate"]["rows"][k]["info"]["clock_offset_s"] - 0.037) < 1e-3
