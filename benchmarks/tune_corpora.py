@@ -1,9 +1,11 @@
 """Cross-corpus tuning: one parameter set for ESE650 and BROAD, chosen by leave-one-recording-out.
 
 Every grid point is scored on every recording of both corpora (ESE650 datasets with truth, each calibrated with
-its leave-one-out rig fit and clock offset as ``bench --calibration loo`` does; BROAD trials as they are). A
+its leave-one-out rig fit and clock offset as ``bench --calibration loo`` does; BROAD trials as they are), and of a
+third where ``--si`` names a folder of SI recordings with truth files (bench's layout, data.io.SiRoot; scored in
+the truth files' clock from 2 s on, as bench scores them). A
 recording's cost is its total RMSE divided by offline VQF's on the same recording; a grid point's cost on a set of
-recordings is the mean of those ratios per corpus, averaged over the two corpora. For every recording r the grid
+recordings is the mean of those ratios per corpus, averaged over the corpora. For every recording r the grid
 point with the lowest cost on all the other recordings is chosen and scored on r: the held-out figures. The
 suggested default is the point chosen by the most folds (ties: the lowest cost over everything). ESE650's
 calibrations are the bench's: the fit behind recording n excluded n only, so in the fold that holds out k the
@@ -37,7 +39,7 @@ REFERENCE = "vqf_offline"
 def _recording(kind: str, root_path: str, n: int, est: str, points: list[dict], calib_args: dict | None) -> dict:
     """All grid points and the reference on one recording: {"point i": (incl, total), "ref": (incl, total)}."""
     root = open_root(root_path)
-    if kind == "broad":
+    if kind in ("broad", "si"):
         ds, off = load_dataset(root, n), 0.0
     else:
         from orientrack.calibration import select
@@ -66,7 +68,8 @@ def _cost(per: dict, recs: list, i: int) -> float:
 
 
 def tune(ese650: str | None, broad: str | None, est: str, grid: dict, fixed: dict | None = None,
-         jobs: int = 2, ese650_datasets: list[int] | None = None, executor_spec: str = "") -> dict:
+         jobs: int = 2, ese650_datasets: list[int] | None = None, executor_spec: str = "",
+         si: str | None = None) -> dict:
     fixed = fixed or {}
     keys = list(grid)
     points = [{**fixed, **dict(zip(keys, c))} for c in itertools.product(*(grid[k] for k in keys))]
@@ -81,8 +84,16 @@ def tune(ese650: str | None, broad: str | None, est: str, grid: dict, fixed: dic
         tasks += [("ese650", ese650, n, args) for n in ds]
     if broad:
         tasks += [("broad", broad, n, None) for n in open_root(broad).datasets()]
+    if si:
+        root = open_root(si)
+        if root.kind != "si":
+            raise InputError(f"{si}: --si takes a folder of SI recordings NN_name.csv with truth files")
+        with_truth = [n for n in root.datasets() if root.truth_path(n) is not None]
+        if not with_truth:
+            raise InputError(f"{si}: no recording has a truth file (NN_name.truth.csv or .truth.tum)")
+        tasks += [("si", si, n, None) for n in with_truth]
     if not tasks:
-        raise InputError("tune_corpora: give --ese650 and/or --broad")
+        raise InputError("tune_corpora: give --ese650, --broad and/or --si")
     with executor(executor_spec, jobs) as ex:
         futs = {ex.submit(_recording, kind, path, n, est, points, a): (kind, n) for kind, path, n, a in tasks}
         per = {futs[f]: f.result() for f in cf.as_completed(futs)}
@@ -141,6 +152,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.tune_corpora")
     ap.add_argument("--ese650", help="ESE650 data root (datasets with Vicon, leave-one-out calibration)")
     ap.add_argument("--broad", help="folder of BROAD trials")
+    ap.add_argument("--si", help="folder of SI recordings with truth files (NN_name.csv, NN_name.truth.csv)")
     ap.add_argument("--estimator", required=True)
     ap.add_argument("--grid", action="append", default=[], required=True)
     ap.add_argument("--fixed", action="append", default=[], help="NAME=VALUE held fixed")
@@ -151,7 +163,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     grid = parse_grid(a.grid)
     fixed = {k: v[0] for k, v in parse_grid(a.fixed).items()}
-    res = tune(a.ese650, a.broad, a.estimator, grid, fixed, a.jobs, executor_spec=a.executor)
+    res = tune(a.ese650, a.broad, a.estimator, grid, fixed, a.jobs, executor_spec=a.executor, si=a.si)
     md = report_md(res, "python -m orientrack.benchmarks.tune_corpora " +
                    " ".join(argv if argv is not None else sys.argv[1:]))
     write_report(md, res, a.out)

@@ -475,7 +475,22 @@ def test_tune_corpora_smoke(sim_root, broad_sim, tmp_path, capsys):
     res = json.loads(out.with_suffix(".json").read_text())
     assert len(res["folds"]) == 4 and res["chosen"]["acc_noise_m_s2"] in (9.6, 19.2)
     assert tune_corpora.main(["--estimator", "ukf_bias", "--grid", "acc_noise_m_s2=9.6"]) == 2
-    assert "give --ese650 and/or --broad" in capsys.readouterr().err
+    assert "give --ese650, --broad and/or --si" in capsys.readouterr().err
+
+
+def test_tune_corpora_takes_a_folder_of_si_recordings(broad_sim, si_sim, tmp_path, capsys):
+    """--si adds a user's recordings as a corpus of their own: its recordings are folds, its row is in the report,
+    and a folder that is not one is refused in one line."""
+    pytest.importorskip("vqf")
+    from orientrack.benchmarks import tune_corpora
+    out = tmp_path / "t.md"
+    assert tune_corpora.main(["--broad", str(broad_sim), "--si", str(si_sim), "--estimator", "ukf", "--grid",
+                              "acc_noise_m_s2=2,4", "--jobs", "1", "--out", str(out)]) == 0
+    assert "| si |" in out.read_text() and "| broad |" in out.read_text()
+    res = json.loads(out.with_suffix(".json").read_text())
+    assert sorted(tuple(f["held_out"]) for f in res["folds"]) == [("broad", 1), ("broad", 2), ("si", 1), ("si", 2)]
+    assert tune_corpora.main(["--si", str(broad_sim), "--estimator", "ukf", "--grid", "acc_noise_m_s2=2"]) == 2
+    assert "--si takes a folder of SI recordings" in capsys.readouterr().err
 
 
 def test_scale_observability_on_broad_trials(broad_sim, capsys):
