@@ -447,6 +447,30 @@ def test_real_broad_truth_is_2_ms_from_its_imu_by_the_rates():
         assert abs(estimate_offset(rec.imu, rec.truth) * 1e3 + 2.42) < 0.2, n
 
 
+def test_a_real_broad_trial_as_si_recordings_scores_as_bench_on_broad(tmp_path, capsys):
+    """BROAD 6 written as a user's SI recording (its CSV, and a truth file of its movement rows with truth) scores
+    as bench scores the trial: within 0.005 deg, the difference being the SI path's slerp across the truth's short
+    gaps, which BROAD's protocol leaves unscored."""
+    root = open_root(require_broad())
+    rec = read_broad(root.trial_path(6))
+    d = tmp_path / "mine"
+    d.mkdir()
+    from orientrack.data.io import write_imu_csv
+    write_imu_csv(d / "06_mine.csv", rec.imu)
+    keep = np.isin(rec.truth.t_s, rec.imu.t_s[rec.score_mask])
+    write_track(d / "06_mine.truth.csv", Track(t_s=rec.truth.t_s[keep], quat_wxyz=rec.truth.quat_wxyz[keep]))
+    runs = {}
+    for label, data in (("broad", str(root.root)), ("si", str(d))):
+        assert bench_main(["--datasets", "6", "--data-root", data, "--estimators", "gyro,ukf", "--no-plots",
+                           "--out", str(tmp_path / label)]) == 0
+        runs[label] = json.loads((tmp_path / label / "summary.json").read_text())["rows"][0]["results"]
+    capsys.readouterr()
+    for e in ("gyro", "ukf"):
+        a, b = runs["broad"][e]["scores"], runs["si"][e]["scores"]
+        for k in ("inclination_rmse_deg", "heading_rmse_deg", "total_rmse_deg"):
+            assert abs(a[k] - b[k]) < 0.005, (e, k, a[k], b[k])
+
+
 def test_vqf_offline_on_a_real_trial_matches_the_paper_metric(tmp_path, capsys):
     pytest.importorskip("vqf")
     root = require_broad()
