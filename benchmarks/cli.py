@@ -103,10 +103,6 @@ def _si_gyro(a):
     return SiGyroCalibration.from_toml(a.rig_file)
 
 
-def _refits(k: int, delay_s: float) -> str:
-    return f"{k} refit{'' if k == 1 else 's'}" + (f", each in force {delay_s:g} s after its instant" if delay_s else "")
-
-
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
     from . import live
@@ -137,7 +133,7 @@ def _track_live(a) -> int:
     if a.calibration == "causal":
         import concurrent.futures as cf
         import multiprocessing
-        from orientrack.calibration.si_gyro import CausalRefitter, warm_up_fit
+        from orientrack.calibration.si_gyro import CausalRefitter, refits_text, warm_up_fit
         # the refits solve in another process while the stream goes on (spawned, not forked: this one may be
         # running gtsam's and numba's threads already), which loads the solver while the first samples arrive
         with cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
@@ -148,7 +144,8 @@ def _track_live(a) -> int:
             finally:
                 ex.shutdown(wait=True, cancel_futures=True)
         k = len(causal.pieces)
-        note = f"; gyro corrected from its own past ({_refits(k, a.causal_delay_s)}; {causal.waited_s:.1f} s waited)"
+        note = (f"; gyro corrected from its own past ({refits_text(k, a.causal_delay_s)}; "
+                f"{causal.waited_s:.1f} s waited)")
     else:
         counts = run()
     sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}"
@@ -231,10 +228,10 @@ def track_main(argv=None):
         si = _si_gyro(a)
         imu = imu if si is None else si.apply(imu)
         if a.calibration == "causal":
-            from orientrack.calibration.si_gyro import causal_fits
+            from orientrack.calibration.si_gyro import causal_fits, refits_text
             causal = causal_fits(imu, delay_s=a.causal_delay_s)
             imu = causal.apply(imu)
-            note = f"; gyro corrected from its own past ({_refits(len(causal.pieces), a.causal_delay_s)})"
+            note = f"; gyro corrected from its own past ({refits_text(len(causal.pieces), a.causal_delay_s)})"
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     if gt is not None and a.truth_clock == "estimate":

@@ -136,8 +136,6 @@ def si_gyro_for(kind: str, n: int, **args):
         if n not in args["si_causal"]:
             raise InputError(f"no causal gyro correction prepared for trial {n}")
         cal = args["si_causal"][n]
-        k = len(cal.pieces)
-        later = f", each in force {args['delay_s']:g} s after its instant" if args.get("delay_s") else ""
-        return cal, (f"gyro corrected by fits of its own past ({k} refit{'' if k == 1 else 's'}, at each doubling "
-                     f"of its turn from {args['first_rad']:g} rad{later})")
+        what = si_gyro.refits_text(len(cal.pieces), args.get("delay_s", 0.0), args["first_rad"])
+        return cal, f"gyro corrected by fits of its own past ({what})"
     raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")

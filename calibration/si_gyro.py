@@ -229,6 +229,14 @@ class CausalRefitter:
         return CausalGyroCorrection(pieces=tuple(self.pieces))
 
 
+def refits_text(k: int, delay_s: float, first_rad: float | None = None) -> str:
+    """How a causal correction was made, for a printed line: k refits (at each doubling of the turn from first_rad
+    when given), each in force delay_s after its instant when delayed."""
+    return (f"{k} refit{'' if k == 1 else 's'}"
+            + (f", at each doubling of its turn from {first_rad:g} rad" if first_rad is not None else "")
+            + (f", each in force {delay_s:g} s after its instant" if delay_s else ""))
+
+
 def _check_delay(delay_s) -> float:
     if not (isinstance(delay_s, (int, float)) and not isinstance(delay_s, bool) and delay_s >= 0
             and math.isfinite(delay_s)):
