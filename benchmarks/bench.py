@@ -11,7 +11,7 @@ from importlib import metadata
 from pathlib import Path
 
 from orientrack import estimators
-from orientrack.data.io import DataRoot, atomic_dir, open_root, write_track
+from orientrack.data.io import SI_ROOT_KINDS, DataRoot, atomic_dir, open_root, write_track
 from orientrack.data.model import InputError
 from . import report
 from orientrack.data.config import parse_datasets, to_toml
@@ -19,7 +19,6 @@ from .evaluate import evaluate, load_dataset
 from .executor import executor
 
 SIM_CACHE = Path("results") / ".sim"
-SI_KINDS = ("broad", "si")  # data roots of SI recordings: BROAD trials, a user's recordings with truth files
 
 
 def resolve_root(cfg: dict) -> tuple[DataRoot, bool]:
@@ -50,7 +49,7 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     recording's clock."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
-    if root.kind in SI_KINDS:  # SI, the truth in the IMU clock unless its offset is estimated: no calibration to SI
+    if root.kind in SI_ROOT_KINDS:  # SI (no calibration to SI units); the truth in the IMU clock unless estimated
         ds = load_dataset(root, n, repair=repair)
         si, what = select.si_gyro_for(calib_kind, n, **calib_args)
         if si is not None:
@@ -170,7 +169,7 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     datasets = all_ds if want is None else want
     missing = [n for n in datasets if n not in all_ds]
     broad = root.kind == "broad"
-    si = root.kind in SI_KINDS
+    si = root.kind in SI_ROOT_KINDS
     if missing:
         what = {"broad": "trial file", "si": "recording"}.get(root.kind, "imuRaw file")
         raise InputError(f"{root.root}: no {what} for dataset(s) {missing} (found {all_ds})")

@@ -25,7 +25,7 @@ from collections import Counter
 import numpy as np
 
 from orientrack import estimators
-from orientrack.data.io import open_root
+from orientrack.data.io import SI_ROOT_KINDS, open_root
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
 from .evaluate import load_dataset
@@ -39,7 +39,7 @@ REFERENCE = "vqf_offline"
 def _recording(kind: str, root_path: str, n: int, est: str, points: list[dict], calib_args: dict | None) -> dict:
     """All grid points and the reference on one recording: {"point i": (incl, total), "ref": (incl, total)}."""
     root = open_root(root_path)
-    if kind in ("broad", "si"):
+    if kind in SI_ROOT_KINDS:
         ds, off = load_dataset(root, n), 0.0
     else:
         from orientrack.calibration import select

@@ -60,7 +60,7 @@ def _gyro(a, argv) -> int:
     from pathlib import Path
 
     from orientrack.data.config import parse_datasets
-    from orientrack.data.io import open_root
+    from orientrack.data.io import SI_ROOT_KINDS, open_root
     from . import si_gyro
 
     want = parse_datasets(a.datasets)
@@ -69,7 +69,7 @@ def _gyro(a, argv) -> int:
         p = Path(inp)
         if p.is_dir():
             root = open_root(p)
-            if root.kind not in ("broad", "si"):
+            if root.kind not in SI_ROOT_KINDS:
                 raise InputError(f"{p}: not a folder of BROAD trials or SI recordings (a raw rig's gyro is "
                                  f"calibrated against Vicon by calibrate fit)")
             ns = root.datasets() if want is None else want

@@ -359,6 +359,9 @@ class SiRoot(_NumberedFolder):
         return found[0] if found else None
 
 
+SI_ROOT_KINDS = (BroadRoot.kind, SiRoot.kind)  # the roots whose recordings are SI (no calibration to SI units)
+
+
 def mat_kind(path) -> str:
     """"broad" for a BROAD trial (imu_gyr, imu_acc, ...), "ese650" for a raw imuRawN.mat (vals, ts)."""
     path = Path(path)
