@@ -225,13 +225,15 @@ def track_main(argv=None):
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
     elif p.suffix in (".mat", ".csv"):
         imu = read_si(p)
+        if imu.sample_timing == "start":
+            note = "; each sample's rate held over the interval that starts at its stamp (sample_timing = start)"
         si = _si_gyro(a)
         imu = imu if si is None else si.apply(imu)
         if a.calibration == "causal":
             from orientrack.calibration.si_gyro import causal_fits, refits_text
             causal = causal_fits(imu, delay_s=a.causal_delay_s)
             imu = causal.apply(imu)
-            note = f"; gyro corrected from its own past ({refits_text(len(causal.pieces), a.causal_delay_s)})"
+            note += f"; gyro corrected from its own past ({refits_text(len(causal.pieces), a.causal_delay_s)})"
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     if gt is not None and a.truth_clock == "estimate":

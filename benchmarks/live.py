@@ -5,7 +5,8 @@ rest window, exactly as ``run`` does), then every sample goes through ``update``
 written at once. With ``smoother_fixed_lag``'s ``output="lagged"`` each sample's row is written once it is
 final instead (between delay_s and delay_s + 2 key_dt_s later), the last ones at the end of the stream.
 Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream with an
-InputError naming the line.
+InputError naming the line. Comment lines before the header are read as an SI CSV file's are
+(``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from orientrack.data.io import IMU_CSV_HEADER, TRACK_CSV_HEADER
+from orientrack.data.io import IMU_CSV_HEADER, TRACK_CSV_HEADER, imu_csv_preamble
 from orientrack.data.model import ImuSeq, InputError
 
 
@@ -34,14 +35,17 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
     (``t_s,qw,qx,qy,qz``, header first); each row's body rates are corrected to ``gyr_matrix @ rates`` first when
     given (an SI gyro calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
+    The stream's sample timing (its comment lines) reaches the estimator and ``causal``.
     Returns counts (samples, skipped rows)."""
     if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
     it = iter(lines)
-    header = next(it, None)
+    timing, header, at = imu_csv_preamble(it, where)
     if header is None or header.strip().replace(" ", "") != IMU_CSV_HEADER:
-        raise InputError(f"{where}: line 1 must be the header {IMU_CSV_HEADER}")
+        raise InputError(f"{where}: line {max(at, 1)} must be the header {IMU_CSV_HEADER}")
+    if causal is not None:
+        causal.sample_timing = timing
     write(TRACK_CSV_HEADER + "\n")
     init_s = est.params.init_s
     buf: list[list[float]] = []
@@ -65,7 +69,7 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         else:
             put(row[0], q)
 
-    for lineno, line in enumerate(it, start=2):
+    for lineno, line in enumerate(it, start=at + 1):
         if not line.strip():
             continue
         row = _parse(line, lineno, where)
@@ -88,14 +92,14 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
             continue
         buf.append(row)
         if row[0] - buf[0][0] >= init_s and len(buf) >= 2:
-            _initialise(est, buf)
+            _initialise(est, buf, timing)
             for r in buf:
                 emit(r)
             started = True
     if not started:  # a stream shorter than the initial window: initialise on what there is
         if len(buf) < 2:
             raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
-        _initialise(est, buf)
+        _initialise(est, buf, timing)
         for r in buf:
             emit(r)
     if lagged:
@@ -103,6 +107,7 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     return {"samples": n, "skipped": skipped}
 
 
-def _initialise(est, rows: list) -> None:
+def _initialise(est, rows: list, sample_timing: str) -> None:
     a = np.asarray(rows, float)
-    est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live"))
+    est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live",
+                          sample_timing=sample_timing))

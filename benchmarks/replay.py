@@ -18,13 +18,15 @@ from orientrack.data.model import ImuSeq, InputError
 
 
 def replay(imu: ImuSeq, write, speed: float = 1.0, clock=time.perf_counter, sleep=time.sleep) -> None:
-    """Call ``write`` with the header and then each row once ``clock()`` has advanced by its stamp's time since the
-    first sample, over ``speed`` (rows that are due together go in one call)."""
+    """Call ``write`` with the header (after the comment line that states a start-timed recording) and then each
+    row once ``clock()`` has advanced by its stamp's time since the first sample, over ``speed`` (rows that are due
+    together go in one call)."""
     if not (speed > 0 and math.isfinite(speed)):
         raise InputError(f"replay: speed must be a number > 0, got {speed!r}")
-    header, *lines = imu_csv_text(imu).splitlines()
+    text = imu_csv_text(imu).splitlines()
+    lines = text[-len(imu):]
     due = ((imu.t_s - imu.t_s[0]) / speed).tolist()
-    write(header + "\n")
+    write("\n".join(text[:-len(imu)]) + "\n")
     w0, i = clock(), 0
     while i < len(lines):
         j = i

@@ -191,10 +191,13 @@ class CausalRefitter:
     m/s^2) in time order and get its rate corrected by the piece in force at t_s. A due refit is handed to
     ``submit(fit_past, past) -> future`` (a worker process's, so the stream goes on while it solves; None: solved at
     once), and its correction is in force from delay_s after the sample that started it; a sample that falls due
-    before its fit is done waits for it, so the corrections are causal_fits' whatever the machine's speed."""
+    before its fit is done waits for it, so the corrections are causal_fits' whatever the machine's speed.
+    ``sample_timing`` is the stream's (``ImuSeq.sample_timing``), which each fit of the past is given."""
 
-    def __init__(self, first_rad: float = CAUSAL_FIRST_RAD, delay_s: float = 0.0, submit=None):
+    def __init__(self, first_rad: float = CAUSAL_FIRST_RAD, delay_s: float = 0.0, submit=None,
+                 sample_timing: str = "end"):
         self.delay_s = _check_delay(delay_s)
+        self.sample_timing = sample_timing
         self._trig = TurnTrigger(first_rad)
         self._submit = submit
         self._rows = np.empty((1024, 7))  # t_s, gyr_rad_s, acc_m_s2 of the samples so far (the first _n rows)
@@ -207,7 +210,8 @@ class CausalRefitter:
     def push(self, t_s: float, gyr_rad_s, acc_m_s2) -> list:
         if self._trig.push(t_s, gyr_rad_s):
             a = self._rows[:self._n]
-            past = ImuSeq(t_s=a[:, 0].copy(), gyr_rad_s=a[:, 1:4].copy(), acc_m_s2=a[:, 4:7].copy(), name="causal")
+            past = ImuSeq(t_s=a[:, 0].copy(), gyr_rad_s=a[:, 1:4].copy(), acc_m_s2=a[:, 4:7].copy(), name="causal",
+                          sample_timing=self.sample_timing)
             self._pending.append((t_s + self.delay_s,
                                   fit_past(past) if self._submit is None else self._submit(fit_past, past)))
         if self._n == len(self._rows):

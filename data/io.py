@@ -18,7 +18,7 @@ import numpy as np
 import scipy.io
 
 from . import quat
-from .model import ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
+from .model import SAMPLE_TIMINGS, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
 
 IMU_CSV_HEADER = "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2"
 TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
@@ -402,9 +402,10 @@ def _read_text(path: Path) -> str:
         raise InputError(f"{path}: cannot read as text ({type(e).__name__})") from None
 
 
-def _read_table(path, header: str, ncol: int) -> np.ndarray:
+def _read_table(path, header: str, ncol: int, lines: list | None = None) -> np.ndarray:
+    """The numeric rows of a CSV table at path whose first line (of ``lines``, default the file's) is ``header``."""
     path = Path(path)
-    lines = _read_text(path).splitlines()
+    lines = _read_text(path).splitlines() if lines is None else lines
     if not lines:
         raise InputError(f"{path}: file is empty")
     got = lines[0].strip().replace(" ", "")
@@ -422,11 +423,46 @@ def _read_table(path, header: str, ncol: int) -> np.ndarray:
     return a
 
 
+_SETTING_LINE = re.compile(r"#\s*([A-Za-z_]\w*)\s*=\s*(.*)$")
+
+
+def imu_csv_preamble(lines, where: str) -> tuple[str, str | None, int]:
+    """An SI CSV's lines up to its header: ``(sample_timing, header line or None, the header's line number)``.
+
+    Lines before the header that start with ``#`` are comments; one of the form ``# sample_timing = start`` (or
+    ``end``, the default) states which interval each sample covers (``ImuSeq.sample_timing``). Any other
+    ``# name = value`` comment is an error, so that a misspelt setting is not taken for a remark."""
+    timing, lineno = "end", 0
+    for line in lines:
+        lineno += 1
+        s = line.strip()
+        if not s.startswith("#"):
+            return timing, line, lineno
+        m = _SETTING_LINE.match(s)
+        if m is None:
+            continue
+        key, value = m.group(1), m.group(2).strip().strip("\"'")
+        if key != "sample_timing":
+            raise InputError(f"{where}: line {lineno}: unknown setting {key!r} (an SI CSV's comment lines set only "
+                             f"sample_timing)")
+        if value not in SAMPLE_TIMINGS:
+            raise InputError(f"{where}: line {lineno}: sample_timing must be one of {', '.join(SAMPLE_TIMINGS)}, "
+                             f"got {value!r}")
+        timing = value
+    return timing, None, lineno
+
+
 def read_imu_csv(path, name: str | None = None) -> ImuSeq:
-    """SI IMU CSV with header t_s,gyr_x_rad_s,...,acc_z_m_s2 (any rate)."""
-    a = _read_table(path, IMU_CSV_HEADER, 7)
+    """SI IMU CSV with header t_s,gyr_x_rad_s,...,acc_z_m_s2 (any rate), after optional comment lines
+    (``imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval)."""
+    lines = _read_text(Path(path)).splitlines()
+    timing, header, at = imu_csv_preamble(lines, str(path))
+    if header is None and at:
+        raise InputError(f"{path}: no header line after its {at} comment line{'' if at == 1 else 's'}")
+    a = _read_table(path, IMU_CSV_HEADER, 7, lines[at - 1:] if at else lines)
     if not np.isfinite(a[:, 0]).all():
-        raise InputError(f"{path}: row {int(np.flatnonzero(~np.isfinite(a[:, 0]))[0]) + 2} has no valid time stamp")
+        raise InputError(f"{path}: row {int(np.flatnonzero(~np.isfinite(a[:, 0]))[0]) + at + 1} has no valid time "
+                         f"stamp")
     check_times(a[:, 0], str(path))
     bad = ~np.isfinite(a[:, 1:]).all(axis=1)
     faults = ()
@@ -435,13 +471,17 @@ def read_imu_csv(path, name: str | None = None) -> ImuSeq:
             raise InputError(f"{path}: {int(bad.sum())} of {len(a)} rows have NaN or inf values")
         faults = (f"{int(bad.sum())} NaN/inf samples skipped",)
         a = a[~bad]
-    return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name or Path(path).stem, faults=faults)
+    return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name or Path(path).stem, faults=faults,
+                  sample_timing=timing)
 
 
 def imu_csv_text(imu: ImuSeq) -> str:
-    """The recording as SI CSV text: the header line, then one line per sample."""
+    """The recording as SI CSV text: ``# sample_timing = start`` if its samples start their interval, the header
+    line, then one line per sample."""
     a = np.column_stack([imu.t_s, imu.gyr_rad_s, imu.acc_m_s2])
     buf = io.StringIO()
+    if imu.sample_timing != "end":
+        buf.write(f"# sample_timing = {imu.sample_timing}\n")
     np.savetxt(buf, a, delimiter=",", fmt="%.9f", header=IMU_CSV_HEADER, comments="")
     return buf.getvalue()
 

@@ -210,3 +210,60 @@ def test_velocity_model_takes_the_specific_force_where_its_sample_is():
     for bad in (-0.1, 1.5):
         with pytest.raises(InputError, match="acc_instant_frac"):
             estimators.make_params("smoother", {"acc_instant_frac": bad})
+
+
+def test_an_si_csv_states_a_start_timed_sensor(fast_rotation, tmp_path, capsys):
+    """An SI CSV whose samples start their interval says so in a comment line before its header; track, a live
+    stream and replay read it so, and the file without that line is read (as documented) as end-timed."""
+    from orientrack.benchmarks import live, replay
+    from orientrack.benchmarks.cli import track_main
+    from orientrack.data.io import read_imu_csv, read_track, write_imu_csv, write_track
+    start = _as(fast_rotation, "start")
+    truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
+    f, t = tmp_path / "start.csv", tmp_path / "truth.csv"
+    write_imu_csv(f, start)
+    write_track(t, truth)
+    assert f.read_text().startswith("# sample_timing = start\nt_s,")
+    back = read_imu_csv(f)
+    assert back.sample_timing == "start" and np.allclose(back.gyr_rad_s, start.gyr_rad_s, atol=1e-9, rtol=0)
+    want = estimators.make("ukf").run(start)
+    assert track_main([str(f), "--estimator", "ukf", "--out", str(tmp_path / "a.csv"), "--truth", str(t)]) == 0
+    assert "(sample_timing = start)" in capsys.readouterr().out
+    got = read_track(tmp_path / "a.csv")
+    assert np.allclose(np.abs(np.sum(got.quat_wxyz * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
+    unstated = tmp_path / "unstated.csv"
+    unstated.write_text(f.read_text().split("\n", 1)[1])
+    assert read_imu_csv(unstated).sample_timing == "end"
+    wrong = score(estimators.make("ukf").run(read_imu_csv(unstated)), truth)[0]
+    assert score(got, truth)[0].total_rmse_deg < 0.5 * wrong.total_rmse_deg
+
+    class Refitter:  # what the stream hands a causal refitter: its timing, then every sample
+        sample_timing = None
+
+        def push(self, t_s, gyr_rad_s, acc_m_s2):
+            return list(gyr_rad_s)
+
+    sent, rows, causal = [], [], Refitter()
+    replay.replay(back, sent.append, speed=1e9)
+    assert sent[0].startswith("# sample_timing = start\nt_s,")
+    live.stream(estimators.make("ukf"), "".join(sent).splitlines(), rows.append, causal=causal)
+    q = np.loadtxt(rows[1:], delimiter=",")[:, 1:]
+    assert causal.sample_timing == "start"
+    assert np.allclose(np.abs(np.sum(q * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("preamble, message", [
+    ("# sample_timing = middle\n", "line 1: sample_timing must be one of end, start, got 'middle'"),
+    ("# recorded on a phone\n# sampel_timing = start\n", "line 2: unknown setting 'sampel_timing'"),
+    ("# sample_timing = start\n# the end\n", "no header line after its 2 comment lines"),
+])
+def test_an_si_csv_comment_line_that_is_wrong_is_an_error(tmp_path, preamble, message):
+    from orientrack.benchmarks import live
+    from orientrack.data.io import IMU_CSV_HEADER, read_imu_csv
+    body = "" if "the end" in preamble else IMU_CSV_HEADER + "\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n"
+    f = tmp_path / "r.csv"
+    f.write_text(preamble + body)
+    with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        read_imu_csv(f)
+    with pytest.raises(InputError, match="line [12]"):
+        live.stream(estimators.make("gyro"), (preamble + body).splitlines(), lambda s: None)
