@@ -5,7 +5,10 @@
 Three simulated 40 s recordings are generated; recording 1 is corrupted as in tests/test_faults.py (5 % of
 samples dropped in bursts of 50-300 ms, 1 % NaN samples, accelerometer x offset so that it saturates), and
 scored with the seed calibration and with a calibration fitted on recordings 2 and 3. Each fault alone and
-all together are reported.
+all together are reported. A second table does the same for three simulated 30 s SI recordings (sim.simulate_si,
+end-timed, BROAD-like rotation up to 4 rad/s at 286 Hz): 5 % of the samples dropped in bursts, and 1 % NaN
+samples; its last row bridges each gap on the sample before it, the rule for a start-timed recording
+(calibration.pipeline.bridge_gaps), to show what the sample timing is worth there.
 """
 from __future__ import annotations
 
@@ -23,21 +26,28 @@ from orientrack.calibration import model as cm
 from orientrack.calibration import pipeline
 from orientrack.calibration import sim
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
-from orientrack.data.model import RawImu
+from orientrack.data.model import ImuSeq, RawImu, Track
 
 OFFSET = 440.0  # counts added to raw accelerometer x: it saturates when x points down
+
+
+def _bursts(rng, n: int, longest: int) -> np.ndarray:
+    """A keep mask with 5 % of n samples dropped in bursts of longest / 6 to longest samples, none in the first
+    tenth."""
+    keep = np.ones(n, bool)
+    dropped = 0
+    while dropped < 0.05 * n:
+        k = rng.integers(int(0.1 * n), n - longest - 10)
+        L = rng.integers(longest // 6, longest + 1)
+        dropped += keep[k:k + L].sum()
+        keep[k:k + L] = False
+    return keep
 
 
 def corrupt(raw: RawImu, drop: bool, nans: bool, sat: bool, seed: int = 0) -> RawImu:
     rng = np.random.default_rng(seed)
     n = raw.vals.shape[1]
-    keep = np.ones(n, bool)
-    dropped = 0
-    while dropped < 0.05 * n:
-        k = rng.integers(int(0.1 * n), n - 40)
-        L = rng.integers(5, 31)
-        dropped += keep[k:k + L].sum()
-        keep[k:k + L] = False
+    keep = _bursts(rng, n, 30)
     t_rel = raw.t_s - raw.t_s[0]
     nan = rng.choice(np.flatnonzero(keep & (t_rel > 3.0)), int(0.01 * n), replace=False)
     v = raw.vals.copy()
@@ -80,7 +90,39 @@ def main(argv=None) -> int:
                 s = score(estimators.make(e).run(imu), gt, clock_offset_s=spec.vicon_clock_offset_s)[0]
                 cells.append(f"{s.inclination_rmse_deg:.2f} / {s.total_rmse_deg:.2f}")
             print(f"| {cal_name} | {label} | {imu.saturated.mean():.1%} | " + " | ".join(cells) + " |")
+    _si_table(["gyro"] + [e for e in ests if e != "gyro"], a.seed)
     return 0
+
+
+def _si_table(ests: list, seed: int) -> None:
+    """The SI recordings' table: mean over three simulated recordings of each estimator's incl / total."""
+    cases = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed"]
+    cells = {c: {e: [] for e in ests} for c in cases}
+    for k in range(3):
+        s = sim.simulate_si(sim.BROAD_SPEC, seed=seed + k)
+        rng = np.random.default_rng(seed + k)
+        n = len(s.t_s)
+        keep = _bursts(rng, n, int(0.3 * sim.BROAD_SPEC.rate_hz))
+        nan = rng.choice(np.flatnonzero(keep & (s.t_s > 3.0)), int(0.01 * n), replace=False)
+        ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
+        truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
+        for case in cases:
+            m = np.ones(n, bool) if case in ("none", "NaN samples") else keep
+            if case == "NaN samples":
+                m[nan] = False  # a NaN row is skipped on reading (data.io.read_imu_csv)
+            timing = "start" if "start-timed" in case else "end"
+            imu = pipeline.repair_si(ImuSeq(t_s=s.t_s[m], gyr_rad_s=s.gyr_rad_s[m], acc_m_s2=s.acc_m_s2[m],
+                                            sample_timing=timing))
+            imu = dataclasses.replace(imu, sample_timing="end")
+            for e in ests:
+                cells[case][e].append(score(estimators.make(e).run(imu), truth)[0])
+    print("\nSI recordings (end-timed), mean of 3:\n")
+    print("| faults | " + " | ".join(f"{e} incl / total" for e in ests) + " |")
+    print("|---|" + "---|" * len(ests))
+    for case in cases:
+        print(f"| {case} | " + " | ".join(
+            f"{np.mean([r.inclination_rmse_deg for r in rs]):.2f} / {np.mean([r.total_rmse_deg for r in rs]):.2f}"
+            for rs in cells[case].values()) + " |")
 
 
 if __name__ == "__main__":

@@ -62,7 +62,7 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
         found.append(f"frozen gyro in {int(frozen.sum())} samples: " +
                      ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans) + " (rate treated as unknown)")
         valid &= ~frozen
-    gyr, valid, gap_note = bridge_gaps(raw.t_s, gyr, valid)
+    gyr, valid, gap_note = bridge_gaps(raw.t_s, gyr, valid, imu.sample_timing)
     found += gap_note
     gyr[~valid] = 0.0
     rest = F.rest_mask(raw.t_s, gyr, imu.acc_m_s2, exclude=~valid)
@@ -76,8 +76,10 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
     return replace(imu, gyr_rad_s=gyr, gyr_valid=valid, rest=rest, faults=tuple(found))
 
 
-def bridge_gaps(t_s: np.ndarray, gyr: np.ndarray, valid: np.ndarray):
-    """Interpolated mean rate across gaps; none over gaps longer than UNKNOWN_GAP_S. Returns (gyr, valid, notes)."""
+def bridge_gaps(t_s: np.ndarray, gyr: np.ndarray, valid: np.ndarray, sample_timing: str):
+    """Interpolated mean rate across gaps; none over gaps longer than UNKNOWN_GAP_S. The rate over the gap
+    [t_k, t_k+1] is sample k's for a "start"-timed recording and sample k+1's for an "end"-timed one
+    (ImuSeq.sample_timing). Returns (gyr, valid, notes)."""
     dt = np.diff(t_s)
     med = np.median(dt)
     gap = np.flatnonzero(dt > 3 * med)
@@ -89,26 +91,31 @@ def bridge_gaps(t_s: np.ndarray, gyr: np.ndarray, valid: np.ndarray):
     long = dt[gap] > UNKNOWN_GAP_S
     from scipy.interpolate import CubicSpline
     n = len(t_s)
+    end = sample_timing == "end"
+    # where each sample says the rate is: its stamp (read there and held), or the middle of the step it averages
+    at_s = t_s - 0.5 * med if end else t_s
     for k in gap:
+        j = k + 1 if end else k  # the sample that holds over the gap
         if dt[k] > UNKNOWN_GAP_S:
-            valid[k] = False
+            valid[j] = False
         elif valid[k] and valid[k + 1]:
             # mean rate over the gap from a cubic through up to 4 valid samples on each side
             idx = np.r_[np.arange(max(0, k - 3), k + 1), np.arange(k + 1, min(n, k + 5))]
             idx = idx[valid[idx]]
             if len(idx) >= 4:
-                # integrate the interpolated rate in sub-steps; the held rate is the equivalent rotation
-                # vector of the whole gap, so one zero-order-hold step reproduces that rotation
-                cs = CubicSpline(t_s[idx], gyr_in[idx], axis=0)
+                # integrate the interpolated rate in sub-steps (each at its start, or its middle, as the samples
+                # are); the held rate is the equivalent rotation vector of the whole gap, so one step over the
+                # gap reproduces that rotation
+                cs = CubicSpline(at_s[idx], gyr_in[idx], axis=0)
                 m = max(2, int(np.ceil(dt[k] / med)))
                 h = dt[k] / m
-                dq = quat.exp(cs(t_s[k] + np.arange(m) * h) * h)  # a sample holds over the step after it
+                dq = quat.exp(cs(t_s[k] + (np.arange(m) + 0.5 * end) * h) * h)
                 q = np.array([1.0, 0.0, 0.0, 0.0])
                 for d in dq:
                     q = quat.mul(q, d)
-                gyr[k] = quat.log(q) / dt[k]
+                gyr[j] = quat.log(q) / dt[k]
             else:
-                gyr[k] = 0.5 * (gyr_in[k] + gyr_in[k + 1])
+                gyr[j] = 0.5 * (gyr_in[k] + gyr_in[k + 1])
     lost = dt[gap].sum() - med * gap.size
     note = f"{gap.size} gaps in the IMU stream ({lost:.2f} s missing, longest {dt[gap].max():.2f} s)"
     if long.any():
@@ -119,7 +126,7 @@ def bridge_gaps(t_s: np.ndarray, gyr: np.ndarray, valid: np.ndarray):
 def repair_si(imu: ImuSeq) -> ImuSeq:
     """Fault handling for already calibrated SI input (no raw counts): gaps bridged, rest intervals found."""
     valid = imu.gyr_valid_or_all()
-    gyr, valid, notes = bridge_gaps(imu.t_s, imu.gyr_rad_s, valid)
+    gyr, valid, notes = bridge_gaps(imu.t_s, imu.gyr_rad_s, valid, imu.sample_timing)
     gyr = np.where(valid[:, None], gyr, 0.0)
     rest = F.rest_mask(imu.t_s, gyr, imu.acc_m_s2, exclude=~valid)
     return replace(imu, gyr_rad_s=gyr, gyr_valid=valid, rest=rest, faults=tuple(imu.faults) + tuple(notes))

@@ -12,7 +12,7 @@ from orientrack.calibration import model as cm, pipeline
 from conftest import SHORT
 from orientrack.calibration import sim
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
-from orientrack.data.model import ImuSeq
+from orientrack.data.model import ImuSeq, Track
 
 
 @pytest.fixture(scope="module")
@@ -49,26 +49,55 @@ def test_smoother_degrades_by_less_than_a_quarter(clean_and_faulty):
     assert res["faulty"].total_rmse_deg < 1.25 * res["clean"].total_rmse_deg, res
 
 
-def test_gap_is_bridged_with_the_interpolated_mean_rate():
+@pytest.mark.parametrize("timing", ["start", "end"])
+def test_gap_is_bridged_with_the_interpolated_mean_rate(timing):
+    """A gap [t_99, t_100] gets the mean of the rate interpolated across it, on the sample that holds over it: 99 if
+    each sample is read at its stamp and held ("start"), 100 if each averages the step that ends at its stamp
+    ("end"; the rate then lies half a step before the stamp)."""
     n = 200
     t = np.arange(n) * 0.01
     t[100:] += 0.2  # a 0.2 s gap
     w = np.column_stack([np.zeros(n), np.zeros(n), 0.5 + 0.3 * t])  # a ramp, which the cubic follows exactly
-    imu = ImuSeq(t_s=t, gyr_rad_s=w, acc_m_s2=np.tile([0, 0, 9.81], (n, 1)))
+    imu = ImuSeq(t_s=t, gyr_rad_s=w, acc_m_s2=np.tile([0, 0, 9.81], (n, 1)), sample_timing=timing)
     rep = pipeline.repair_si(imu)
-    # zero-order hold of the ramp sampled every 10 ms across the 0.21 s step: the mean of 21 held values
-    expect = np.mean(0.5 + 0.3 * (t[99] + np.arange(21) * 0.01))
-    assert rep.gyr_rad_s[99, 2] == pytest.approx(expect, rel=1e-9) and rep.gyr_valid.all()
+    # the mean of the true rate over the 0.21 s step, in 21 sub-steps of 10 ms: each at its start for a
+    # start-timed ramp (the rate at t is the sample's), and for an end-timed one 0.5 + 0.3 (t + 5 ms) at its middle
+    ahead = 0.0 if timing == "start" else 0.01
+    expect = np.mean(0.5 + 0.3 * (t[99] + ahead + np.arange(21) * 0.01))
+    k = 99 if timing == "start" else 100
+    assert rep.gyr_rad_s[k, 2] == pytest.approx(expect, rel=1e-9) and rep.gyr_valid.all()
+    assert np.array_equal(np.delete(rep.gyr_rad_s, k, axis=0), np.delete(w, k, axis=0))
     assert any("1 gaps" in f for f in rep.faults)
 
 
-def test_long_gap_has_no_rate_and_the_filters_survive_it():
+@pytest.mark.parametrize("timing", ["start", "end"])
+def test_long_gap_has_no_rate_and_the_filters_survive_it(timing):
     n = 400
     t = np.arange(n) * 0.01
     t[200:] += 3.0
-    imu = ImuSeq(t_s=t, gyr_rad_s=np.tile([0.0, 0.0, 0.3], (n, 1)), acc_m_s2=np.tile([0, 0, 9.81], (n, 1)))
+    imu = ImuSeq(t_s=t, gyr_rad_s=np.tile([0.0, 0.0, 0.3], (n, 1)), acc_m_s2=np.tile([0, 0, 9.81], (n, 1)),
+                 sample_timing=timing)
     rep = pipeline.repair_si(imu)
-    assert not rep.gyr_valid[199]
+    assert np.flatnonzero(~rep.gyr_valid).tolist() == [199 if timing == "start" else 200]
     for name in ("gyro", "ukf", "ukf_bias", "smoother", "smoother_fixed_lag"):
         tr = estimators.make(name).run(rep)
         assert np.isfinite(tr.quat_wxyz).all(), name
+
+
+@pytest.mark.parametrize("timing", ["start", "end"])
+def test_dropped_bursts_in_fast_rotation_cost_the_gyro_almost_nothing(timing):
+    """Exact samples of 30 s of BROAD-like rotation (up to 4 rad/s), 0.1 s dropped every 2.4 s: with the gaps
+    bridged on the sample the recording's timing says holds over them, plain integration stays within 0.05 deg of
+    the truth (0.01 without gaps; the end-timed recording's gaps bridged on the sample before them give 2 deg)."""
+    spec = dataclasses.replace(sim.BROAD_SPEC, duration_s=30.0)
+    s = sim.simulate_si(spec, seed=5, noiseless=True)
+    gyr = s.gyr_rad_s if timing == "end" else s.truth.gyr_rad_s  # the simulator's rate k holds over [t_k, t_k+1]
+    keep = np.ones(len(s.t_s), bool)
+    for i in range(1200, len(s.t_s) - 300, 700):
+        keep[i:i + 30] = False
+    imu = ImuSeq(t_s=s.t_s[keep], gyr_rad_s=gyr[keep], acc_m_s2=s.acc_m_s2[keep], sample_timing=timing)
+    rep = pipeline.repair_si(imu)
+    assert any("11 gaps" in f for f in rep.faults)
+    ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
+    truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
+    assert score(estimators.make("gyro").run(rep), truth)[0].total_rmse_deg < 0.05
