@@ -120,6 +120,30 @@ def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
 
 
 @jit
+def relevel(q, acc):
+    """q <- r * q, r the least rotation about a world-horizontal axis that turns the specific force acc (body) to
+    world up (half a turn about world x if it points straight down); the heading is kept. Nothing for a zero acc."""
+    R = np.empty((3, 3))
+    qmatrix(q, R)
+    u0 = R[0, 0] * acc[0] + R[0, 1] * acc[1] + R[0, 2] * acc[2]
+    u1 = R[1, 0] * acc[0] + R[1, 1] * acc[1] + R[1, 2] * acc[2]
+    u2 = R[2, 0] * acc[0] + R[2, 1] * acc[1] + R[2, 2] * acc[2]
+    s = math.sqrt(u0 * u0 + u1 * u1)
+    r = np.empty(4)
+    if s <= 1e-12 * abs(u2):  # vertical, or zero
+        if u2 >= 0.0:
+            return
+        qexp(math.pi, 0.0, 0.0, r)
+    else:
+        ang = math.atan2(s, u2)
+        qexp(u1 / s * ang, -u0 / s * ang, 0.0, r)
+    tmp = np.empty(4)
+    qmul(r, q, tmp)
+    qnormalize(tmp)
+    q[:] = tmp
+
+
+@jit
 def hold_rate(tw, gyr, valid, k):
     """tw[1:5] = sample k's rate (3) and its validity (1.0 / 0.0): the rate a step integrates."""
     tw[1] = gyr[k, 0]

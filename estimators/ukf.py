@@ -49,6 +49,12 @@ from .base import Estimator, Params, resolve_scale_std, rest_statistics
 jit = K.jit
 jit_inline = K.jit_inline
 N_ERR = 6  # the error state of Kraft's filter and of ukf_bias; ukf_bias with its gyro scale in the state has 9 or 12
+# a step without rate whose tilt random walk (unknown_rate_rad_sqrt_s^2 dt) exceeds LONG_UNKNOWN_TILT_VAR (rad^2,
+# 0.32 rad std) is more than the filters' Gaussian can hold (its sigma points would wrap): the attitude is relevelled
+# to the specific force (heading kept) and its tilt variance grows by RELEVELLED_TILT_VAR (0.1 rad std, one
+# specific-force sample's direction in motion) instead
+LONG_UNKNOWN_TILT_VAR = 0.1
+RELEVELLED_TILT_VAR = 0.01
 
 
 class NumericalError(RuntimeError):
@@ -470,6 +476,22 @@ def _add_horizontal_noise(A, q, var):
             A[i, j] += var * (R[0, i] * R[0, j] + R[1, i] * R[1, j])
 
 
+@jit_inline
+def unknown_step(q, acc, acc_valid, unknown2, dt):
+    """A step without rate: (the tilt variance it adds, rad^2; the time over which the sigma points' own rates turn
+    them, s). The variance is unknown2 dt (unknown2 in rad^2/s) over dt. Over a step so long that it exceeds
+    LONG_UNKNOWN_TILT_VAR it is RELEVELLED_TILT_VAR after q is relevelled to the valid specific force acc (body,
+    m/s^2), LONG_UNKNOWN_TILT_VAR if acc is not valid, and the sigma points are not turned (their spread in rate
+    would correlate the attitude with a rate that did not hold over the step)."""
+    v = unknown2 * dt
+    if not v > LONG_UNKNOWN_TILT_VAR:
+        return v, dt
+    if not acc_valid:
+        return LONG_UNKNOWN_TILT_VAR, 0.0
+    K.relevel(q, acc)
+    return RELEVELLED_TILT_VAR, 0.0
+
+
 @jit
 def _world_cov(q, P, out):
     """out = R(q) P[0:3,0:3] R(q)^T: body-frame attitude covariance expressed in the world frame."""
@@ -529,11 +551,11 @@ def work_buffers(m, n=N_ERR):
 
 
 @jit_inline
-def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown2, A, s_proc2=0.0):
+def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown_var, A, s_proc2=0.0):
     """A = P + Q dt. Q: attitude noise q_proc2 (rad^2/s), gyro-scale noise kappa2 w2 (w2 = |omega|^2) about
-    world-horizontal axes, the tilt random walk unknown2 (rad^2/s) over a step without rate, vector-state noise
-    x_proc2 ((rad/s)^2/s) on x[0:3] and s_proc2 (1/s) on the gyro scale states x[3:] if P has them. Yaw gets no
-    scale or unknown-rate noise: nothing observes it."""
+    world-horizontal axes, the tilt variance unknown_var (rad^2, ``unknown_step``) over a step without rate,
+    vector-state noise x_proc2 ((rad/s)^2/s) on x[0:3] and s_proc2 (1/s) on the gyro scale states x[3:] if P has
+    them. Yaw gets no scale or unknown-rate noise: nothing observes it."""
     n = P.shape[0]
     for i in range(n):
         for j in range(n):
@@ -546,7 +568,7 @@ def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unkno
     for i in range(6, n):
         A[i, i] += s_proc2 * dt
     if not rate_known:
-        _add_horizontal_noise(A, q, unknown2 * dt)
+        _add_horizontal_noise(A, q, unknown_var)
 
 
 @jit_inline
@@ -638,7 +660,9 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
     step_valid = gv[k]
     if not step_valid:
         _forget_rate(w, P)
+        unknown_var, dt_turn = unknown_step(q, acc[k], av[k], cfg[KR_UNKNOWN2], dt)
     else:
+        unknown_var, dt_turn = 0.0, dt
         for i in range(3):
             P[3 + i, 3 + i] += wproc2 * dt
         for i in range(N_ERR):
@@ -657,8 +681,8 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
             wk.xbar[i] = w[i]
         _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, w)
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
-    process_covariance(P, q, dt, cfg[KR_Q_PROC2], 0.0, cfg[KR_KAPPA2], w2, step_valid, cfg[KR_UNKNOWN2], wk.A)
-    if not unscented_predict(q, w, dt, False, w, cfg[KR_SIGMA_SCALE], cfg[KR_EIGEN] > 0.5, int(cfg[KR_MEAN_ITER]),
+    process_covariance(P, q, dt, cfg[KR_Q_PROC2], 0.0, cfg[KR_KAPPA2], w2, step_valid, unknown_var, wk.A)
+    if not unscented_predict(q, w, dt_turn, False, w, cfg[KR_SIGMA_SCALE], cfg[KR_EIGEN] > 0.5, int(cfg[KR_MEAN_ITER]),
                              cfg[KR_MEAN_TOL], wk, P):
         return False
     if cfg[KR_HEADING_CAP2] > 0.0:
@@ -688,11 +712,14 @@ def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
         # no rate information: assume no rotation, forget omega, let the tilt wander (the
         # accelerometer brings it back); yaw stays put since nothing can observe it
         _forget_rate(w, P)
+        unknown_var, dt_turn = unknown_step(q, acc[k], av[k], cfg[KR_UNKNOWN2], dt)
+    else:
+        unknown_var, dt_turn = 0.0, dt
     # --- sigma points of P + Q dt, propagated through q * exp(w dt)
     w2 = w[0] * w[0] + w[1] * w[1] + w[2] * w[2]
     process_covariance(P, q, dt, cfg[KR_Q_PROC2], wproc2 if w_before and step_valid else 0.0, cfg[KR_KAPPA2], w2,
-                       step_valid, cfg[KR_UNKNOWN2], wk.A)
-    if not unscented_predict(q, w, dt, False, w, cfg[KR_SIGMA_SCALE], cfg[KR_EIGEN] > 0.5, int(cfg[KR_MEAN_ITER]),
+                       step_valid, unknown_var, wk.A)
+    if not unscented_predict(q, w, dt_turn, False, w, cfg[KR_SIGMA_SCALE], cfg[KR_EIGEN] > 0.5, int(cfg[KR_MEAN_ITER]),
                              cfg[KR_MEAN_TOL], wk, P):
         return False
     wq = wproc2 * dt if step_valid else 0.0
@@ -765,7 +792,8 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     cfg: the vector pack(BIAS_SLOTS, ...) builds (one named slot each); tw = [t_prev, gyr_prev (3),
     gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4)]. Over a step
     whose gyro sample is invalid the rotation is unknown: no rotation is applied and the tilt variance grows with the
-    unknown-rate density instead (yaw stays put: nothing observes it).
+    unknown-rate density instead (yaw stays put: nothing observes it); after a long one the attitude is relevelled
+    to the specific force (``unknown_step``).
     """
     n = t.shape[0]
     qproc2, bproc2, r_acc, gate, g_rest = cfg[BI_Q_PROC2], cfg[BI_B_PROC2], cfg[BI_R_ACC], cfg[BI_GATE], cfg[BI_G_REST]
@@ -792,12 +820,13 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             dt = t[k] - tw[0]
             valid = tw[4] > 0.5
             w2 = (tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2
-            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown2, wk.A, sproc2)
+            unknown_var, dt_turn = (0.0, dt) if valid else unknown_step(q, acc[k], av[k], unknown2, dt)
+            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown_var, wk.A, sproc2)
             if not valid:  # rate unknown: rotate by nothing (sigma points still carry the bias)
                 tw[1] = b[0]
                 tw[2] = b[1]
                 tw[3] = b[2]
-            if not unscented_predict(q, b, dt, True, tw[1:4], scale, use_eigen, iters, tol, wk, P):
+            if not unscented_predict(q, b, dt_turn, True, tw[1:4], scale, use_eigen, iters, tol, wk, P):
                 return k
             if heading_cap2 > 0.0:
                 cap_heading_variance(wk.qbar, P, heading_cap2)

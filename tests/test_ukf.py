@@ -294,3 +294,26 @@ def test_symmetric_gyro_correction_state_learns_the_axis_couplings(tmp_path):
                      rms_deg(errors(quat.slerp(tr.t_s, tr.quat_wxyz, truth.t_s), truth.quat_wxyz)["total"]))
     assert out["symmetric"][0] < 0.003 < out["diagonal"][0], out
     assert out["symmetric"][1] < 0.85 * out["diagonal"][1], out
+
+
+def test_relevel_turns_the_specific_force_up_about_a_horizontal_axis():
+    """kernels.relevel: afterwards the specific force points to world up, and the correction is a rotation about a
+    world-horizontal axis (the heading is kept); straight down, half a turn; a zero force, nothing."""
+    from orientrack.estimators import kernels as K
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        q = quat.normalize(rng.normal(size=4))
+        acc = rng.normal(size=3) * 5.0
+        r = q.copy()
+        K.relevel(r, acc)
+        up = quat.rotate(r, acc)
+        assert np.allclose(up / np.linalg.norm(up), [0.0, 0.0, 1.0], atol=1e-12)
+        d = quat.mul(r, quat.conj(q))  # world-frame correction
+        assert abs(d[3]) < 1e-12
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    r = q.copy()
+    K.relevel(r, np.array([0.0, 0.0, -9.8]))
+    assert np.allclose(quat.rotate(r, np.array([0.0, 0.0, -9.8])), [0.0, 0.0, 9.8], atol=1e-12)
+    r = q.copy()
+    K.relevel(r, np.zeros(3))
+    assert np.array_equal(r, q)
