@@ -16,6 +16,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from orientrack.data.io import IMU_CSV_HEADER, TRACK_CSV_HEADER, imu_csv_preamble
+from orientrack.calibration.pipeline import UNKNOWN_GAP_S
 from orientrack.data.model import ImuSeq, InputError
 
 
@@ -62,8 +63,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         for t, q in zip(*est.lagged_rows(finish=finish)[:2]):
             put(t, q)
 
-    def emit(row):
-        q = est.update(row[0], row[1:4], row[4:7])
+    def emit(row, gyr_valid=True):
+        q = est.update(row[0], row[1:4], row[4:7], gyr_valid=gyr_valid)
         if lagged:
             put_lagged()
         else:
@@ -81,6 +82,9 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         if not row[0] > t_last:
             raise InputError(f"{where}: line {lineno}: time stamp {row[0]:.6f} s is not after the previous one "
                              f"({t_last:.6f} s)")
+        # an end-timed sample after a gap longer than UNKNOWN_GAP_S measures only the end of it: the rotation over
+        # the gap is unknown (as calibration.pipeline.bridge_gaps marks it in a recording)
+        long_gap = timing == "end" and math.isfinite(t_last) and row[0] - t_last > UNKNOWN_GAP_S
         t_last = row[0]
         n += 1
         if gyr_matrix is not None:
@@ -88,20 +92,20 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         if causal is not None:
             row[1:4] = causal.push(row[0], row[1:4], row[4:7])
         if started:
-            emit(row)
+            emit(row, not long_gap)
             continue
-        buf.append(row)
+        buf.append(row + [not long_gap])
         if row[0] - buf[0][0] >= init_s and len(buf) >= 2:
             _initialise(est, buf, timing)
             for r in buf:
-                emit(r)
+                emit(r[:7], r[7])
             started = True
     if not started:  # a stream shorter than the initial window: initialise on what there is
         if len(buf) < 2:
             raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
         _initialise(est, buf, timing)
         for r in buf:
-            emit(r)
+            emit(r[:7], r[7])
     if lagged:
         put_lagged(finish=True)
     return {"samples": n, "skipped": skipped}
@@ -110,4 +114,4 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
 def _initialise(est, rows: list, sample_timing: str) -> None:
     a = np.asarray(rows, float)
     est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live",
-                          sample_timing=sample_timing))
+                          sample_timing=sample_timing, gyr_valid=a[:, 7] > 0.5))

@@ -101,3 +101,46 @@ def test_dropped_bursts_in_fast_rotation_cost_the_gyro_almost_nothing(timing):
     ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
     truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
     assert score(estimators.make("gyro").run(rep), truth)[0].total_rmse_deg < 0.05
+
+
+def _two_dropouts(timing: str):
+    """40 s of BROAD-like rotation (up to 4 rad/s, 286 Hz) with two 3 s dropouts, as a recording of the given sample
+    timing (not repaired), and its truth."""
+    s = sim.simulate_si(dataclasses.replace(sim.BROAD_SPEC, duration_s=40.0), seed=4)
+    gyr = s.gyr_rad_s
+    if timing == "start":  # the same noise on the rates the simulator holds over [t_k, t_k+1]
+        gyr = s.truth.gyr_rad_s + (gyr - np.concatenate([s.truth.gyr_rad_s[:1], s.truth.gyr_rad_s[:-1]]))
+    keep = np.ones(len(s.t_s), bool)
+    for a in (3000, 7000):
+        keep[a:a + 850] = False
+    ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement & keep
+    return (ImuSeq(t_s=s.t_s[keep], gyr_rad_s=gyr[keep], acc_m_s2=s.acc_m_s2[keep], sample_timing=timing),
+            Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok]))
+
+
+@pytest.mark.parametrize("timing", ["start", "end"])
+def test_the_filters_relevel_after_a_long_gap_in_fast_rotation(timing):
+    """Over each 3 s dropout the rotation is unknown, more than a filter's Gaussian can hold, so ukf and ukf_bias
+    relevel to the specific force after it (heading kept) and keep their inclination within 3 deg RMSE (1.4-1.5;
+    relevelling nothing, ukf scored 14 deg and ukf_bias lost positive-definiteness)."""
+    imu, truth = _two_dropouts(timing)
+    rep = pipeline.repair_si(imu)
+    assert (~rep.gyr_valid).sum() == 2
+    for name in ("ukf", "ukf_bias"):
+        assert score(estimators.make(name).run(rep), truth)[0].inclination_rmse_deg < 3.0, name
+
+
+def test_a_live_stream_knows_a_long_gap_has_no_rate():
+    """Streamed live (no gap bridging), an end-timed sample after a dropout longer than UNKNOWN_GAP_S carries no
+    rate over it, as in the repaired recording: gyro and ukf score as on the recording within 0.05 deg (holding the
+    sample's rate over the gap, gyro scored 72 deg inclination and ukf 26)."""
+    from orientrack.benchmarks import live
+    from orientrack.data.io import imu_csv_text
+    imu, truth = _two_dropouts("end")
+    for name in ("gyro", "ukf"):
+        rows = []
+        live.stream(estimators.make(name), imu_csv_text(imu).splitlines(), rows.append)
+        a = np.loadtxt(rows[1:], delimiter=",")
+        got = score(Track(t_s=a[:, 0], quat_wxyz=a[:, 1:]), truth)[0].inclination_rmse_deg
+        want = score(estimators.make(name).run(pipeline.repair_si(imu)), truth)[0].inclination_rmse_deg
+        assert got == pytest.approx(want, abs=0.05), name
