@@ -119,6 +119,15 @@ class FixedLagParams(GraphParams):
 
 _NO_LP = (math.nan, math.nan, math.nan)
 _NO_LP_SPREAD = _NO_LP + (math.nan,)  # the low-pass and its mean squared deviation
+# a step without rate longer than this (s; in practice a gap whose rotation is unknown) leaves the per-sample
+# attitude, the next keyframe's starting estimate, relevelled to the specific force (heading kept), not held
+RELEVEL_S = 0.1
+# a keyframe whose estimate tilts the per-sample attitude by more than this restarts the accelerometer low-pass: it
+# was built in a world frame that far off, and would pull the tilt back towards it (after a gap whose rotation is
+# unknown). Tracking corrects by less: at most 1.0 deg on the BROAD trials, and under 2 deg on every ESE650 recording
+# (seed or loo calibration), whose tracks the restart leaves bit-identical.
+LP_RESTART_TILT_RAD = math.radians(2.0)
+_LP_RESTART_COS = 1.0 - math.cos(LP_RESTART_TILT_RAD)  # 2 (x^2 + y^2) of a correction quaternion at that tilt
 
 
 class _Log:
@@ -231,7 +240,8 @@ class _Engine:
             q, lp, lpb = np.array(self.q), np.array(self.lp), np.array(self.lp_body)
             j, code, nbl = K.fixed_lag_advance(arr, k, np.array(self.buf[-1], float), q, self.b, lp, lpb, self.end,
                                                self.lowpass, p.tau_acc_s if self.lowpass else 0.0, p.key_dt_s,
-                                               self.t_key, self.rest_on, self.t_first, p.rest_block_s, scr, out_q)
+                                               self.t_key, self.rest_on, self.t_first, p.rest_block_s, scr, out_q,
+                                               RELEVEL_S)
             last = j + 1 if code == 1 else j  # rows[k:last] were stepped
             if last > k:
                 self.buf.extend(rows[k:last])
@@ -286,6 +296,10 @@ class _Engine:
             self.pending.append((i, t, seg))
             while self.delay < self.p.lag_s and self.pending and self.pending[0][1] <= t - self.delay:
                 self._capture_lagged()
+        if self.lowpass and not math.isnan(self.lp[0]):
+            d = quat.mul(np.asarray(self.q_key), quat.conj(np.asarray(self.q)))  # the keyframe's correction (world)
+            if 2.0 * (d[1] ** 2 + d[2] ** 2) > _LP_RESTART_COS:  # its tilt exceeds LP_RESTART_TILT_RAD
+                self.lp, self.lp_body = _NO_LP_SPREAD, _NO_LP
         self.q = tuple(self.q_key)
 
     def _attitude(self, g, i: int, arr: np.ndarray) -> None:
@@ -303,6 +317,9 @@ class _Engine:
                 self._gravity_factor(g, i, mean / na, sigma)
             return
         gyr, valid = self._step_rates(arr[:, 1:4], arr[:, 7] > 0)
+        cut = np.flatnonzero(~valid[:-1] & (np.diff(arr[:, 0]) > RELEVEL_S))
+        if cut.size:  # the samples before a step of unknown rotation cannot be turned into this keyframe's frame
+            arr, gyr, valid = arr[cut[-1] + 1:], gyr[cut[-1] + 1:], valid[cut[-1] + 1:]
         mean, spread = trailing_acc(arr[:, 0], gyr, arr[:, 4:7], valid, self.b)
         sigma, na = acc_sigmas(self.p, mean[None, :], np.array([spread]), self.g_rest)
         if na[0] < 1e-6:

@@ -165,14 +165,16 @@ def strapdown_step(q, w0, w1, w2, dt, dq, tmp, normalize):
 
 @jit
 def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_dt, t_key, rest, t_first, block_s,
-                      blocks, out_q):
+                      blocks, out_q, relevel_s=math.inf):
     """The fixed-lag smoother's per-sample step over rows[k0:] (t, gyr xyz, acc xyz, gyr_valid, acc_valid; prev the
     row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp[0:3] / lp_body (3,) and
     its spread lp[3] of world_lowpass where lowpass is set (NaN after a sample without rate), the rest-block sums
     (rest: blocks (m, 9) rows [block, count, gyr xyz, acc xyz, any without rate], row 0 the current block) and out_q[k] = q.
     Stops after the first sample that closes a keyframe (t - t_key >= key_dt - dt / 2) or before one that would
     start a block beyond the next or beyond blocks' rows. Returns (index, code, blocks used): code 1, rows[index]
-    closes a keyframe; code 2, rows[index] is not processed; code 0, every row is processed (index = len(rows))."""
+    closes a keyframe; code 2, rows[index] is not processed; code 0, every row is processed (index = len(rows)).
+    A step without rate longer than relevel_s (s) turns q by an unknown rotation: q is relevelled to the sample's
+    specific force (heading kept) if that is valid."""
     n = rows.shape[0]
     dq = np.empty(4)
     tmp = np.empty(4)
@@ -206,6 +208,9 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
         dt = t - tp
         if pv != 0:
             strapdown_step(q, p0 - b[0], p1 - b[1], p2 - b[2], dt, dq, tmp, True)
+        elif dt > relevel_s and rows[k, 8] != 0:
+            acc[0], acc[1], acc[2] = rows[k, 4], rows[k, 5], rows[k, 6]
+            relevel(q, acc)
         if lowpass:
             if pv == 0:
                 for i in range(3):

@@ -122,11 +122,13 @@ def _two_dropouts(timing: str):
 def test_the_filters_relevel_after_a_long_gap_in_fast_rotation(timing):
     """Over each 3 s dropout the rotation is unknown, more than a filter's Gaussian can hold, so ukf and ukf_bias
     relevel to the specific force after it (heading kept) and keep their inclination within 3 deg RMSE (1.4-1.5;
-    relevelling nothing, ukf scored 14 deg and ukf_bias lost positive-definiteness)."""
+    relevelling nothing, ukf scored 14 deg and ukf_bias lost positive-definiteness). The fixed lag relevels its
+    next keyframe's starting estimate, takes that keyframe's gravity from the samples after the gap and restarts its
+    low-pass when the keyframe corrects the tilt by more than 2 deg (1.3; without these, 10.7 end-timed)."""
     imu, truth = _two_dropouts(timing)
     rep = pipeline.repair_si(imu)
     assert (~rep.gyr_valid).sum() == 2
-    for name in ("ukf", "ukf_bias"):
+    for name in ("ukf", "ukf_bias", "smoother_fixed_lag"):
         assert score(estimators.make(name).run(rep), truth)[0].inclination_rmse_deg < 3.0, name
 
 
