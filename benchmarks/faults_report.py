@@ -7,8 +7,9 @@ samples dropped in bursts of 50-300 ms, 1 % NaN samples, accelerometer x offset 
 scored with the seed calibration and with a calibration fitted on recordings 2 and 3. Each fault alone and
 all together are reported. A second table does the same for three simulated 30 s SI recordings (sim.simulate_si,
 end-timed, BROAD-like rotation up to 4 rad/s at 286 Hz): 5 % of the samples dropped in bursts, and 1 % NaN
-samples; its last row bridges each gap on the sample before it, the rule for a start-timed recording
-(calibration.pipeline.bridge_gaps), to show what the sample timing is worth there.
+samples; one row bridges each gap on the sample before it, the rule for a start-timed recording
+(calibration.pipeline.bridge_gaps), to show what the sample timing is worth there, and the last drops two 3 s
+stretches, over which the rotation is unknown.
 """
 from __future__ import annotations
 
@@ -96,18 +97,21 @@ def main(argv=None) -> int:
 
 def _si_table(ests: list, seed: int) -> None:
     """The SI recordings' table: mean over three simulated recordings of each estimator's incl / total."""
-    cases = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed"]
+    cases = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed", "two 3 s dropouts"]
     cells = {c: {e: [] for e in ests} for c in cases}
     for k in range(3):
         s = sim.simulate_si(sim.BROAD_SPEC, seed=seed + k)
         rng = np.random.default_rng(seed + k)
         n = len(s.t_s)
         keep = _bursts(rng, n, int(0.3 * sim.BROAD_SPEC.rate_hz))
+        long = np.ones(n, bool)
+        for t0 in (10.0, 20.0):  # longer than pipeline.UNKNOWN_GAP_S: the rotation over each is unknown
+            long[(s.t_s >= t0) & (s.t_s < t0 + 3.0)] = False
         nan = rng.choice(np.flatnonzero(keep & (s.t_s > 3.0)), int(0.01 * n), replace=False)
         ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
         truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
         for case in cases:
-            m = np.ones(n, bool) if case in ("none", "NaN samples") else keep
+            m = np.ones(n, bool) if case in ("none", "NaN samples") else long if "3 s" in case else keep.copy()
             if case == "NaN samples":
                 m[nan] = False  # a NaN row is skipped on reading (data.io.read_imu_csv)
             timing = "start" if "start-timed" in case else "end"

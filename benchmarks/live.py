@@ -7,6 +7,9 @@ final instead (between delay_s and delay_s + 2 key_dt_s later), the last ones at
 Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream with an
 InputError naming the line. Comment lines before the header are read as an SI CSV file's are
 (``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
+Gaps are not bridged (that needs the samples after them); an end-timed sample after a gap longer than
+``calibration.pipeline.UNKNOWN_GAP_S`` carries no rate over it. A start-timed stream's gap is held at the rate
+before it, which is known only once the gap is over.
 """
 from __future__ import annotations
 

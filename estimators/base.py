@@ -180,8 +180,8 @@ class Estimator:
     def update(self, t_s: float, gyr_rad_s, acc_m_s2, gyr_valid: bool = True, acc_valid: bool = True) -> np.ndarray:
         """Process one sample; returns quat_wxyz (body -> world) at t_s.
 
-        gyr_valid=False: the gyro sample carries no rate information over the step it starts (frozen or
-        saturated channel, long gap). acc_valid=False: the specific force is unusable (saturated channel).
+        gyr_valid=False: the gyro sample carries no rate information over the step it covers (frozen or
+        saturated channel, long gap; which step: the recording's ``sample_timing`` given to ``initialise``). acc_valid=False: the specific force is unusable (saturated channel).
         """
         if not self.state:
             self.reset()
