@@ -54,8 +54,8 @@ def _si_info(root, n: int, path, imu: ImuSeq) -> dict:
     from orientrack.calibration.faults import intervals
     rest = [] if imu.rest is None else [(round(a, 2), round(b, 2)) for a, b in intervals(imu.rest, imu.t_s - imu.t_s[0])]
     return {"imu_file": str(path), "imu_sha256": sha256(path), "samples": len(imu), "rate_hz": imu.rate_hz,
-            "sample_timing": imu.sample_timing, "calibration": "none (SI recording)", "faults": list(imu.faults), "rest_intervals_s": rest,
-            "trial": root.name(n), "groups": root.groups(n)}
+            "sample_timing": imu.sample_timing, "calibration": "none (SI recording)", "faults": list(imu.faults),
+            "rest_intervals_s": rest, "trial": root.name(n), "groups": root.groups(n)}
 
 
 def load_broad(root, n: int, repair: bool = True) -> Dataset:

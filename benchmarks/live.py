@@ -47,7 +47,7 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     it = iter(lines)
     timing, header, at = imu_csv_preamble(it, where)
     if header is None or header.strip().replace(" ", "") != IMU_CSV_HEADER:
-        raise InputError(f"{where}: line {max(at, 1)} must be the header {IMU_CSV_HEADER}")
+        raise InputError(f"{where}: line {at if header is not None else at + 1} must be the header {IMU_CSV_HEADER}")
     if causal is not None:
         causal.sample_timing = timing
     write(TRACK_CSV_HEADER + "\n")

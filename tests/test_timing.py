@@ -252,12 +252,12 @@ def test_an_si_csv_states_a_start_timed_sensor(fast_rotation, tmp_path, capsys):
     assert np.allclose(np.abs(np.sum(q * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
 
 
-@pytest.mark.parametrize("preamble, message", [
-    ("# sample_timing = middle\n", "line 1: sample_timing must be one of end, start, got 'middle'"),
-    ("# recorded on a phone\n# sampel_timing = start\n", "line 2: unknown setting 'sampel_timing'"),
-    ("# sample_timing = start\n# the end\n", "no header line after its 2 comment lines"),
+@pytest.mark.parametrize("preamble, message, live_message", [
+    ("# sample_timing = middle\n", "line 1: sample_timing must be one of end, start, got 'middle'", "line 1: "),
+    ("# recorded on a phone\n# sampel_timing = start\n", "line 2: unknown setting 'sampel_timing'", "line 2: "),
+    ("# sample_timing = start\n# the end\n", "no header line after its 2 comment lines", "line 3 must be the header"),
 ])
-def test_an_si_csv_comment_line_that_is_wrong_is_an_error(tmp_path, preamble, message):
+def test_an_si_csv_comment_line_that_is_wrong_is_an_error(tmp_path, preamble, message, live_message):
     from orientrack.benchmarks import live
     from orientrack.data.io import IMU_CSV_HEADER, read_imu_csv
     body = "" if "the end" in preamble else IMU_CSV_HEADER + "\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n"
@@ -265,5 +265,5 @@ def test_an_si_csv_comment_line_that_is_wrong_is_an_error(tmp_path, preamble, me
     f.write_text(preamble + body)
     with pytest.raises(InputError, match=message.replace("(", r"\(").replace(")", r"\)")):
         read_imu_csv(f)
-    with pytest.raises(InputError, match="line [12]"):
+    with pytest.raises(InputError, match=live_message):
         live.stream(estimators.make("gyro"), (preamble + body).splitlines(), lambda s: None)
