@@ -127,7 +127,7 @@ RELEVEL_S = 0.1
 # unknown). Tracking corrects by less: at most 1.0 deg on the BROAD trials, and under 2 deg on every ESE650 recording
 # (seed or loo calibration), whose tracks the restart leaves bit-identical.
 LP_RESTART_TILT_RAD = math.radians(2.0)
-_LP_RESTART_COS = 1.0 - math.cos(LP_RESTART_TILT_RAD)  # 2 (x^2 + y^2) of a correction quaternion at that tilt
+_LP_RESTART_XY2 = 1.0 - math.cos(LP_RESTART_TILT_RAD)  # 2 (x^2 + y^2) of a correction quaternion at that tilt
 
 
 class _Log:
@@ -298,7 +298,7 @@ class _Engine:
                 self._capture_lagged()
         if self.lowpass and not math.isnan(self.lp[0]):
             d = quat.mul(np.asarray(self.q_key), quat.conj(np.asarray(self.q)))  # the keyframe's correction (world)
-            if 2.0 * (d[1] ** 2 + d[2] ** 2) > _LP_RESTART_COS:  # its tilt exceeds LP_RESTART_TILT_RAD
+            if 2.0 * (d[1] ** 2 + d[2] ** 2) > _LP_RESTART_XY2:  # its tilt exceeds LP_RESTART_TILT_RAD
                 self.lp, self.lp_body = _NO_LP_SPREAD, _NO_LP
         self.q = tuple(self.q_key)
 
