@@ -297,8 +297,12 @@ class _Engine:
             while self.delay < self.p.lag_s and self.pending and self.pending[0][1] <= t - self.delay:
                 self._capture_lagged()
         if self.lowpass and not math.isnan(self.lp[0]):
-            d = quat.mul(np.asarray(self.q_key), quat.conj(np.asarray(self.q)))  # the keyframe's correction (world)
-            if 2.0 * (d[1] ** 2 + d[2] ** 2) > _LP_RESTART_XY2:  # its tilt exceeds LP_RESTART_TILT_RAD
+            # x, y of the keyframe's correction q_key * q^-1 (world frame): its tilt exceeds LP_RESTART_TILT_RAD?
+            a0, a1, a2, a3 = self.q_key.tolist()
+            b0, b1, b2, b3 = self.q
+            dx = a1 * b0 - a0 * b1 - a2 * b3 + a3 * b2
+            dy = a2 * b0 - a0 * b2 + a1 * b3 - a3 * b1
+            if 2.0 * (dx * dx + dy * dy) > _LP_RESTART_XY2:
                 self.lp, self.lp_body = _NO_LP_SPREAD, _NO_LP
         self.q = tuple(self.q_key)
 
