@@ -13,6 +13,7 @@ from conftest import SHORT
 from orientrack.calibration import sim
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
 from orientrack.data.model import ImuSeq, Track
+from orientrack.estimators.base import end_timed
 
 
 @pytest.fixture(scope="module")
@@ -107,9 +108,8 @@ def _two_dropouts(timing: str):
     """40 s of BROAD-like rotation (up to 4 rad/s, 286 Hz) with two 3 s dropouts, as a recording of the given sample
     timing (not repaired), and its truth."""
     s = sim.simulate_si(dataclasses.replace(sim.BROAD_SPEC, duration_s=40.0), seed=4)
-    gyr = s.gyr_rad_s
-    if timing == "start":  # the same noise on the rates the simulator holds over [t_k, t_k+1]
-        gyr = s.truth.gyr_rad_s + (gyr - np.concatenate([s.truth.gyr_rad_s[:1], s.truth.gyr_rad_s[:-1]]))
+    # start-timed: each step's sample at its start, as a zero-order hold of the same samples
+    gyr = s.gyr_rad_s if timing == "end" else end_timed(s.gyr_rad_s)
     keep = np.ones(len(s.t_s), bool)
     for a in (3000, 7000):
         keep[a:a + 850] = False
