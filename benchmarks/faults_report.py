@@ -97,8 +97,8 @@ def main(argv=None) -> int:
 
 def _si_table(ests: list, seed: int) -> None:
     """The SI recordings' table: mean over three simulated recordings of each estimator's incl / total."""
-    cases = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed", "two 3 s dropouts"]
-    cells = {c: {e: [] for e in ests} for c in cases}
+    labels = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed", "two 3 s dropouts"]
+    cells = {c: {e: [] for e in ests} for c in labels}
     for k in range(3):
         s = sim.simulate_si(sim.BROAD_SPEC, seed=seed + k)
         rng = np.random.default_rng(seed + k)
@@ -107,26 +107,25 @@ def _si_table(ests: list, seed: int) -> None:
         long = np.ones(n, bool)
         for t0 in (10.0, 20.0):  # longer than pipeline.UNKNOWN_GAP_S: the rotation over each is unknown
             long[(s.t_s >= t0) & (s.t_s < t0 + 3.0)] = False
-        nan = rng.choice(np.flatnonzero(keep & (s.t_s > 3.0)), int(0.01 * n), replace=False)
+        nan = np.ones(n, bool)  # a NaN row is skipped on reading (data.io.read_imu_csv)
+        nan[rng.choice(np.flatnonzero(keep & (s.t_s > 3.0)), int(0.01 * n), replace=False)] = False
         ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
         truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
-        for case in cases:
-            m = np.ones(n, bool) if case in ("none", "NaN samples") else long if "3 s" in case else keep.copy()
-            if case == "NaN samples":
-                m[nan] = False  # a NaN row is skipped on reading (data.io.read_imu_csv)
-            timing = "start" if "start-timed" in case else "end"
+        # each case: the samples kept, and the sample timing their gaps are bridged as (they are end-timed)
+        cases = zip(labels, [np.ones(n, bool), keep, nan, keep, long], ["end", "end", "end", "start", "end"])
+        for label, m, timing in cases:
             imu = pipeline.repair_si(ImuSeq(t_s=s.t_s[m], gyr_rad_s=s.gyr_rad_s[m], acc_m_s2=s.acc_m_s2[m],
                                             sample_timing=timing))
             imu = dataclasses.replace(imu, sample_timing="end")
             for e in ests:
-                cells[case][e].append(score(estimators.make(e).run(imu), truth)[0])
+                cells[label][e].append(score(estimators.make(e).run(imu), truth)[0])
     print("\nSI recordings (end-timed), mean of 3:\n")
     print("| faults | " + " | ".join(f"{e} incl / total" for e in ests) + " |")
     print("|---|" + "---|" * len(ests))
-    for case in cases:
-        print(f"| {case} | " + " | ".join(
+    for label in labels:
+        print(f"| {label} | " + " | ".join(
             f"{np.mean([r.inclination_rmse_deg for r in rs]):.2f} / {np.mean([r.total_rmse_deg for r in rs]):.2f}"
-            for rs in cells[case].values()) + " |")
+            for rs in cells[label].values()) + " |")
 
 
 if __name__ == "__main__":
