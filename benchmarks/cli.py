@@ -189,11 +189,10 @@ def track_main(argv=None):
     ap.add_argument("--truth-max-offset-s", type=float, default=0.5, metavar="S")
     _max_gap_arg(ap)
     a = ap.parse_args(argv)
-    _check_max_gap(a)
+    _check_positive_s(a.max_gap_s, "--max-gap-s")
     if a.truth_clock == "estimate" and not a.truth:
         raise InputError("--truth-clock estimate estimates the offset of --truth's clock; pass --truth too")
-    if not (a.truth_max_offset_s > 0 and math.isfinite(a.truth_max_offset_s)):
-        raise InputError(f"--truth-max-offset-s {a.truth_max_offset_s}: must be a number of seconds > 0")
+    _check_positive_s(a.truth_max_offset_s, "--truth-max-offset-s")
     if not (a.causal_delay_s >= 0 and math.isfinite(a.causal_delay_s)):
         raise InputError(f"--causal-delay-s {a.causal_delay_s}: must be a number of seconds >= 0")
     if a.causal_delay_s and a.calibration != "causal":
@@ -272,9 +271,9 @@ def _max_gap_arg(ap) -> None:
                     help=f"truth frames further apart than this are not slerped across (default {TRUTH_MAX_GAP_S:g})")
 
 
-def _check_max_gap(a) -> None:
-    if not (a.max_gap_s > 0 and math.isfinite(a.max_gap_s)):
-        raise InputError(f"--max-gap-s {a.max_gap_s}: must be a number of seconds > 0")
+def _check_positive_s(value: float, flag: str) -> None:
+    if not (value > 0 and math.isfinite(value)):
+        raise InputError(f"{flag} {value}: must be a number of seconds > 0")
 
 
 def _score_line(res: dict) -> str:
@@ -300,7 +299,7 @@ def score_main(argv=None):
     a = ap.parse_args(argv)
     if not (a.skip_s >= 0):
         raise InputError(f"--skip-s {a.skip_s}: must be >= 0")
-    _check_max_gap(a)
+    _check_positive_s(a.max_gap_s, "--max-gap-s")
     if a.json and Path(a.json).exists() and not a.force:
         raise InputError(f"{a.json}: exists already (pass --force to overwrite)")
     est = read_track(a.track, strict_unit=True)
