@@ -105,6 +105,7 @@ def _si_gyro(a):
 
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
+    from orientrack.data.io import BEYOND_LIMITS
     from . import live
     if a.out != "-":
         raise InputError("--live writes to standard output: pass --out - (a file would be half-written if the "
@@ -148,8 +149,9 @@ def _track_live(a) -> int:
                 f"{causal.waited_s:.1f} s waited)")
     else:
         counts = run()
-    sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}"
-                     + (f"; {counts['skipped']} NaN/inf rows skipped" if counts["skipped"] else "") + note + "\n")
+    skipped = "".join(f"; {counts[k]} {what} skipped" for k, what in (
+        ("skipped", "NaN/inf rows"), ("corrupt", f"rows {BEYOND_LIMITS} (corrupt)")) if counts[k])
+    sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}{skipped}{note}\n")
     return 0
 
 

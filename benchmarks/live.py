@@ -4,9 +4,11 @@ The first ``init_s`` seconds are buffered to initialise the estimator (tilt, gyr
 rest window, exactly as ``run`` does), then every sample goes through ``update`` and its orientation is
 written at once. With ``smoother_fixed_lag``'s ``output="lagged"`` each sample's row is written once it is
 final instead (between delay_s and delay_s + 2 key_dt_s later), the last ones at the end of the stream.
-Rows with NaN/inf values are skipped and counted; anything else malformed stops the stream with an
-InputError naming the line. Comment lines before the header are read as an SI CSV file's are
-(``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
+Rows with NaN/inf values, or isolated rows beyond ``data.io.beyond_limits``' (corrupt), are skipped and counted;
+anything else malformed stops the stream with an InputError naming the line, as do more rows beyond the limits in a
+row (``data.io.corrupt_samples``), stamps that are not seconds and a specific force that is not m/s^2
+(``data.io.check_si_units``, on the initial window). Comment lines before the header are read as an SI CSV file's
+are (``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
 Gaps are not bridged (that needs the samples after them); an end-timed sample after a gap longer than
 ``calibration.pipeline.UNKNOWN_GAP_S`` carries no rate over it. A start-timed stream's gap is held at the rate
 before it, which is known only once the gap is over.
@@ -18,7 +20,8 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from orientrack.data.io import IMU_CSV_HEADER, TRACK_CSV_HEADER, imu_csv_preamble
+from orientrack.data.io import (IMU_CSV_HEADER, MAX_CORRUPT_RUN, TRACK_CSV_HEADER, beyond_limits, check_si_units,
+                                imu_csv_preamble, units_error)
 from orientrack.calibration.pipeline import UNKNOWN_GAP_S
 from orientrack.data.model import ImuSeq, InputError
 
@@ -40,7 +43,7 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     (``t_s,qw,qx,qy,qz``, header first); each row's body rates are corrected to ``gyr_matrix @ rates`` first when
     given (an SI gyro calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
     The stream's sample timing (its comment lines) reaches the estimator and ``causal``.
-    Returns counts (samples, skipped rows)."""
+    Returns counts (samples, skipped NaN/inf rows, skipped corrupt rows)."""
     if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
@@ -53,7 +56,7 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     write(TRACK_CSV_HEADER + "\n")
     init_s = est.params.init_s
     buf: list[list[float]] = []
-    n = skipped = 0
+    n = skipped = corrupt = corrupt_run = 0
     started = False
     t_last = -math.inf
 
@@ -82,6 +85,13 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         if not all(math.isfinite(v) for v in row[1:]):
             skipped += 1
             continue
+        if beyond_limits(np.array([row[1:4]]), np.array([row[4:7]]))[0]:
+            corrupt_run += 1
+            if corrupt_run > MAX_CORRUPT_RUN:
+                raise units_error(f"{where}: line {lineno}", np.array([row[1:4]]), np.array([row[4:7]]))
+            corrupt += 1
+            continue
+        corrupt_run = 0
         if not row[0] > t_last:
             raise InputError(f"{where}: line {lineno}: time stamp {row[0]:.6f} s is not after the previous one "
                              f"({t_last:.6f} s)")
@@ -99,22 +109,23 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
             continue
         buf.append(row + [not long_gap])
         if row[0] - buf[0][0] >= init_s and len(buf) >= 2:
-            _initialise(est, buf, timing)
+            _initialise(est, buf, timing, where)
             for r in buf:
                 emit(r[:7], r[7])
             started = True
     if not started:  # a stream shorter than the initial window: initialise on what there is
         if len(buf) < 2:
             raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
-        _initialise(est, buf, timing)
+        _initialise(est, buf, timing, where)
         for r in buf:
             emit(r[:7], r[7])
     if lagged:
         put_lagged(finish=True)
-    return {"samples": n, "skipped": skipped}
+    return {"samples": n, "skipped": skipped, "corrupt": corrupt}
 
 
-def _initialise(est, rows: list, sample_timing: str) -> None:
+def _initialise(est, rows: list, sample_timing: str, where: str) -> None:
     a = np.asarray(rows, float)
+    check_si_units(a[:, 0], a[:, 4:7], f"{where}: the first {len(a)} samples")
     est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live",
                           sample_timing=sample_timing, gyr_valid=a[:, 7] > 0.5))

@@ -18,7 +18,7 @@ import numpy as np
 import scipy.io
 
 from . import quat
-from .model import SAMPLE_TIMINGS, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
+from .model import G, SAMPLE_TIMINGS, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
 
 IMU_CSV_HEADER = "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2"
 TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
@@ -397,7 +397,7 @@ def _read_text(path: Path) -> str:
     if not path.is_file():
         raise InputError(f"{path}: file not found")
     try:
-        return path.read_text()
+        return path.read_text(encoding="utf-8-sig")  # a byte-order mark (spreadsheet exports) is not text
     except (UnicodeDecodeError, OSError) as e:
         raise InputError(f"{path}: cannot read as text ({type(e).__name__})") from None
 
@@ -435,6 +435,8 @@ def imu_csv_preamble(lines, where: str) -> tuple[str, str | None, int]:
     timing, lineno = "end", 0
     for line in lines:
         lineno += 1
+        if lineno == 1:
+            line = line.lstrip("\ufeff")  # a byte-order mark read as text (a stream; files drop it on decoding)
         s = line.strip()
         if not s.startswith("#"):
             return timing, line, lineno
@@ -452,6 +454,61 @@ def imu_csv_preamble(lines, where: str) -> tuple[str, str | None, int]:
     return timing, None, lineno
 
 
+# bounds of a measurement, beyond the full-scale range of any MEMS IMU (gyros to +/-20,000 deg/s = 349 rad/s,
+# accelerometers to +/-400 g = 3923 m/s^2): an isolated sample beyond them is corrupt, and is skipped as a NaN sample
+# is; more than MAX_CORRUPT_RUN in a row are a recording in other units (deg/s, mg), an error
+GYR_LIMIT_RAD_S = 400.0
+ACC_LIMIT_M_S2 = 4000.0
+MAX_CORRUPT_RUN = 2
+BEYOND_LIMITS = f"beyond {GYR_LIMIT_RAD_S:.0f} rad/s or {ACC_LIMIT_M_S2:.0f} m/s^2"
+# an IMU samples many times a second: a median step longer than this means the stamps are not seconds
+MAX_MEDIAN_STEP_S = 1.0
+
+
+def beyond_limits(gyr_rad_s, acc_m_s2) -> np.ndarray:
+    """(N,) True where a sample (rows of (N, 3) arrays) has a rate beyond GYR_LIMIT_RAD_S or a specific force beyond
+    ACC_LIMIT_M_S2 on any axis (NaN is not beyond)."""
+    with np.errstate(invalid="ignore"):
+        return (np.abs(gyr_rad_s) > GYR_LIMIT_RAD_S).any(axis=1) | (np.abs(acc_m_s2) > ACC_LIMIT_M_S2).any(axis=1)
+
+
+def units_error(where: str, gyr_rad_s, acc_m_s2) -> InputError:
+    """The error for samples beyond the limits in a row: which quantity, how large, and the likely unit."""
+    g, a = float(np.nanmax(np.abs(gyr_rad_s))), float(np.nanmax(np.abs(acc_m_s2)))
+    if g > GYR_LIMIT_RAD_S:
+        return InputError(f"{where}: rates up to {g:.4g}, beyond any gyro's range in rad/s ({GYR_LIMIT_RAD_S:.0f}): "
+                          f"the gyro columns must be rad/s (deg/s values look like this)")
+    return InputError(f"{where}: specific force up to {a:.4g}, beyond any accelerometer's range in m/s^2 "
+                      f"({ACC_LIMIT_M_S2:.0f}): the acc columns must be m/s^2 (mg values look like this)")
+
+
+def corrupt_samples(gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, where: str, first_row: int = 0) -> np.ndarray:
+    """(N,) True at the samples beyond the limits (beyond_limits), each to be skipped; an InputError (units_error)
+    where more than MAX_CORRUPT_RUN follow one another (sample i is row first_row + i of where)."""
+    beyond = beyond_limits(gyr_rad_s, acc_m_s2)
+    d = np.diff(np.r_[0, beyond.astype(int), 0])
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    long = np.flatnonzero(ends - starts > MAX_CORRUPT_RUN)
+    if long.size:
+        i, j = starts[long[0]], ends[long[0]]
+        raise units_error(f"{where}: rows {first_row + i}-{first_row + j - 1}", gyr_rad_s[i:j], acc_m_s2[i:j])
+    return beyond
+
+
+def check_si_units(t_s: np.ndarray, acc_m_s2: np.ndarray, where: str) -> None:
+    """An InputError if an SI recording's stamps are not seconds (median step over MAX_MEDIAN_STEP_S: stamps in ms
+    or us) or its specific force is not m/s^2 with gravity in it (median magnitude outside G/2..2G: in g, in mg, or
+    a linear acceleration with gravity removed)."""
+    step = float(np.median(np.diff(t_s)))
+    if step > MAX_MEDIAN_STEP_S:
+        raise InputError(f"{where}: median time step {step:.4g} s ({1 / step:.3g} Hz): t_s must be seconds (stamps in "
+                         f"milliseconds or microseconds look like this)")
+    f = float(np.median(np.linalg.norm(acc_m_s2, axis=1)))
+    if not G / 2 <= f <= 2 * G:
+        raise InputError(f"{where}: median specific force {f:.2f} m/s^2, where gravity alone is {G:.2f}: the acc "
+                         f"columns must be m/s^2 with gravity in them (in g, multiply by {G})")
+
+
 def read_imu_csv(path, name: str | None = None) -> ImuSeq:
     """SI IMU CSV with header t_s,gyr_x_rad_s,...,acc_z_m_s2 (any rate), after optional comment lines
     (``imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval)."""
@@ -464,13 +521,18 @@ def read_imu_csv(path, name: str | None = None) -> ImuSeq:
         raise InputError(f"{path}: row {int(np.flatnonzero(~np.isfinite(a[:, 0]))[0]) + at + 1} has no valid time "
                          f"stamp")
     check_times(a[:, 0], str(path))
-    bad = ~np.isfinite(a[:, 1:]).all(axis=1)
+    nan = ~np.isfinite(a[:, 1:]).all(axis=1)
+    beyond = corrupt_samples(a[:, 1:4], a[:, 4:7], str(path), first_row=at + 1)
+    bad = nan | beyond
     faults = ()
     if bad.any():  # isolated bad samples are skipped, and said so
         if bad.mean() > 0.5 or (~bad).sum() < 2:
-            raise InputError(f"{path}: {int(bad.sum())} of {len(a)} rows have NaN or inf values")
-        faults = (f"{int(bad.sum())} NaN/inf samples skipped",)
+            raise InputError(f"{path}: {int(bad.sum())} of {len(a)} rows have NaN or inf values or values "
+                             f"{BEYOND_LIMITS}")
+        faults = tuple(f"{int(m.sum())} {what} skipped" for m, what in (
+            (nan, "NaN/inf samples"), (beyond, f"samples {BEYOND_LIMITS} (corrupt)")) if m.any())
         a = a[~bad]
+    check_si_units(a[:, 0], a[:, 4:7], str(path))
     return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name or Path(path).stem, faults=faults,
                   sample_timing=timing)
 

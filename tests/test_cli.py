@@ -261,6 +261,11 @@ def test_track_live_lagged_fixed_lag_writes_every_row_once(sim_root, tmp_path):
     (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0\n", "line 3 has 6 columns"),
     (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,x\n", "line 3 is not numeric"),
     (["--estimator", "ukf", "--out", "-"], "HEADER\n0.02,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n", "not after"),
+    (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,9.8\n10,0,0,0,0,0,9.8\n20,0,0,0,0,0,9.8\n",
+     "stdin: the first 2 samples: median time step 10 s"),
+    (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,1\n0.01,0,0,0,0,0,1\n", "in g, multiply"),
+    (["--estimator", "ukf", "--out", "-"],
+     "HEADER\n0,0,0,0,0,0,9.8\n" + "".join(f"0.0{i},500,0,0,0,0,9.8\n" for i in (1, 2, 3)), "line 5: rates up to 500"),
 ])
 def test_track_live_bad_input_exit_2_one_line(args, stdin, msg):
     from orientrack.data.io import IMU_CSV_HEADER
@@ -270,6 +275,20 @@ def test_track_live_bad_input_exit_2_one_line(args, stdin, msg):
                        input=text, capture_output=True, text=True)
     assert r.returncode == 2, r.stderr
     assert msg in r.stderr and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+def test_track_live_reads_a_byte_order_mark_and_skips_a_corrupt_row():
+    """A stream that starts with a byte-order mark is read as one without it; a row beyond any IMU's range is
+    skipped and counted, as a NaN row is."""
+    from orientrack.data.io import IMU_CSV_HEADER
+    rows = [f"{k * 0.01:.2f},0,0,0.1,0,0,9.8" for k in range(200)]
+    rows[50] = "0.50,1e30,0,0,0,0,9.8"
+    r = subprocess.run([sys.executable, "-c", "import sys; from orientrack.benchmarks.cli import track_main; "
+                        "sys.exit(track_main(sys.argv[1:]))", "-", "--live", "--estimator", "gyro", "--out", "-"],
+                       input="\ufeff" + IMU_CSV_HEADER + "\n" + "\n".join(rows) + "\n", capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "199 samples streamed through gyro; 1 rows beyond 400 rad/s or 4000 m/s^2 (corrupt) skipped" in r.stderr
+    assert len(r.stdout.splitlines()) == 200 and "0.500000000," not in r.stdout
 
 
 def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys):

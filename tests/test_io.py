@@ -5,8 +5,8 @@ import scipy.io
 
 from orientrack.benchmarks.metrics import score
 from orientrack.data import quat
-from orientrack.data.io import (DataRoot, read_cam, read_imu_csv, read_imu_raw, read_track, read_vicon, truth_glitches,
-                     vicon_track, write_cam, write_imu_csv, write_track)
+from orientrack.data.io import (IMU_CSV_HEADER, DataRoot, read_cam, read_imu_csv, read_imu_raw, read_track, read_vicon,
+                               truth_glitches, vicon_track, write_cam, write_imu_csv, write_track)
 from orientrack.data.model import ImuSeq, InputError, Track, Vicon
 
 
@@ -33,11 +33,73 @@ def test_tum_column_order(tmp_path):
 
 def test_imu_csv_round_trip(tmp_path):
     rng = np.random.default_rng(2)
-    imu = ImuSeq(t_s=np.arange(30) * 0.002, gyr_rad_s=rng.normal(size=(30, 3)), acc_m_s2=rng.normal(size=(30, 3)))
+    imu = ImuSeq(t_s=np.arange(30) * 0.002, gyr_rad_s=rng.normal(size=(30, 3)),
+                 acc_m_s2=rng.normal(size=(30, 3)) + [0, 0, 9.81])
     write_imu_csv(tmp_path / "i.csv", imu)
     back = read_imu_csv(tmp_path / "i.csv")
     assert np.allclose(back.gyr_rad_s, imu.gyr_rad_s) and np.allclose(back.acc_m_s2, imu.acc_m_s2)
     assert back.rate_hz == pytest.approx(500.0)
+
+
+def _si_rows(n=400, rate_hz=200.0):
+    """(n, 7) rows of an SI recording: t_s, a turn about a tilted axis up to 8 rad/s, gravity plus noise (m/s^2)."""
+    rng = np.random.default_rng(3)
+    t = np.arange(n) / rate_hz
+    gyr = np.outer(np.sin(t), [1.5, -1.0, 8.0]) + rng.normal(0, 0.01, (n, 3))
+    acc = np.array([0.5, -0.3, 9.79]) + rng.normal(0, 0.05, (n, 3))
+    return np.column_stack([t, gyr, acc])
+
+
+def _write_rows(path, rows, encoding="utf-8"):
+    lines = [IMU_CSV_HEADER] + [",".join(f"{v:.9g}" for v in r) for r in rows]
+    path.write_text("\n".join(lines) + "\n", encoding=encoding)
+
+
+def test_imu_csv_with_a_byte_order_mark_reads_as_without(tmp_path):
+    """A spreadsheet's UTF-8 export starts with a byte-order mark; the file reads as the same file without it."""
+    rows = _si_rows()
+    _write_rows(tmp_path / "plain.csv", rows)
+    _write_rows(tmp_path / "bom.csv", rows, encoding="utf-8-sig")
+    assert (tmp_path / "bom.csv").read_bytes().startswith(b"\xef\xbb\xbf")
+    a, b = read_imu_csv(tmp_path / "plain.csv"), read_imu_csv(tmp_path / "bom.csv")
+    assert np.array_equal(a.t_s, b.t_s) and np.array_equal(a.gyr_rad_s, b.gyr_rad_s)
+    assert np.array_equal(a.acc_m_s2, b.acc_m_s2)
+
+
+@pytest.mark.parametrize("edit, match", [
+    (lambda r: r * [1000, 1, 1, 1, 1, 1, 1], "median time step 5 s .* t_s must be seconds"),
+    (lambda r: r * [1e6, 1, 1, 1, 1, 1, 1], "t_s must be seconds"),
+    (lambda r: r / [1, 1, 1, 1, 9.80665, 9.80665, 9.80665], "median specific force 1.00 m/s.2.*in g, multiply"),
+    (lambda r: r - [0, 0, 0, 0, 0.5, -0.3, 9.79], "with gravity in them"),
+    (lambda r: r * [1, 1, 1, 1, 1000, 1000, 1000], "rows 2-401: specific force up to .*mg values"),
+    (lambda r: r * [1, 57.3, 57.3, 57.3, 1, 1, 1], "rows .*: rates up to .*deg/s values"),
+])
+def test_imu_csv_in_other_units_is_a_one_line_error(tmp_path, edit, match):
+    """Stamps in ms or us, a specific force in g, in mg or without gravity, rates in deg/s: each an InputError
+    naming the file, the likely unit and where."""
+    p = tmp_path / "i.csv"
+    _write_rows(p, edit(_si_rows()))
+    with pytest.raises(InputError, match=match) as e:
+        read_imu_csv(p)
+    assert str(p) in str(e.value) and "\n" not in str(e.value)
+
+
+def test_isolated_corrupt_samples_are_skipped_as_nan_samples_are(tmp_path):
+    """A sample beyond any IMU's range (a corrupt value) is dropped and said so, as a NaN sample is: the recording
+    reads as the one with NaN in those rows; three such samples in a row are an error naming their rows."""
+    rows, nan = _si_rows(), _si_rows()
+    rows[100, 2], rows[250, 6], rows[251, 1] = 1e30, -5e3, 1e3
+    nan[[100, 250, 251], 1] = np.nan
+    _write_rows(tmp_path / "corrupt.csv", rows)
+    _write_rows(tmp_path / "nan.csv", nan)
+    a, b = read_imu_csv(tmp_path / "corrupt.csv"), read_imu_csv(tmp_path / "nan.csv")
+    assert len(a) == len(rows) - 3 and np.array_equal(a.t_s, b.t_s) and np.array_equal(a.acc_m_s2, b.acc_m_s2)
+    assert a.faults == ("3 samples beyond 400 rad/s or 4000 m/s^2 (corrupt) skipped",)
+    assert b.faults == ("3 NaN/inf samples skipped",)
+    rows[252, 3] = -600.0
+    _write_rows(tmp_path / "run.csv", rows)
+    with pytest.raises(InputError, match=r"run.csv: rows 252-254: rates up to 1000,"):
+        read_imu_csv(tmp_path / "run.csv")
 
 
 def test_imu_csv_wrong_header(tmp_path):
