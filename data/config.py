@@ -57,14 +57,21 @@ DEFAULTS = {
 }
 
 
+# no setting needs a number larger in magnitude; squared and multiplied, larger ones overflow
+FLOAT_LIMIT = 1e100
+
+
 def check_type(v, want: type, where: str, optional: bool = False):
-    """v as a value of type ``want`` (bool, int, float, str or list; an int serves as a float, which must be finite),
-    else an InputError naming ``where``. optional: None (or the text "none", as TOML has no null) is accepted too."""
+    """v as a value of type ``want`` (bool, int, float, str or list; an int serves as a float, which must be finite
+    and at most FLOAT_LIMIT in magnitude), else an InputError naming ``where``. optional: None (or the text "none",
+    as TOML has no null) is accepted too."""
     if optional and (v is None or isinstance(v, str) and v.lower() == "none"):
         return None
     if want is float and isinstance(v, (int, float)) and not isinstance(v, bool):
         if not math.isfinite(v):
             raise InputError(f"{where}: must be a finite number, got {v!r}")
+        if abs(v) > FLOAT_LIMIT:
+            raise InputError(f"{where}: must be at most {FLOAT_LIMIT:g} in magnitude, got {v!r}")
         return float(v)
     if isinstance(v, want) and not (want is int and isinstance(v, bool)):
         return v
@@ -100,6 +107,15 @@ def parse_datasets(spec, where: str = "datasets") -> list[int] | None:
     if not out or min(out) < 1:
         raise InputError(f"{where}: datasets must be positive integers, got {spec!r}")
     return out
+
+
+# the numbers of [bench] and [panorama] that have a range: (section, key, bound, bound excluded, upper bound excluded)
+_RANGES = (("bench", "causal_first_rad", 0, True, None), ("bench", "causal_delay_s", 0, False, None),
+           ("bench", "truth_max_offset_s", 0, True, None), ("bench", "skip_s", 0, False, None),
+           ("bench", "max_gap_s", 0, True, None), ("bench", "jobs", 1, False, None),
+           ("bench", "sim_datasets", 1, False, None), ("panorama", "dataset", 1, False, None),
+           ("panorama", "width", 1, False, None), ("panorama", "height", 1, False, None),
+           ("panorama", "hfov_deg", 0, True, 180), ("panorama", "vfov_deg", 0, True, 180))
 
 
 def _check_keys(d: dict, allowed: dict, where: str) -> None:
@@ -152,14 +168,13 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     cfg["estimators"][name] = merged
     if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self", "causal"):
         raise InputError(f"calibration must be seed, rig, loo, self or causal, got {cfg['bench']['calibration']!r}")
-    if not cfg["bench"]["causal_first_rad"] > 0:
-        raise InputError(f"[bench] causal_first_rad must be > 0, got {cfg['bench']['causal_first_rad']!r}")
-    if not cfg["bench"]["causal_delay_s"] >= 0:
-        raise InputError(f"[bench] causal_delay_s must be >= 0, got {cfg['bench']['causal_delay_s']!r}")
+    for section, key, low, strict, high in _RANGES:
+        v = cfg[section][key]
+        if not ((v > low if strict else v >= low) and (high is None or v < high)):
+            raise InputError(f"[{section}] {key} must be {'>' if strict else '>='} {low}"
+                             f"{'' if high is None else f' and < {high}'}, got {v!r}")
     if cfg["bench"]["truth_clock"] not in ("given", "estimate"):
         raise InputError(f"[bench] truth_clock must be given or estimate, got {cfg['bench']['truth_clock']!r}")
-    if not cfg["bench"]["truth_max_offset_s"] > 0:
-        raise InputError(f"[bench] truth_max_offset_s must be > 0, got {cfg['bench']['truth_max_offset_s']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):
         raise InputError(f"[panorama] calibration must be seed or rig, got {cfg['panorama']['calibration']!r}")
     parse_datasets(cfg["bench"]["datasets"])

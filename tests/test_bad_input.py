@@ -219,6 +219,22 @@ def test_config_rejects_unknown_keys_and_bad_toml(key, value, section, broken):
             assert (key in str(e.value)) or ("nope" in str(e.value))
 
 
+@pytest.mark.parametrize("section, key", [(s, k) for s, k, *_ in config._RANGES])
+def test_config_numbers_out_of_range_are_one_line_errors(section, key):
+    """Every [bench] and [panorama] number with a range: just past its bound an error naming the key and the range,
+    at the bound where the bound is allowed, and its default within."""
+    _, _, low, strict, high = next(r for r in config._RANGES if r[:2] == (section, key))
+    kind = type(config.DEFAULTS[section][key])
+    outside = [low if strict else low - (1 if kind is int else 1e-6)] + ([high] if high is not None else [])
+    for v in outside:
+        with pytest.raises(InputError, match=rf"^\[{section}\] {key} must be {'>' if strict else '>='} {low}") as e:
+            estimators.load_config(None, {section: {key: kind(v)}})
+        assert "\n" not in str(e.value)
+    if not strict:
+        assert estimators.load_config(None, {section: {key: kind(low)}})[section][key] == low
+    estimators.load_config(None, {section: {key: config.DEFAULTS[section][key]}})
+
+
 @settings(max_examples=30, **SETTINGS)
 @given(key=st.from_regex(r"[a-z]{3,10}", fullmatch=True), broken=st.booleans())
 def test_rig_calibration_rejects_unknown_keys(key, broken):

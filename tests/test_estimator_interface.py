@@ -106,6 +106,7 @@ def test_registry_errors():
     ("UkfParams", {"mean": "median"}, r"UkfParams.mean: must be one of gradient, eigen"),
     ("UkfParams", {"plain": 1}, r"UkfParams.plain: must be true or false"),
     ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
+    ("UkfParams", {"acc_noise_m_s2": 1e300}, r"acc_noise_m_s2: must be at most 1e\+100 in magnitude, got 1e\+300"),
     ("UkfBiasParams", {"mean_iter": 2.5}, r"mean_iter: must be an integer"),
     ("UkfBiasParams", {"gyr_scale_state_form": "full"}, r"gyr_scale_state_form: must be one of diagonal, symmetric"),
     ("UkfBiasParams", {"gyr_scale_std": 0.003, "gyr_scale_state_std": 0.01},
