@@ -91,6 +91,10 @@ def _estimator_from_args(a):
     from orientrack import estimators
     from orientrack.data import config
     sets = [s if "." in s.partition("=")[0] else f"{a.estimator}.{s}" for s in a.set]
+    for s in sets:
+        if s.partition(".")[0] != a.estimator:
+            raise InputError(f"--set {s}: sets a parameter of {s.partition('.')[0]}, but track runs {a.estimator} "
+                             f"(KEY=VALUE sets one of its own)")
     cfg = estimators.load_config(a.config, config.parse_set(sets))
     return estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
 

@@ -148,7 +148,9 @@ def test_track_scores_and_plots_against_a_truth_file(tmp_path, capsys):
              ([*args[:4], str(tmp_path / "u.tum"), "--truth", str(tmp_path / "late.tum")], "no overlap in time"),
              ([*args[:4], str(tmp_path / "u.tum"), "--plot", str(tmp_path / "u.svg")], "--plot must end in .png"),
              ([str(tmp_path / "i.csv"), "--estimator", "ukf", "--live", "--out", "-", "--truth",
-               str(tmp_path / "truth.tum")], "track the file without --live"))
+               str(tmp_path / "truth.tum")], "track the file without --live"),
+             ([*args[:4], str(tmp_path / "u.tum"), "--set", "smoother.init_s=1"],
+              "--set smoother.init_s=1: sets a parameter of smoother, but track runs ukf"))
     for argv, msg in cases:
         assert track_main(argv) == 2
         err = capsys.readouterr().err
