@@ -12,7 +12,7 @@ from orientrack.data.model import InputError, Track
 from . import quality
 from .build import Result, build
 from .camera import Camera
-from .render import camera_stamps, read_texture, render_frames
+from .render import camera_stamps, check_fps, read_texture, render_frames
 
 def _calibrated_imu(root: DataRoot, n: int, calibration: str):
     from orientrack.calibration import pipeline, select
@@ -46,13 +46,14 @@ def render_dataset(texture_path, root: DataRoot, n: int, out_root, fps: float = 
                    track: Track | None = None) -> Path:
     """Write out_root/cam/camN.mat rendered along the trajectory (``track`` if given, else trajectory_spec's,
     IMU clock); returns its path."""
+    check_fps(fps)
     tex = texture if texture is not None else read_texture(texture_path)
     tr = track if track is not None else trajectory(root, n, trajectory_spec, calibration)
     imu_t = read_imu_raw(root.imu_path(n)).t_s
     t0, t1 = max(tr.t_s[0], imu_t[0]), min(tr.t_s[-1], imu_t[-1])
     if t1 - t0 < 1.0 / fps:
         raise InputError(f"dataset {n}: trajectory and IMU overlap for {max(t1 - t0, 0):.2f} s only")
-    t_cam = camera_stamps(t0, t1, fps)
+    t_cam = camera_stamps(t0, t1, fps, camera.height * camera.width * 3)
     frames = render_frames(tex, tr, t_cam, camera)
     path = Path(out_root) / "cam" / f"cam{n}.mat"
     write_cam(path, frames, t_cam)

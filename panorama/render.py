@@ -1,6 +1,7 @@
 """Render the camera stream a rig would have seen: equirectangular texture + trajectory + camera stamps."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -64,7 +65,20 @@ def render_frames(texture: np.ndarray, track: Track, t_cam: np.ndarray, camera: 
     return out
 
 
-def camera_stamps(t0: float, t1: float, fps: float) -> np.ndarray:
-    if fps <= 0:
-        raise InputError(f"--fps must be positive, got {fps}")
+MAX_RENDER_BYTES = 4 << 30  # a stream is rendered in memory: at most this many bytes of frames
+
+
+def check_fps(fps: float) -> None:
+    if not (math.isfinite(fps) and fps > 0):
+        raise InputError(f"--fps must be a positive number, got {fps}")
+
+
+def camera_stamps(t0: float, t1: float, fps: float, frame_bytes: int = 0) -> np.ndarray:
+    """Frame stamps from t0 up to t1 (s) at fps; an InputError if they are more than MAX_RENDER_BYTES of frames of
+    frame_bytes each."""
+    check_fps(fps)
+    n = math.ceil((t1 - t0) * fps)
+    if n * frame_bytes > MAX_RENDER_BYTES:
+        raise InputError(f"--fps {fps:g} over {t1 - t0:.1f} s is {n} frames, {n * frame_bytes / 2 ** 30:.3g} GiB: "
+                         f"at most {MAX_RENDER_BYTES >> 30} GiB of frames are rendered (lower --fps)")
     return np.arange(t0, t1, 1.0 / fps)

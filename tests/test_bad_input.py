@@ -5,6 +5,7 @@ command returns exit code 2 with exactly one line on stderr, no traceback, and n
 The number of cases run is printed at the end of the test session (conftest.py).
 """
 import io
+import re
 import tempfile
 from pathlib import Path
 
@@ -336,6 +337,21 @@ def test_panorama_render_command_bad_texture(capsys, data):
         rc = panorama_main(["render", "--texture", str(tex), "--data-root", str(root), "--dataset", "1",
                             "--out", str(out), "--calibration", "seed"])
         _one_line_error(capsys, rc, [out / "cam" / "cam1.mat"])
+
+
+@pytest.mark.parametrize("fps, msg", [("0", "--fps must be a positive number, got 0.0"), ("nan", "got nan"),
+                                      ("inf", "got inf"), ("1e9", "frames, .* GiB: at most 4 GiB of frames")])
+def test_panorama_render_command_bad_fps(capsys, tmp_path, fps, msg):
+    """A frame rate that is not a positive number, or one whose stream would not fit in memory, is refused before
+    anything is rendered."""
+    CASES["commands"] += 1
+    root = _root_with(tmp_path / "root")
+    out = tmp_path / "out"
+    rc = panorama_main(["render", "--data-root", str(root), "--dataset", "1", "--out", str(out), "--calibration",
+                        "seed", "--trajectory", "gyro", "--fps", fps])
+    err = capsys.readouterr().err
+    assert rc == 2 and re.search(msg, err) and err.count("\n") == 1, err
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("argv", [
