@@ -109,13 +109,24 @@ def parse_datasets(spec, where: str = "datasets") -> list[int] | None:
     return out
 
 
-# the numbers of [bench] and [panorama] that have a range: (section, key, bound, bound excluded, upper bound excluded)
-_RANGES = (("bench", "causal_first_rad", 0, True, None), ("bench", "causal_delay_s", 0, False, None),
-           ("bench", "truth_max_offset_s", 0, True, None), ("bench", "skip_s", 0, False, None),
-           ("bench", "max_gap_s", 0, True, None), ("bench", "jobs", 1, False, None),
-           ("bench", "sim_datasets", 1, False, None), ("panorama", "dataset", 1, False, None),
-           ("panorama", "width", 1, False, None), ("panorama", "height", 1, False, None),
-           ("panorama", "hfov_deg", 0, True, 180), ("panorama", "vfov_deg", 0, True, 180))
+# the numbers of [bench] and [panorama] that have a range: (section, key, lowest, lowest excluded, highest or None,
+# highest excluded); a panorama's size is capped by its memory (about 50 bytes a pixel: 8192 x 4096 is 1.7 GB)
+_RANGES = (("bench", "causal_first_rad", 0, True, None, False), ("bench", "causal_delay_s", 0, False, None, False),
+           ("bench", "truth_max_offset_s", 0, True, None, False), ("bench", "skip_s", 0, False, None, False),
+           ("bench", "max_gap_s", 0, True, None, False), ("bench", "jobs", 1, False, None, False),
+           ("bench", "sim_datasets", 1, False, None, False), ("panorama", "dataset", 1, False, None, False),
+           ("panorama", "width", 8, False, 8192, False), ("panorama", "height", 4, False, 4096, False),
+           ("panorama", "hfov_deg", 0, True, 180, True), ("panorama", "vfov_deg", 0, True, 180, True))
+
+
+def _in_range(v, low, low_open, high, high_open) -> bool:
+    return (v > low if low_open else v >= low) and (high is None or (v < high if high_open else v <= high))
+
+
+def _range_text(low, low_open, high, high_open) -> str:
+    if high is None:
+        return f"{'>' if low_open else '>='} {low}"
+    return f"in {'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
 
 
 def _check_keys(d: dict, allowed: dict, where: str) -> None:
@@ -168,11 +179,9 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     cfg["estimators"][name] = merged
     if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self", "causal"):
         raise InputError(f"calibration must be seed, rig, loo, self or causal, got {cfg['bench']['calibration']!r}")
-    for section, key, low, strict, high in _RANGES:
-        v = cfg[section][key]
-        if not ((v > low if strict else v >= low) and (high is None or v < high)):
-            raise InputError(f"[{section}] {key} must be {'>' if strict else '>='} {low}"
-                             f"{'' if high is None else f' and < {high}'}, got {v!r}")
+    for section, key, *bounds in _RANGES:
+        if not _in_range(cfg[section][key], *bounds):
+            raise InputError(f"[{section}] {key} must be {_range_text(*bounds)}, got {cfg[section][key]!r}")
     if cfg["bench"]["truth_clock"] not in ("given", "estimate"):
         raise InputError(f"[bench] truth_clock must be given or estimate, got {cfg['bench']['truth_clock']!r}")
     if cfg["panorama"]["calibration"] not in ("seed", "rig"):

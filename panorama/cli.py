@@ -53,13 +53,12 @@ def panorama_main(argv=None):
                                     a.calibration)
         print(f"panorama render: wrote {p}")
         return 0
-    cfg = estimators.load_config(a.config, bconfig.parse_set(a.set))
+    overrides = bconfig.parse_set(a.set)
+    flags = {k: getattr(a, k) for k in ("data_root", "cam_dir", "dataset", "estimator", "width", "height",
+                                        "clock_offset_s", "calibration", "out") if getattr(a, k) is not None}
+    overrides.setdefault("panorama", {}).update(flags)  # the flags are checked as config values are
+    cfg = estimators.load_config(a.config, overrides)
     pc = dict(cfg["panorama"])
-    for k in ("data_root", "cam_dir", "dataset", "estimator", "width", "height", "clock_offset_s", "calibration",
-              "out"):
-        v = getattr(a, k)
-        if v is not None:
-            pc[k] = v
     if pc["estimator"] == "best":
         raise InputError("panorama build: estimator 'best' picks among a bench run's scored estimators; name a "
                          "registry estimator, vicon or a track file")

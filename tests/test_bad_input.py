@@ -222,17 +222,22 @@ def test_config_rejects_unknown_keys_and_bad_toml(key, value, section, broken):
 
 @pytest.mark.parametrize("section, key", [(s, k) for s, k, *_ in config._RANGES])
 def test_config_numbers_out_of_range_are_one_line_errors(section, key):
-    """Every [bench] and [panorama] number with a range: just past its bound an error naming the key and the range,
-    at the bound where the bound is allowed, and its default within."""
-    _, _, low, strict, high = next(r for r in config._RANGES if r[:2] == (section, key))
+    """Every [bench] and [panorama] number with a range: just past either bound an error naming the key and the
+    range, at a bound where the bound is allowed, and its default within."""
+    _, _, low, low_open, high, high_open = next(r for r in config._RANGES if r[:2] == (section, key))
     kind = type(config.DEFAULTS[section][key])
-    outside = [low if strict else low - (1 if kind is int else 1e-6)] + ([high] if high is not None else [])
-    for v in outside:
-        with pytest.raises(InputError, match=rf"^\[{section}\] {key} must be {'>' if strict else '>='} {low}") as e:
+    step = 1 if kind is int else 1e-6
+    cases = [(low if low_open else low - step, False), (low, not low_open)]
+    if high is not None:
+        cases += [(high if high_open else high + step, False), (high, not high_open)]
+    text = config._range_text(low, low_open, high, high_open)
+    for v, allowed in cases:
+        if allowed:
+            assert estimators.load_config(None, {section: {key: kind(v)}})[section][key] == v
+            continue
+        with pytest.raises(InputError, match=rf"^\[{section}\] {key} must be {re.escape(text)}, got") as e:
             estimators.load_config(None, {section: {key: kind(v)}})
         assert "\n" not in str(e.value)
-    if not strict:
-        assert estimators.load_config(None, {section: {key: kind(low)}})[section][key] == low
     estimators.load_config(None, {section: {key: config.DEFAULTS[section][key]}})
 
 
