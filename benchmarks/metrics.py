@@ -74,8 +74,11 @@ def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.
             raise InputError(f"{where}: the truth's frames are {step:.3f} s apart (median), more than the "
                              f"{max_gap_s:g} s gap that is slerped across, so no sample is scored: raise it "
                              f"(bench.max_gap_s; score and track: --max-gap-s)")
+        scored = ("the scoring mask's samples" if sample_mask is not None else
+                  f"scored from {lo:.3f} s, {skip_s:g} s skipped" if window_s is None else
+                  f"scored window {lo:.3f}..{hi:.3f} s")
         raise InputError(f"{where}: no overlapping time range "
-                         f"(estimate {t[0]:.3f}..{t[-1]:.3f} s, truth {tg[0]:.3f}..{tg[-1]:.3f} s)")
+                         f"(estimate {t[0]:.3f}..{t[-1]:.3f} s, {scored}, truth {tg[0]:.3f}..{tg[-1]:.3f} s)")
     q_gt = quat.slerp(tg, gt.quat_wxyz, t[idx])
     return Matched(t_s=t[idx], q_est=est.quat_wxyz[idx], q_gt=q_gt, index=idx)
 
