@@ -9,9 +9,8 @@ anything else malformed stops the stream with an InputError naming the line, as 
 row (``data.io.corrupt_samples``), stamps that are not seconds and a specific force that is not m/s^2
 (``data.io.check_si_units``, on the initial window). Comment lines before the header are read as an SI CSV file's
 are (``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
-Gaps are not bridged (that needs the samples after them); an end-timed sample after a gap longer than
-``calibration.pipeline.UNKNOWN_GAP_S`` carries no rate over it. A start-timed stream's gap is held at the rate
-before it, which is known only once the gap is over.
+Gaps are not bridged (that needs the samples after them); over a step longer than ``data.model.UNKNOWN_GAP_S``
+the project's estimators know no rate, as over a recording's long gap (the peers hold the rate over it).
 """
 from __future__ import annotations
 
@@ -22,7 +21,6 @@ import numpy as np
 
 from orientrack.data.io import (IMU_CSV_HEADER, MAX_CORRUPT_RUN, TRACK_CSV_HEADER, beyond_limits, check_si_units,
                                 imu_csv_preamble, units_error)
-from orientrack.calibration.pipeline import UNKNOWN_GAP_S
 from orientrack.data.model import ImuSeq, InputError
 
 
@@ -69,8 +67,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         for t, q in zip(*est.lagged_rows(finish=finish)[:2]):
             put(t, q)
 
-    def emit(row, gyr_valid=True):
-        q = est.update(row[0], row[1:4], row[4:7], gyr_valid=gyr_valid)
+    def emit(row):
+        q = est.update(row[0], row[1:4], row[4:7])
         if lagged:
             put_lagged()
         else:
@@ -95,9 +93,6 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         if not row[0] > t_last:
             raise InputError(f"{where}: line {lineno}: time stamp {row[0]:.6f} s is not after the previous one "
                              f"({t_last:.6f} s)")
-        # an end-timed sample after a gap longer than UNKNOWN_GAP_S measures only the end of it: the rotation over
-        # the gap is unknown (as calibration.pipeline.bridge_gaps marks it in a recording)
-        long_gap = timing == "end" and math.isfinite(t_last) and row[0] - t_last > UNKNOWN_GAP_S
         t_last = row[0]
         n += 1
         if gyr_matrix is not None:
@@ -105,20 +100,20 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         if causal is not None:
             row[1:4] = causal.push(row[0], row[1:4], row[4:7])
         if started:
-            emit(row, not long_gap)
+            emit(row)
             continue
-        buf.append(row + [not long_gap])
+        buf.append(row)
         if row[0] - buf[0][0] >= init_s and len(buf) >= 2:
             _initialise(est, buf, timing, where)
             for r in buf:
-                emit(r[:7], r[7])
+                emit(r)
             started = True
     if not started:  # a stream shorter than the initial window: initialise on what there is
         if len(buf) < 2:
             raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
         _initialise(est, buf, timing, where)
         for r in buf:
-            emit(r[:7], r[7])
+            emit(r)
     if lagged:
         put_lagged(finish=True)
     return {"samples": n, "skipped": skipped, "corrupt": corrupt}
@@ -128,4 +123,4 @@ def _initialise(est, rows: list, sample_timing: str, where: str) -> None:
     a = np.asarray(rows, float)
     check_si_units(a[:, 0], a[:, 4:7], f"{where}: the first {len(a)} samples")
     est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live",
-                          sample_timing=sample_timing, gyr_valid=a[:, 7] > 0.5))
+                          sample_timing=sample_timing))

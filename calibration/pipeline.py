@@ -17,11 +17,9 @@ from dataclasses import replace
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.model import ImuSeq, InputError, RawImu
+from orientrack.data.model import UNKNOWN_GAP_S, ImuSeq, InputError, RawImu
 from . import faults as F
 from . import model
-
-UNKNOWN_GAP_S = 1.0
 
 
 def drop_bad_samples(raw: RawImu) -> tuple[RawImu, list[str]]:

@@ -18,7 +18,7 @@ import numpy as np
 
 from orientrack.data import quat
 from orientrack.data.config import check_type
-from orientrack.data.model import G, ImuSeq, InputError, Track
+from orientrack.data.model import UNKNOWN_GAP_S, G, ImuSeq, InputError, Track
 
 GYR_DENSITY_FLOOR = 1e-5  # rad/s/sqrt(Hz)
 
@@ -150,6 +150,14 @@ def held_over_step(timing: str, *per_sample: np.ndarray) -> tuple:
     return tuple(end_timed(x) for x in per_sample) if timing == "end" else per_sample
 
 
+def known_steps(t_s: np.ndarray, valid_held: np.ndarray) -> np.ndarray:
+    """Flags re-indexed by held_over_step (entry k: the rate over [t_k, t_k+1] is known) with every step longer than
+    UNKNOWN_GAP_S unknown, whatever its sample's flag."""
+    out = np.array(valid_held, bool)
+    out[:-1] &= np.diff(t_s) <= UNKNOWN_GAP_S
+    return out
+
+
 class Estimator:
     """Base class. Subclasses set ``name``, ``Params`` and implement ``_init_state`` and ``_step``."""
 
@@ -181,7 +189,9 @@ class Estimator:
         """Process one sample; returns quat_wxyz (body -> world) at t_s.
 
         gyr_valid=False: the gyro sample carries no rate information over the step it covers (frozen or
-        saturated channel, long gap; which step: the recording's ``sample_timing`` given to ``initialise``). acc_valid=False: the specific force is unusable (saturated channel).
+        saturated channel; which step: the recording's ``sample_timing`` given to ``initialise``); a step longer than
+        ``data.model.UNKNOWN_GAP_S`` has none whatever the flag. acc_valid=False: the specific force is unusable
+        (saturated channel).
         """
         if not self.state:
             self.reset()

@@ -40,7 +40,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import G, ImuSeq, InputError, Track
 from . import kernels as K
-from .base import Estimator, held_over_step, initial_window, resolve_scale_std, rest_statistics
+from .base import Estimator, held_over_step, initial_window, known_steps, resolve_scale_std, rest_statistics
 from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
@@ -320,7 +320,7 @@ class _Engine:
                     sigma *= math.sqrt(1.0 + self.lp[3] / gate ** 2)
                 self._gravity_factor(g, i, mean / na, sigma)
             return
-        gyr, valid = self._step_rates(arr[:, 1:4], arr[:, 7] > 0)
+        gyr, valid = self._step_rates(arr[:, 0], arr[:, 1:4], arr[:, 7] > 0)
         cut = np.flatnonzero(~valid[:-1] & (np.diff(arr[:, 0]) > RELEVEL_S))
         if cut.size:  # the samples before a step of unknown rotation cannot be turned into this keyframe's frame
             arr, gyr, valid = arr[cut[-1] + 1:], gyr[cut[-1] + 1:], valid[cut[-1] + 1:]
@@ -372,6 +372,7 @@ class _Engine:
         else:  # keep the current bias variable inside the window
             stamps.update(ga.NavFixedLag.stamp_imu_bias(seg, t_new))
         gyr, acc, valid = held_over_step("end" if self.end else "start", arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0)
+        valid = known_steps(t, valid)
         dts = np.diff(t)
         w, d2 = interval_gyro(self.gyr_density, self.kappa, p.unknown_rate_rad_sqrt_s, self.b0, gyr[:-1], valid[:-1],
                               dts, p.gyr_scale_axes)
@@ -380,10 +381,11 @@ class _Engine:
         keyframe_priors(g, p, i + 1)
         self._close_keyframe(g, i + 1, t_new, seg, stamps, arr)
 
-    def _step_rates(self, gyr: np.ndarray, valid: np.ndarray):
-        """Buffered rates (m, 3) and flags re-indexed so that entry k holds over the step after sample k."""
+    def _step_rates(self, t: np.ndarray, gyr: np.ndarray, valid: np.ndarray):
+        """Buffered rates (m, 3) and flags re-indexed so that entry k holds over the step after sample k (at stamps
+        t), a step longer than UNKNOWN_GAP_S without rate."""
         gyr, valid = held_over_step("end" if self.end else "start", gyr, valid)
-        return np.ascontiguousarray(gyr), valid
+        return np.ascontiguousarray(gyr), known_steps(t, valid)
 
     def _keyframe(self) -> None:
         ga, p = self.ga, self.p
@@ -404,7 +406,7 @@ class _Engine:
             self.seg = seg
         else:  # keep the current bias variable inside the window
             stamps.update([ga.FixedLag.stamp_bias(seg, t_new)])
-        gyr, valid = self._step_rates(gyr, valid)
+        gyr, valid = self._step_rates(t, gyr, valid)
         interval_factors(ga, g, p, self.gyr_density, self.kappa, self.b0, gyr[:-1], np.diff(t), valid[:-1], i, seg,
                          self.q_key)
         g.insert_rot(i + 1, np.array(self.q))
@@ -486,7 +488,7 @@ class _Engine:
         m = len(rows) - 1
         bias = self.lag_b[i + 1]
         q = np.empty((len(rows), 4))
-        gyr, valid = self._step_rates(rows[:, 1:4], rows[:, 7] > 0)
+        gyr, valid = self._step_rates(rows[:, 0], rows[:, 1:4], rows[:, 7] > 0)
         blend_between_keys(rows[:, 0], gyr, valid,
                            np.array([0, m], np.int64), np.array([self.lag_q.pop(i), self.lag_q[i + 1]]),
                            bias[None, :].copy(), q)

@@ -6,6 +6,8 @@ import math
 import numba as nb
 import numpy as np
 
+from orientrack.data.model import UNKNOWN_GAP_S
+
 jit = nb.njit(cache=True, fastmath=False, nogil=True)
 # for helpers that take a work record (a tuple of many arrays): inlined where called, so that the record is not
 # passed by value and each array's reference count not touched on every call
@@ -173,8 +175,9 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
     Stops after the first sample that closes a keyframe (t - t_key >= key_dt - dt / 2) or before one that would
     start a block beyond the next or beyond blocks' rows. Returns (index, code, blocks used): code 1, rows[index]
     closes a keyframe; code 2, rows[index] is not processed; code 0, every row is processed (index = len(rows)).
-    A step without rate longer than relevel_s (s) turns q by an unknown rotation: q is relevelled to the sample's
-    specific force (heading kept) if that is valid."""
+    A step longer than UNKNOWN_GAP_S has no rate whatever its flag (and marks its sample's rest block). A step
+    without rate longer than relevel_s (s) turns q by an unknown rotation: q is relevelled to the sample's specific
+    force (heading kept) if that is valid."""
     n = rows.shape[0]
     dq = np.empty(4)
     tmp = np.empty(4)
@@ -206,6 +209,10 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
         if end:
             p0, p1, p2, pv = rows[k, 1], rows[k, 2], rows[k, 3], rows[k, 7]
         dt = t - tp
+        if dt > UNKNOWN_GAP_S:
+            pv = 0.0
+            if rest:
+                blocks[nbl - 1, 8] = 1.0
         if pv != 0:
             strapdown_step(q, p0 - b[0], p1 - b[1], p2 - b[2], dt, dq, tmp, True)
         elif dt > relevel_s and rows[k, 8] != 0:
@@ -231,7 +238,7 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
 def gyro_integrate(t, gyr, valid, q, b, tw, end=False):
     """Strapdown integration: each step uses the rate of the sample that ends it (end: the sample covers the
     interval before its stamp) or of the one that starts it (zero-order hold of the previous sample's rate); a
-    sample without rate (valid False) holds the orientation over its step.
+    sample without rate (valid False) holds the orientation over its step, as does a step longer than UNKNOWN_GAP_S.
 
     q (4,) and b (3,) are the state; tw = [t_prev, w_prev_x, w_prev_y, w_prev_z, w_prev_valid] (t_prev NaN
     before the first sample). Returns (N, 4) orientations at t.
@@ -243,7 +250,7 @@ def gyro_integrate(t, gyr, valid, q, b, tw, end=False):
     for k in range(n):
         if end:
             hold_rate(tw, gyr, valid, k)
-        if not math.isnan(tw[0]) and tw[4] > 0.5:
+        if not math.isnan(tw[0]) and tw[4] > 0.5 and t[k] - tw[0] <= UNKNOWN_GAP_S:
             strapdown_step(q, tw[1] - b[0], tw[2] - b[1], tw[3] - b[2], t[k] - tw[0], dq, tmp, True)
         tw[0] = t[k]
         hold_rate(tw, gyr, valid, k)

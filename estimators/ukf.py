@@ -657,7 +657,7 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
     random walk over the step, the gyro sample as a linear measurement of that omega, the attitude propagated with
     it, then the gravity direction. False if a covariance lost positive-definiteness."""
     wproc2, r_gyr = cfg[KR_W_PROC2], cfg[KR_R_GYR]
-    step_valid = gv[k]
+    step_valid = gv[k] and dt <= K.UNKNOWN_GAP_S
     if not step_valid:
         _forget_rate(w, P)
         unknown_var, dt_turn = unknown_step(q, acc[k], av[k], cfg[KR_UNKNOWN2], dt)
@@ -706,7 +706,7 @@ def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
     covariance lost positive-definiteness."""
     wproc2 = cfg[KR_W_PROC2]
     w_before = cfg[KR_W_BEFORE] > 0.5
-    step_valid = tprev[1] > 0.5  # the step from the previous sample (zero-order hold of its rate)
+    step_valid = tprev[1] > 0.5 and dt <= K.UNKNOWN_GAP_S  # the step from the previous sample (its rate held)
     tprev[1] = 1.0 if gv[k] else 0.0
     if not step_valid:
         # no rate information: assume no rotation, forget omega, let the tilt wander (the
@@ -818,7 +818,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             K.hold_rate(tw, gyr, gv, k)
         if not math.isnan(tw[0]):
             dt = t[k] - tw[0]
-            valid = tw[4] > 0.5
+            valid = tw[4] > 0.5 and dt <= K.UNKNOWN_GAP_S
             w2 = (tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2
             unknown_var, dt_turn = (0.0, dt) if valid else unknown_step(q, acc[k], av[k], unknown2, dt)
             process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown_var, wk.A, sproc2)

@@ -132,17 +132,21 @@ def test_the_filters_relevel_after_a_long_gap_in_fast_rotation(timing):
         assert score(estimators.make(name).run(rep), truth)[0].inclination_rmse_deg < 3.0, name
 
 
-def test_a_live_stream_knows_a_long_gap_has_no_rate():
-    """Streamed live (no gap bridging), an end-timed sample after a dropout longer than UNKNOWN_GAP_S carries no
-    rate over it, as in the repaired recording: gyro and ukf score as on the recording within 0.05 deg (holding the
-    sample's rate over the gap, gyro scored 72 deg inclination and ukf 26)."""
+@pytest.mark.parametrize("timing", ["start", "end"])
+def test_a_live_stream_knows_a_long_gap_has_no_rate(timing):
+    """Streamed live (no gap bridging), a step longer than UNKNOWN_GAP_S has no rate in every estimator's step, of
+    either timing, as in the repaired recording: gyro, ukf, ukf_bias and the fixed lag score as on that recording
+    within 0.05 deg, and so does the unrepaired recording run in one batch (streamed start-timed with the rate
+    before each gap held over it, ukf scored 10.6 deg inclination against 1.49, the fixed lag 7.1 against 1.31;
+    unrepaired end-timed, gyro 72 deg and the fixed lag 107)."""
     from orientrack.benchmarks import live
     from orientrack.data.io import imu_csv_text
-    imu, truth = _two_dropouts("end")
-    for name in ("gyro", "ukf"):
+    imu, truth = _two_dropouts(timing)
+    for name in ("gyro", "ukf", "ukf_bias", "smoother_fixed_lag"):
         rows = []
         live.stream(estimators.make(name), imu_csv_text(imu).splitlines(), rows.append)
         a = np.loadtxt(rows[1:], delimiter=",")
         got = score(Track(t_s=a[:, 0], quat_wxyz=a[:, 1:]), truth)[0].inclination_rmse_deg
         want = score(estimators.make(name).run(pipeline.repair_si(imu)), truth)[0].inclination_rmse_deg
-        assert got == pytest.approx(want, abs=0.05), name
+        raw = score(estimators.make(name).run(imu), truth)[0].inclination_rmse_deg
+        assert got == pytest.approx(want, abs=0.05) and raw == pytest.approx(want, abs=0.05), (name, got, raw, want)
