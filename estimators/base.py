@@ -158,6 +158,17 @@ def known_steps(t_s: np.ndarray, valid_held: np.ndarray) -> np.ndarray:
     return out
 
 
+def long_steps_unknown(imu: ImuSeq) -> ImuSeq:
+    """imu with the sample that holds over each step longer than UNKNOWN_GAP_S marked without rate (the one after
+    the step if the recording is end-timed, the one before it if start-timed), as bridge_gaps marks it."""
+    long = np.flatnonzero(np.diff(imu.t_s) > UNKNOWN_GAP_S)
+    if long.size == 0:
+        return imu
+    valid = imu.gyr_valid_or_all().copy()
+    valid[long + 1 if imu.sample_timing == "end" else long] = False
+    return dataclasses.replace(imu, gyr_valid=valid)
+
+
 class Estimator:
     """Base class. Subclasses set ``name``, ``Params`` and implement ``_init_state`` and ``_step``."""
 

@@ -39,8 +39,8 @@ from scipy.stats import chi2
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, Track
 from . import kernels as K
-from .base import (Estimator, Params, held_over_step, initial_window, resolve_scale_std, rest_statistics,
-                   scaled_gyro_density2)
+from .base import (Estimator, Params, held_over_step, initial_window, long_steps_unknown, resolve_scale_std,
+                   rest_statistics, scaled_gyro_density2)
 
 jit = K.jit
 # rad/s/sqrt(Hz): ESE650's gyro once scaled is about twice this; BROAD's (about 1e-4 at rest, 2e-4 scaled) is below
@@ -625,6 +625,7 @@ class Smoother(Estimator):
 
     def run(self, imu: ImuSeq) -> Track:
         p = self.params
+        imu = long_steps_unknown(imu)
         if p.motion_model == "attitude" and imu.sample_timing == "end":
             # the gravity-direction graph holds each sample over the step after it
             gyr_h, acc_h, valid_h = held_over_step("end", imu.gyr_rad_s, imu.acc_m_s2, imu.gyr_valid_or_all())

@@ -150,3 +150,14 @@ def test_a_live_stream_knows_a_long_gap_has_no_rate(timing):
         want = score(estimators.make(name).run(pipeline.repair_si(imu)), truth)[0].inclination_rmse_deg
         raw = score(estimators.make(name).run(imu), truth)[0].inclination_rmse_deg
         assert got == pytest.approx(want, abs=0.05) and raw == pytest.approx(want, abs=0.05), (name, got, raw, want)
+
+
+@pytest.mark.parametrize("timing", ["start", "end"])
+def test_the_batch_smoother_knows_a_long_gap_has_no_rate_unrepaired(timing):
+    """Given the recording with its two 3 s dropouts as it is (not repaired), the smoother marks the sample that
+    would hold over each as without rate (estimators.base.long_steps_unknown) and scores the repaired recording's
+    inclination within 0.05 deg (0.45 and 0.57; holding the rate over the gaps, 9.7 and 13.3)."""
+    imu, truth = _two_dropouts(timing)
+    got = score(estimators.make("smoother").run(imu), truth)[0].inclination_rmse_deg
+    want = score(estimators.make("smoother").run(pipeline.repair_si(imu)), truth)[0].inclination_rmse_deg
+    assert got == pytest.approx(want, abs=0.05), (got, want)
