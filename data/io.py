@@ -18,7 +18,7 @@ import numpy as np
 import scipy.io
 
 from . import quat
-from .model import G, SAMPLE_TIMINGS, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
+from .model import G, SAMPLE_TIMINGS, UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
 
 IMU_CSV_HEADER = "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2"
 TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
@@ -461,8 +461,9 @@ GYR_LIMIT_RAD_S = 400.0
 ACC_LIMIT_M_S2 = 4000.0
 MAX_CORRUPT_RUN = 2
 BEYOND_LIMITS = f"beyond {GYR_LIMIT_RAD_S:.0f} rad/s or {ACC_LIMIT_M_S2:.0f} m/s^2"
-# an IMU samples many times a second: a median step longer than this means the stamps are not seconds
-MAX_MEDIAN_STEP_S = 1.0
+# a recording whose median step is longer than this would carry no rate at all (UNKNOWN_GAP_S): an IMU samples many
+# times a second, so its stamps are not seconds
+MAX_MEDIAN_STEP_S = UNKNOWN_GAP_S
 
 
 def beyond_limits(gyr_rad_s, acc_m_s2) -> np.ndarray:

@@ -39,7 +39,8 @@ def intervals(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
 G = 9.80665  # standard gravity, m/s^2
 TRUTH_MAX_GAP_S = 0.05  # truth stamps further apart than this are a dropout: nothing is interpolated across it
 # no gyro sample's rate holds over a step longer than this: the rotation over it is unknown (calibration.pipeline's
-# bridge_gaps marks the sample that would hold over it; the streaming estimators' steps treat it so whatever the flags)
+# bridge_gaps marks the sample that would hold over it; the streaming estimators' steps, and the batch smoother
+# through estimators.base.long_steps_unknown, treat it so whatever the flags; the peers do not)
 UNKNOWN_GAP_S = 1.0
 
 
