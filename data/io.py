@@ -18,7 +18,8 @@ import numpy as np
 import scipy.io
 
 from . import quat
-from .model import G, SAMPLE_TIMINGS, UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times, intervals
+from .model import (G, SAMPLE_TIMINGS, UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times,
+                    intervals)
 
 IMU_CSV_HEADER = "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2"
 TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
