@@ -110,12 +110,13 @@ def parse_datasets(spec, where: str = "datasets") -> list[int] | None:
 
 
 # the numbers of [bench] and [panorama] that have a range: (section, key, lowest, lowest excluded, highest or None,
-# highest excluded); a panorama's size is capped by its memory (about 50 bytes a pixel: 8192 x 4096 is 1.7 GB)
+# highest excluded). A panorama's size is capped where its memory nears 1 GiB: `panorama build` at 4096 x 2048 peaked
+# at 828 MB RSS (1024 x 512: 334 MB); the camera's 5.3 pixels a degree already fill 1920 x 960
 _RANGES = (("bench", "causal_first_rad", 0, True, None, False), ("bench", "causal_delay_s", 0, False, None, False),
            ("bench", "truth_max_offset_s", 0, True, None, False), ("bench", "skip_s", 0, False, None, False),
            ("bench", "max_gap_s", 0, True, None, False), ("bench", "jobs", 1, False, None, False),
            ("bench", "sim_datasets", 1, False, None, False), ("panorama", "dataset", 1, False, None, False),
-           ("panorama", "width", 8, False, 8192, False), ("panorama", "height", 4, False, 4096, False),
+           ("panorama", "width", 8, False, 4096, False), ("panorama", "height", 4, False, 2048, False),
            ("panorama", "hfov_deg", 0, True, 180, True), ("panorama", "vfov_deg", 0, True, 180, True))
 
 
