@@ -104,6 +104,10 @@ def _gyro(a, argv) -> int:
               + f"  (turns {turned[name]:.0f} rad in all)")
     print("  mean: " + " ".join(f"{v:+.2f}" for v in si_gyro.correction_pct(cal.matrix))
           + f"  (spread of the recordings' entries: {cal.source['entry_spread_pct']})")
+    if sum(turned.values()) < si_gyro.CAUSAL_FIRST_RAD:
+        print(f"  note: the recordings turn {sum(turned.values()):.0f} rad in all, less than the "
+              f"{si_gyro.CAUSAL_FIRST_RAD:.0f} rad a causal refit waits for: it tells the fit little (it stays near "
+              f"the identity)")
     header = f"# SI gyro calibration written by: {cmd}\n# corrected body rates = gyr_matrix @ measured rates\n"
     write_text(a.out, header + cal.to_toml(), overwrite=a.force)
     print(f"wrote {a.out}")

@@ -35,7 +35,7 @@ def test_calibrate_gyro_recovers_the_shared_matrix(skewed, tmp_path, capsys):
     out = tmp_path / "gyro.toml"
     assert calibrate_main(["gyro", str(skewed), "--jobs", "2", "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "3 SI recording(s)" in text and "mean:" in text
+    assert "3 SI recording(s)" in text and "mean:" in text and "note:" not in text
     cal = si_gyro.SiGyroCalibration.from_toml(out)
     want = np.linalg.inv(np.eye(3) + M)
     err = np.abs(cal.matrix - want).max()
@@ -57,12 +57,13 @@ def test_calibrate_gyro_recovers_the_shared_matrix(skewed, tmp_path, capsys):
     assert f"{Path(trial).resolve()}:" in text and f"{twin.resolve()}:" in text and "2 SI recording(s)" in text
     assert calibrate_main(["gyro", str(skewed), "--out", str(out)]) == 2  # never overwritten without --force
     assert "exists already" in capsys.readouterr().err
-    # a recording that does not turn (its first second, at rest) says so and has a fit at the identity
+    # a recording that does not turn (its first second, at rest) says so, with a note, and has a fit at the identity
     still = tmp_path / "still.csv"
     imu = read_broad(open_root(skewed).trial_path(1)).imu
     write_imu_csv(still, imu.select(imu.t_s < imu.t_s[0] + 1.0))
     assert calibrate_main(["gyro", str(still), "--out", str(tmp_path / "still.toml")]) == 0
-    assert "(turns 0 rad in all)" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "(turns 0 rad in all)" in text and "note: the recordings turn 0 rad in all, less than the 25 rad" in text
     assert np.abs(si_gyro.SiGyroCalibration.from_toml(tmp_path / "still.toml").matrix - np.eye(3)).max() < 1e-6
 
 
