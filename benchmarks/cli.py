@@ -258,6 +258,8 @@ def track_main(argv=None):
     print(msg)
     if res is not None:
         print(_score_line(res))
+        if res.get("hint"):
+            sys.stderr.write(f"track: note: {res['hint']}\n")
     if a.plot:
         from orientrack.data.io import atomic_path
         from . import report
@@ -312,6 +314,8 @@ def score_main(argv=None):
     gt = read_track(a.truth, strict_unit=True)
     res = score_tracks(est, gt, skip_s=a.skip_s, max_gap_s=a.max_gap_s, where=f"{a.track} vs {a.truth}")
     print(_score_line(res))
+    if res.get("hint"):
+        sys.stderr.write(f"score: note: {res['hint']}\n")
     if res["n_outside_truth"]:
         sys.stderr.write(f"score: {res['n_outside_truth']} track stamps outside the truth's span "
                          f"({res['t_truth_s'][0]:.3f}..{res['t_truth_s'][1]:.3f} s) not scored\n")

@@ -85,3 +85,18 @@ def test_error_is_in_the_world_frame():
     d = quat.exp(np.array([0.0, 0.05, 0.0]))
     err = errors(quat.mul(d, q), q, heading_offset_rad=0.0)  # left-multiplied: a world-frame tilt
     assert np.allclose(err["inclination"], 0.05)
+
+
+def test_a_truth_in_another_convention_gets_a_hint():
+    """A truth whose quaternions are x, y, z, w in the w-first columns, or that is world to sensor, scores badly and
+    says which reading would score (near zero here); a truth that only scores badly (a wrong track) gets no hint."""
+    from orientrack.benchmarks.metrics import score_tracks
+    t, q = _random_gt(300)
+    est = _track(t, q)
+    assert "hint" not in score_tracks(est, _track(t, q))
+    xyzw = score_tracks(est, _track(t, q[:, [1, 2, 3, 0]]))
+    assert xyzw["total_rmse_deg"] > 20 and "with its quaternions read as x, y, z, w, it scores 0.00" in xyzw["hint"]
+    inv = score_tracks(est, _track(t, quat.conj(q)))
+    assert inv["total_rmse_deg"] > 20 and "read as world to sensor (inverted), it scores 0.00" in inv["hint"]
+    wrong = score_tracks(_track(t, quat.mul(quat.exp(np.array([1.2, 0.0, 0.0])), q)), _track(t, q))
+    assert wrong["total_rmse_deg"] > 20 and "hint" not in wrong
