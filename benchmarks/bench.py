@@ -142,6 +142,10 @@ def _row_notes(r: dict, kind: str) -> list[str]:
     elif kind == "si":
         out = [info.get("trial", "")] + ([f"{n} samples scored"] if n is not None else [])
         out.append(f"truth {tinfo['frames']} frames, {tinfo['span_s'][0]:.2f}-{tinfo['span_s'][1]:.2f} s")
+        hints = {e: res["info"]["truth_hint"] for e, res in r["results"].items() if "truth_hint" in res["info"]}
+        if hints:  # the first one, and how many estimators found their truth better read another way
+            e, hint = next(iter(hints.items()))
+            out.append(f"note ({len(hints)} of {len(r['results'])} estimators; {e}): {hint}")
     else:
         vinfo = info.get("vicon", {})
         out = [f"{n} samples matched"] if n is not None else []

@@ -10,7 +10,7 @@ import numpy as np
 from orientrack import estimators
 from orientrack.data.io import DataRoot, read_broad, read_imu_csv, read_imu_raw, read_track, read_vicon, vicon_track
 from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, InputError, Track
-from .metrics import Scores, score
+from .metrics import Scores, score, truth_convention_hint
 
 
 @dataclass
@@ -135,8 +135,12 @@ def evaluate(est_name: str, imu: ImuSeq, gt: Track | None, params=None, skip_s: 
     track = est.run(imu)
     wall = time.perf_counter() - t0
     scores = errs = None
+    info = {"wall_s": wall, **track.info}
     if gt is not None:
-        scores, errs = score(track, gt, skip_s=skip_s, clock_offset_s=clock_offset_s, max_gap_s=max_gap_s,
-                             sample_mask=score_mask)
+        kw = dict(skip_s=skip_s, clock_offset_s=clock_offset_s, max_gap_s=max_gap_s, sample_mask=score_mask)
+        scores, errs = score(track, gt, **kw)
+        hint = truth_convention_hint(track, gt, scores.total_rmse_deg, **kw)
+        if hint:
+            info["truth_hint"] = hint
     return Result(estimator=est_name, dataset=dataset, track=track, scores=scores, errors=errs,
-                  samples_per_s=len(imu) / max(wall, 1e-9), info={"wall_s": wall, **track.info})
+                  samples_per_s=len(imu) / max(wall, 1e-9), info=info)

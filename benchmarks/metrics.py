@@ -143,7 +143,7 @@ def score_tracks(est: Track, gt: Track, skip_s: float = 0.0, max_gap_s: float = 
     out = {"incl_rmse_deg": s.inclination_rmse_deg, "heading_rmse_deg": s.heading_rmse_deg,
            "total_rmse_deg": s.total_rmse_deg, "n_scored": s.n_matched, "heading_offset_deg": s.heading_offset_deg,
            "n_outside_truth": outside, "t_truth_s": [float(gt.t_s[0]), float(gt.t_s[-1])]}
-    hint = truth_convention_hint(est, gt, s.total_rmse_deg, skip_s, max_gap_s)
+    hint = truth_convention_hint(est, gt, s.total_rmse_deg, skip_s=skip_s, max_gap_s=max_gap_s)
     if hint:
         out["hint"] = hint
     return {**out, "scores": s, "errors": errs} if keep else out
@@ -153,16 +153,16 @@ def score_tracks(est: Track, gt: Track, skip_s: float = 0.0, max_gap_s: float = 
 HINT_ABOVE_DEG = 20.0
 
 
-def truth_convention_hint(est: Track, gt: Track, total_deg: float, skip_s: float, max_gap_s: float) -> str:
-    """"" unless the truth scores over HINT_ABOVE_DEG and, read as the other quaternion order (x, y, z, w in the
-    qw, qx, qy, qz columns) or as the inverse rotation (world to sensor), scores under a quarter of that: then a
-    line that says which and how well."""
+def truth_convention_hint(est: Track, gt: Track, total_deg: float, **score_kw) -> str:
+    """"" unless the truth scores over HINT_ABOVE_DEG (total_deg, as ``score(est, gt, **score_kw)`` scores it) and,
+    read as the other quaternion order (x, y, z, w in the qw, qx, qy, qz columns) or as the inverse rotation (world
+    to sensor), scores under a quarter of that: then a line that says which and how well."""
     if not total_deg > HINT_ABOVE_DEG:
         return ""
     readings = (("with its quaternions read as x, y, z, w", gt.quat_wxyz[:, [3, 0, 1, 2]]),
                 ("read as world to sensor (inverted)", quat.conj(gt.quat_wxyz)))
     for what, q in readings:
-        alt = score(est, Track(t_s=gt.t_s, quat_wxyz=q, name=gt.name), skip_s=skip_s, max_gap_s=max_gap_s)[0]
+        alt = score(est, Track(t_s=gt.t_s, quat_wxyz=q, name=gt.name), **score_kw)[0]
         if alt.total_rmse_deg < total_deg / 4:
             return (f"the truth scores {total_deg:.1f} deg total; {what}, it scores {alt.total_rmse_deg:.2f}: a "
                     f"truth is sensor to world, w first (TUM files: qx qy qz qw)")

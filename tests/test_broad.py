@@ -247,6 +247,20 @@ def test_si_recording_without_truth_is_run_and_not_scored(si_sim, tmp_path, caps
     assert (tmp_path / "r" / "runs" / "2-gyro" / "track.tum").is_file()
 
 
+def test_si_truth_in_another_convention_gets_a_note(si_sim, tmp_path, capsys):
+    """A user's truth file written x, y, z, w under the w-first header: bench's line for that recording says the
+    truth would score under a quarter as read x, y, z, w (the other recording's line has no note)."""
+    d = _si_folder(tmp_path, si_sim)
+    p = d / "02_sim_fast_rotation.truth.csv"
+    g = read_track(p)
+    write_track(p, Track(t_s=g.t_s, quat_wxyz=g.quat_wxyz[:, [1, 2, 3, 0]]))
+    assert bench_main(["--all-datasets", "--data-root", str(d), "--estimators", "gyro,ukf", "--no-plots",
+                       "--out", str(tmp_path / "r")]) == 0
+    lines = {n: ln for ln in capsys.readouterr().out.splitlines() for n in (1, 2) if f"dataset {n}: " in ln}
+    assert "note (2 of 2 estimators; gyro): the truth scores" in lines[2]
+    assert "with its quaternions read as x, y, z, w, it scores" in lines[2] and "note" not in lines[1]
+
+
 def _nan_truth_row(d: Path):
     p = d / "01_sim_slow_rotation.truth.csv"
     lines = p.read_text().splitlines()
