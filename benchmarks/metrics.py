@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.model import TRUTH_MAX_GAP_S, InputError, Track, in_truth
+from orientrack.data.model import TRUTH_MAX_GAP_S, UNKNOWN_GAP_S, InputError, Track, in_truth
 
 
 @dataclass(frozen=True)
@@ -71,9 +71,10 @@ def match(est: Track, gt: Track, skip_s: float = 2.0, clock_offset_s: float = 0.
         where = f"{est.name or 'estimate'} and {gt.name or 'ground truth'}"
         step = float(np.median(np.diff(tg))) if len(tg) > 1 else math.inf
         if t[-1] >= tg[0] and t[0] <= tg[-1] and step > max_gap_s:
+            units = " (or, that far apart, its stamps are not seconds)" if step > UNKNOWN_GAP_S else ""
             raise InputError(f"{where}: the truth's frames are {step:.3f} s apart (median), more than the "
                              f"{max_gap_s:g} s gap that is slerped across, so no sample is scored: raise it "
-                             f"(bench.max_gap_s; score and track: --max-gap-s)")
+                             f"(bench.max_gap_s; score and track: --max-gap-s){units}")
         scored = ("the scoring mask's samples" if sample_mask is not None else
                   f"scored from {lo:.3f} s, {skip_s:g} s skipped" if window_s is None else
                   f"scored window {lo:.3f}..{hi:.3f} s")

@@ -100,3 +100,14 @@ def test_a_truth_in_another_convention_gets_a_hint():
     assert inv["total_rmse_deg"] > 20 and "read as world to sensor (inverted), it scores 0.00" in inv["hint"]
     wrong = score_tracks(_track(t, quat.mul(quat.exp(np.array([1.2, 0.0, 0.0])), q)), _track(t, q))
     assert wrong["total_rmse_deg"] > 20 and "hint" not in wrong
+
+
+def test_a_truth_in_milliseconds_is_named_as_such():
+    """Truth stamps in ms: no sample lies within max_gap_s of two truth frames, and the error says the frames are
+    seconds apart and the stamps may not be seconds (frames 0.2 s apart get the max_gap_s advice only)."""
+    t, q = _random_gt(300)
+    with pytest.raises(InputError, match=r"3.000 s apart .*--max-gap-s\) \(or, that far apart, its stamps are not "
+                                         r"seconds\)$"):
+        score(_track(t, q), _track(t * 300.0, q), skip_s=0.0)
+    with pytest.raises(InputError, match=r"0.200 s apart .*--max-gap-s\)$"):
+        score(_track(t, q), _track(t[::20], q[::20]), skip_s=0.0)
