@@ -165,6 +165,7 @@ def truth_convention_hint(est: Track, gt: Track, total_deg: float, **score_kw) -
     for what, q in readings:
         alt = score(est, Track(t_s=gt.t_s, quat_wxyz=q, name=gt.name), **score_kw)[0]
         if alt.total_rmse_deg < total_deg / 4:
-            return (f"the truth scores {total_deg:.1f} deg total; {what}, it scores {alt.total_rmse_deg:.2f}: a "
-                    f"truth is sensor to world, w first (TUM files: qx qy qz qw)")
+            return (f"the truth scores {total_deg:.1f} deg total; {what}, it scores {alt.total_rmse_deg:.2f}: one "
+                    f"of the two is in another convention (both must be sensor to world, w first; TUM files: qx qy qz "
+                    f"qw)")
     return ""
