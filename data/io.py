@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import os
 import re
 import shutil
@@ -462,6 +463,9 @@ GYR_LIMIT_RAD_S = 400.0
 ACC_LIMIT_M_S2 = 4000.0
 MAX_CORRUPT_RUN = 2
 BEYOND_LIMITS = f"beyond {GYR_LIMIT_RAD_S:.0f} rad/s or {ACC_LIMIT_M_S2:.0f} m/s^2"
+# most MEMS gyros read at most +/-2000 deg/s: a recording whose rates pass this most of the time (its 99th percentile)
+# is noted as perhaps in deg/s (slower deg/s recordings cannot be told from rad/s by their values)
+GYR_NOTE_RAD_S = math.radians(2000.0)
 # a recording whose median step is longer than this would carry no rate at all (UNKNOWN_GAP_S): an IMU samples many
 # times a second, so its stamps are not seconds
 MAX_MEDIAN_STEP_S = UNKNOWN_GAP_S
@@ -535,6 +539,10 @@ def read_imu_csv(path, name: str | None = None) -> ImuSeq:
             (nan, "NaN/inf samples"), (beyond, f"samples {BEYOND_LIMITS} (corrupt)")) if m.any())
         a = a[~bad]
     check_si_units(a[:, 0], a[:, 4:7], str(path))
+    fast = float(np.percentile(np.linalg.norm(a[:, 1:4], axis=1), 99))
+    if fast > GYR_NOTE_RAD_S:
+        faults += (f"gyro rates reach {fast:.0f} rad/s (99th percentile), beyond most gyros' +/-2000 deg/s "
+                   f"({GYR_NOTE_RAD_S:.1f} rad/s): are they deg/s?",)
     return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name or Path(path).stem, faults=faults,
                   sample_timing=timing)
 

@@ -84,6 +84,17 @@ def test_imu_csv_in_other_units_is_a_one_line_error(tmp_path, edit, match):
     assert str(p) in str(e.value) and "\n" not in str(e.value)
 
 
+def test_rates_that_look_like_deg_s_are_noted(tmp_path):
+    """Rates whose 99th percentile passes +/-2000 deg/s (34.9 rad/s), yet stay within any gyro's range, are read
+    with a fault that asks whether they are deg/s; the same recording in rad/s has none."""
+    rows = _si_rows()
+    _write_rows(tmp_path / "rad.csv", rows)
+    _write_rows(tmp_path / "slow_deg.csv", rows * [1, 20, 20, 20, 1, 1, 1])  # up to 160 "rad/s"
+    assert read_imu_csv(tmp_path / "rad.csv").faults == ()
+    (note,) = read_imu_csv(tmp_path / "slow_deg.csv").faults
+    assert note.startswith("gyro rates reach ") and note.endswith("(34.9 rad/s): are they deg/s?")
+
+
 def test_isolated_corrupt_samples_are_skipped_as_nan_samples_are(tmp_path):
     """A sample beyond any IMU's range (a corrupt value) is dropped and said so, as a NaN sample is: the recording
     reads as the one with NaN in those rows; three such samples in a row are an error naming their rows."""
