@@ -20,7 +20,7 @@ import scipy.io
 
 from . import quat
 from .model import (G, SAMPLE_TIMINGS, UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, Recording, Track, Vicon, check_times,
-                    intervals)
+                    intervals, runs)
 
 IMU_CSV_HEADER = "t_s,gyr_x_rad_s,gyr_y_rad_s,gyr_z_rad_s,acc_x_m_s2,acc_y_m_s2,acc_z_m_s2"
 TRACK_CSV_HEADER = "t_s,qw,qx,qy,qz"
@@ -492,8 +492,7 @@ def corrupt_samples(gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, where: str, fir
     """(N,) True at the samples beyond the limits (beyond_limits), each to be skipped; an InputError (units_error)
     where more than MAX_CORRUPT_RUN follow one another (sample i is row first_row + i of where)."""
     beyond = beyond_limits(gyr_rad_s, acc_m_s2)
-    d = np.diff(np.r_[0, beyond.astype(int), 0])
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    starts, ends = runs(beyond)
     long = np.flatnonzero(ends - starts > MAX_CORRUPT_RUN)
     if long.size:
         i, j = starts[long[0]], ends[long[0]]

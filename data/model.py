@@ -27,13 +27,16 @@ def check_times(t_s: np.ndarray, where: str) -> np.ndarray:
     return t
 
 
+def runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Runs of True in a (N,) bool mask as (starts, ends): run r covers indices starts[r] to ends[r] - 1."""
+    d = np.flatnonzero(np.diff(np.r_[0, np.asarray(mask, np.int8), 0]))
+    return d[::2], d[1::2]
+
+
 def intervals(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
     """Runs of True as (t_start, t_end)."""
-    if not mask.any():
-        return []
-    d = np.diff(np.r_[0, mask.astype(int), 0])
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
-    return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
+    starts, ends = runs(mask)
+    return [(float(t_s[a]), float(t_s[b - 1])) for a, b in zip(starts, ends)]
 
 
 G = 9.80665  # standard gravity, m/s^2

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from orientrack.data import quat
-from orientrack.data.model import ImuSeq, InputError, Track
+from orientrack.data.model import ImuSeq, InputError, Track, runs
 from . import kernels as K
 from .base import (Estimator, Params, held_over_step, initial_window, long_steps_unknown, resolve_scale_std,
                    rest_statistics, scaled_gyro_density2)
@@ -346,8 +346,7 @@ def keyframe_layout(t: np.ndarray, key_dt: float, bias_dt: float, unknown: np.nd
     dense, kd, spans = None, 0, []
     if dense_dt is not None and unknown is not None and unknown.any():
         kd = max(1, int(round(dense_dt * rate)))
-        runs = np.flatnonzero(np.diff(np.r_[0, unknown.astype(np.int8), 0]))
-        for a, b in zip(runs[::2], runs[1::2]):
+        for a, b in zip(*runs(unknown)):
             a, b = max(0, a - 1), min(last, b)
             if a < kd // 2:
                 a = 0
