@@ -221,6 +221,26 @@ def generate(root, n_datasets: int = 4, seed: int = 0, spec: SimSpec = SimSpec()
     return root
 
 
+def violent_si(lin_acc_m_s2: float = 6.0, seed: int = 21, acc_decimals: int | None = None):
+    """60 s of fast rotation (up to 10 rad/s, 1.5 Hz bandwidth) with large linear acceleration (lin_acc_m_s2 RMS) at
+    286 Hz, at rest for the first 4 s and at 30-33 s, as an SI recording whose samples start their interval (the
+    simulator's rates): gyro white noise 0.003 rad/s and a bias random walk (0.002 rad/s/sqrt(s)), specific-force
+    noise 0.05 m/s^2 (rounded to acc_decimals if given, as a sensor's counts are); (ImuSeq, truth Track)."""
+    from orientrack.data.model import ImuSeq, Track
+    spec = replace(SimSpec().clean(), duration_s=60.0, rate_hz=285.714, rest_start_s=4.0, rest_windows=((30.0, 3.0),),
+                   max_rate_rad_s=10.0, rate_bandwidth_hz=1.5, lin_acc_m_s2=lin_acc_m_s2,
+                   gyr_bias_rw_rad_s_sqrt_s=0.002)
+    truth = simulate(spec, seed=seed)[4]
+    rng = np.random.default_rng(4)
+    n = len(truth.t_s)
+    gyr = truth.gyr_rad_s + truth.gyr_bias_rad_s + rng.normal(size=(n, 3)) * 0.003
+    acc = truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.05
+    if acc_decimals is not None:
+        acc = np.round(acc, acc_decimals)
+    return (ImuSeq(t_s=truth.t_s, sample_timing="start", gyr_rad_s=gyr, acc_m_s2=acc),
+            Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz))
+
+
 BROAD_SPEC = SimSpec(duration_s=30.0, rate_hz=285.714, stamp_jitter_s=0.0, rest_start_s=5.0, rest_windows=(),
                      max_rate_rad_s=4.0, lin_acc_m_s2=1.0, vicon_nan_fraction=0.0)
 BROAD_GYR_NOISE_RAD_S = 0.004  # white noise per sample of the simulated SI gyro

@@ -105,16 +105,7 @@ def test_unknown_timing_is_an_error():
 def violent():
     """Fast rotation (up to 10 rad/s) with large linear acceleration (6 m/s^2 RMS), 286 Hz, 60 s: gyro noise and a
     bias random walk, so plain integration drifts; the fusion must not add error on top."""
-    spec = dataclasses.replace(sim.SimSpec().clean(), duration_s=60.0, rate_hz=285.714, rest_start_s=4.0,
-                               rest_windows=((30.0, 3.0),), max_rate_rad_s=10.0, rate_bandwidth_hz=1.5,
-                               lin_acc_m_s2=6.0, gyr_bias_rw_rad_s_sqrt_s=0.002)
-    truth = sim.simulate(spec, seed=21)[4]
-    rng = np.random.default_rng(4)
-    n = len(truth.t_s)
-    imu = ImuSeq(t_s=truth.t_s, sample_timing="start",
-                 gyr_rad_s=truth.gyr_rad_s + truth.gyr_bias_rad_s + rng.normal(size=(n, 3)) * 0.003,
-                 acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.05)
-    return imu, Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz)
+    return sim.violent_si(lin_acc_m_s2=6.0)
 
 
 def _velocity_profile() -> dict:
