@@ -44,8 +44,8 @@ from .base import Estimator, held_over_step, initial_window, known_steps, resolv
 from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
                        blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
                        trailing_acc)
-from .velocity import (ImuFactors, acc_density, imu_bias_link, interval_gyro, keyframe_priors, nav_priors,
-                       rest_nav_factors)
+from .velocity import (ImuFactors, acc_density, imu_bias_link, interval_acc_density, interval_gyro, keyframe_priors,
+                       nav_priors, rest_nav_factors)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -371,12 +371,14 @@ class _Engine:
             self.seg = seg
         else:  # keep the current bias variable inside the window
             stamps.update(ga.NavFixedLag.stamp_imu_bias(seg, t_new))
-        gyr, acc, valid = held_over_step("end" if self.end else "start", arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0)
+        gyr, acc, valid, sat = held_over_step("end" if self.end else "start", arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0,
+                                              arr[:, 8] <= 0)
         valid = known_steps(t, valid)
         dts = np.diff(t)
         w, d2 = interval_gyro(self.gyr_density, self.kappa, p.unknown_rate_rad_sqrt_s, self.b0, gyr[:-1], valid[:-1],
                               dts, p.gyr_scale_axes)
-        pim, _ = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2)
+        acc_d = interval_acc_density(self.imu_factors.acc_d, p.saturated_acc_m_s2, sat[:-1], dts)
+        pim, _ = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2, acc_d)
         g.insert_predicted(i + 1, *self.fl.predict(i, pim, bias_hat))
         keyframe_priors(g, p, i + 1)
         self._close_keyframe(g, i + 1, t_new, seg, stamps, arr)

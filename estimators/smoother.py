@@ -91,6 +91,10 @@ class GraphParams(Params):
     velocity_acc_sigma_scale: float | None = 0.1
     acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
     acc_noise_scale: float = 10.0  # multiplies the rest-window density (lever arm, vibration, scale error)
+    # a saturated (clipped, reconstructed) specific-force sample may be off by this much, m/s^2, for as long as it is
+    # held: the velocity model's IMU factor over it widens by that times the saturated time
+    # (velocity.interval_acc_density; chosen on clipped BROAD trials: docs/results.md, Faults and bad input)
+    saturated_acc_m_s2: float = 3.0
     pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started
     vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this
     rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest
@@ -102,8 +106,9 @@ class GraphParams(Params):
                 "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
                 "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "rest_min_s", "rest_block_s",
                 "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2", "rest_rate_std_rad_s",
-                "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz", "acc_noise_scale", "pos_prior_std_m",
-                "vel_prior_std_m_s", "rest_vel_std_m_s", "acc_bias_prior_std_m_s2", "acc_bias_rw_m_s3_sqrt_hz")
+                "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz", "acc_noise_scale", "saturated_acc_m_s2",
+                "pos_prior_std_m", "vel_prior_std_m_s", "rest_vel_std_m_s", "acc_bias_prior_std_m_s2",
+                "acc_bias_rw_m_s3_sqrt_hz")
     NONNEGATIVE = ("gyr_scale_std",)
     CHOICES = {"robust": ("none", "huber", "cauchy", "gm"), "motion_model": ("attitude", "velocity"),
                "gyr_scale_axes": ("each", "all")}

@@ -22,7 +22,9 @@ Graph (all gtsam calls through estimators/gtsam_adapter.py):
   bias per ``bias_dt_s`` segment with random-walk links;
 - an IMU factor between consecutive keyframes (preintegrated exactly, whatever the interval's rotation:
   gtsam_adapter); samples without rate hold the orientation (bias-corrected rate zero) and the interval's gyro
-  density grows with ``unknown_rate_rad_sqrt_s`` over their time;
+  density grows with ``unknown_rate_rad_sqrt_s`` over their time; over saturated samples (a clipped specific force)
+  its accelerometer density grows so that the interval's velocity change may be off by ``saturated_acc_m_s2``
+  times their time;
 - priors: the initial tilt and a weak yaw, position zero, the initial rest's velocity (zero) and bias;
 - at every keyframe a position prior (``pos_prior_std_m``) and a velocity prior (``vel_prior_std_m_s``) about zero;
 - inside still windows: zero rotation between keyframes and zero velocity (``rest_vel_std_m_s``).
@@ -74,25 +76,38 @@ def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, 
     return w, d2
 
 
+def interval_acc_density(acc_d: float, saturated_acc: float, sat, dts) -> float:
+    """One keyframe interval's accelerometer density (m/s^2/sqrt(Hz)): acc_d, widened where samples are saturated
+    (sat (m,), each held over dts (m,) s) so that the interval's velocity change may be off by saturated_acc (m/s^2)
+    times their time: a clipped specific force reads less than the sensor felt, by an unknown amount."""
+    if not sat.any():
+        return acc_d
+    t_sat = float(dts[sat].sum())
+    return math.sqrt(acc_d ** 2 + (saturated_acc * t_sat) ** 2 / float(dts.sum()))
+
+
 class ImuFactors:
-    """Preintegrated IMU factors between keyframes. The preintegration parameters of the last gyro density are
-    reused while it repeats (no scale uncertainty); a stream keeps only those."""
+    """Preintegrated IMU factors between keyframes. The preintegration parameters of the last gyro and accelerometer
+    densities are reused while they repeat (no scale uncertainty, nothing saturated); a stream keeps only those."""
 
     def __init__(self, g_mag: float, acc_d: float):
         self.g_mag, self.acc_d = g_mag, acc_d
         self._key, self._params = None, None
 
-    def params(self, d2: np.ndarray):
-        """Preintegration parameters for the gyro density squared d2 per axis."""
-        key = tuple(d2.tolist())
+    def params(self, d2: np.ndarray, acc_d: float | None = None):
+        """Preintegration parameters for the gyro density squared d2 per axis and the accelerometer density acc_d
+        (None: the recording's)."""
+        acc_d = self.acc_d if acc_d is None else acc_d
+        key = (*d2.tolist(), acc_d)
         if key != self._key:
-            self._key, self._params = key, ga.imu_params(self.g_mag, self.acc_d, np.sqrt(d2))
+            self._key, self._params = key, ga.imu_params(self.g_mag, acc_d, np.sqrt(d2))
         return self._params
 
-    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray):
+    def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray, acc_d: float | None = None):
         """The IMU factor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
-        density squared d2 per axis; (its pim, its graph slot)."""
-        pim = ga.preintegrate_imu(self.params(d2), bias_hat, acc, gyr, dts)
+        density squared d2 per axis, the accelerometer density acc_d (None: the recording's); (its pim, its graph
+        slot)."""
+        pim = ga.preintegrate_imu(self.params(d2, acc_d), bias_hat, acc, gyr, dts)
         return pim, g.imu(i, i + 1, seg, pim)
 
 
@@ -184,7 +199,8 @@ class VelocityGraph:
         self.n_rest = 0
         rest = gb.rest
         self.t = t
-        self.gyr_h, self.acc_h, self.valid_h = held_over_step(imu.sample_timing, gyr, acc, valid)  # k over [t_k, t_k+1]
+        # k over [t_k, t_k+1]
+        self.gyr_h, self.acc_h, self.valid_h, sat_h = held_over_step(imu.sample_timing, gyr, acc, valid, gb.sat)
         if p.acc_instant_frac != 0.5:  # each specific force into the body frame of its interval's middle
             step = np.r_[np.diff(t), 0.0] * (p.acc_instant_frac - 0.5) * self.valid_h
             self.acc_h = quat.rotate(quat.exp((self.gyr_h - b0) * step[:, None]), self.acc_h)
@@ -195,8 +211,9 @@ class VelocityGraph:
             w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, self.gyr_h[a:b],
                                   self.valid_h[a:b], dts, p.gyr_scale_axes)
             seg = int(L.seg_of_interval[i])
-            _, slot = self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2)
-            self.intervals.append((slot, i, seg, a, w, dts, self.imu_factors.params(d2)))
+            acc_i = interval_acc_density(acc_d, p.saturated_acc_m_s2, sat_h[a:b], dts)
+            _, slot = self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2, acc_i)
+            self.intervals.append((slot, i, seg, a, w, dts, self.imu_factors.params(d2, acc_i)))
             if p.rest_factors and rest[a:b + 1].all():
                 rest_nav_factors(g, p, i, float(t[b] - t[a]))
                 self.n_rest += 1
