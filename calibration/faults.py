@@ -7,12 +7,22 @@ Frozen gyro: on the ESE650 rig the gyro outputs sometimes stick for 1-3 s at abo
 while the accelerometer shows the rig moving. A window is frozen when every gyro channel is quieter than
 sensor noise allows, at least one channel does not change at all, and the level is away from the rest
 level (a still rig reads its bias, with noise). Frozen samples carry no rate information.
+
+Clipped channels (SI recordings, whose ADC limits are not known): a channel that reads its full scale sits at one
+value, the channel's largest or smallest, in runs of samples (a tap clipped at 286 Hz: runs of one or two, each
+sign); a natural peak reaches its channel's extreme once, at one sample or two (BROAD's 20 trials: at most one pair
+at any channel's extreme).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from orientrack.data.model import intervals  # noqa: F401 (calibration.faults.intervals, as before)
+from orientrack.data.model import G, intervals, runs  # noqa: F401 (calibration.faults.intervals, as before)
+
+CLIP_MIN_RUN = 2  # a clipping level holds its channel for runs of at least this many samples ...
+CLIP_MIN_SAMPLES = 5  # ... and for at least this many samples in such runs
+GYR_CLIP_FLOOR_RAD_S = 2.0  # no clipping level below this: the smallest gyro full scale is +/-125 deg/s (2.18)
+ACC_CLIP_FLOOR_M_S2 = 1.5 * G  # no clipping level below this: the smallest accelerometer full scale is +/-2 g
 
 
 def _rolling_std(x: np.ndarray, w: int) -> np.ndarray:
@@ -79,3 +89,22 @@ def frozen_gyro_mask(t_s: np.ndarray, gyr_counts: np.ndarray, rest_level: np.nda
     frozen = (sd.max(axis=1) < max_std_counts) & (rg.min(axis=1) == 0) & \
         (np.abs(mean - rest_level).max(axis=1) > min_dev_counts)
     return _spread(frozen, w, n)
+
+
+def clipped_mask(x: np.ndarray, floor: float, min_run: int = CLIP_MIN_RUN,
+                 min_samples: int = CLIP_MIN_SAMPLES) -> tuple[np.ndarray, list]:
+    """(N, C) True on the samples of x (N, C) that sit at a clipping level of their channel: its largest or smallest
+    value, at least ``floor`` in magnitude, held in runs of ``min_run`` or more samples by at least ``min_samples``
+    samples. Also the levels found, as (channel, level, samples at it)."""
+    out = np.zeros(x.shape, bool)
+    found = []
+    for c in range(x.shape[1]):
+        col = x[:, c]
+        for v in sorted({float(col.max()), float(col.min())}, reverse=True):
+            m = col == v
+            a, b = runs(m)
+            held = int((b - a)[b - a >= min_run].sum())
+            if abs(v) >= floor and held >= min_samples:
+                out[:, c] |= m
+                found.append((c, v, int(m.sum())))
+    return out, found

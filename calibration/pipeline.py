@@ -7,8 +7,12 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
   that rotation over its length (trapezoid when fewer samples exist) instead of the last sample;
   gaps longer than ``UNKNOWN_GAP_S`` carry no rate information (gyr_valid = False over them);
 - saturated ADC counts: flagged; a saturated gyro channel makes the rate unknown (gyr_valid = False), a
-  saturated accelerometer channel makes the estimators down-weight or skip that sample's gravity direction;
-- frozen gyro (calibration.faults): rate unknown.
+  saturated accelerometer channel makes the estimators skip that sample's gravity direction, and the smoothers'
+  velocity model widen the IMU factor over it (``saturated_acc_m_s2``);
+- frozen gyro (calibration.faults): rate unknown;
+- SI recordings: a channel clipped at its full scale (calibration.faults.clipped_mask). A clipped specific force is
+  reconstructed (``declip``) and flagged saturated, so that the estimators also widen or skip it; a clipped rate
+  is noted and kept (the rotation over it is underestimated; marking it unknown scores worse: docs/results.md).
 """
 from __future__ import annotations
 
@@ -17,7 +21,7 @@ from dataclasses import replace
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.model import UNKNOWN_GAP_S, ImuSeq, InputError, RawImu
+from orientrack.data.model import UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, runs
 from . import faults as F
 from . import model
 
@@ -121,10 +125,53 @@ def bridge_gaps(t_s: np.ndarray, gyr: np.ndarray, valid: np.ndarray, sample_timi
     return gyr, valid, [note]
 
 
-def repair_si(imu: ImuSeq) -> ImuSeq:
-    """Fault handling for already calibrated SI input (no raw counts): gaps bridged, rest intervals found."""
+DECLIP_CAP = 3.0  # a reconstructed clipped value stays within this many times its clipping level
+
+
+def declip(t_s: np.ndarray, x: np.ndarray, clipped: np.ndarray, cap: float = DECLIP_CAP) -> np.ndarray:
+    """x (N, C) with each run of clipped samples (clipped (N, C)) of a channel replaced by a cubic through up to 4
+    unclipped samples on each side, kept beyond the clipping level (the sensor felt at least that) and within cap
+    times it; a run with fewer than 4 such samples keeps the level."""
+    from scipy.interpolate import CubicSpline
+    out = x.copy()
+    for c in range(x.shape[1]):
+        m = clipped[:, c]
+        for a, b in zip(*runs(m)):
+            idx = np.r_[np.arange(max(0, a - 4), a), np.arange(b, min(len(t_s), b + 4))]
+            idx = idx[~m[idx]]
+            if len(idx) < 4:
+                continue
+            level = x[a, c]
+            r = np.sign(level) * CubicSpline(t_s[idx], x[idx, c])(t_s[a:b])  # along the level's sign
+            out[a:b, c] = np.sign(level) * np.clip(r, abs(level), cap * abs(level))
+    return out
+
+
+def clipping_note(mask: np.ndarray, found: list, what: str, unit: str, then: str) -> list[str]:
+    """One fault line for a sensor's clipped channels (clipped_mask's mask and levels), none if it has none."""
+    if not found:
+        return []
+    levels = ", ".join(f"{'xyz'[c]} at {v:+.2f}" for c, v, _ in found)
+    return [f"{what} clipped in {int(mask.any(axis=1).sum())} samples ({levels} {unit}: its full scale?): {then}"]
+
+
+def repair_si(imu: ImuSeq, clipping: bool = True) -> ImuSeq:
+    """Fault handling for already calibrated SI input (no raw counts): clipped channels found (``clipping``; the
+    specific force reconstructed and flagged saturated), gaps bridged, rest intervals found."""
+    none = (np.zeros(imu.acc_m_s2.shape, bool), [])
+    acc_clip, acc_found = F.clipped_mask(imu.acc_m_s2, F.ACC_CLIP_FLOOR_M_S2) if clipping else none
+    gyr_clip, gyr_found = F.clipped_mask(imu.gyr_rad_s, F.GYR_CLIP_FLOOR_RAD_S) if clipping else none
+    notes = clipping_note(acc_clip, acc_found, "accelerometer", "m/s^2", "reconstructed there and weighted as "
+                          "saturated")
+    notes += clipping_note(gyr_clip, gyr_found, "gyro", "rad/s", "the rotation there is underestimated (a wider "
+                           "range would avoid it)")
+    acc, sat = imu.acc_m_s2, imu.saturated
+    if acc_found:
+        acc = declip(imu.t_s, acc, acc_clip)
+        sat = acc_clip.any(axis=1) | (False if sat is None else sat)
     valid = imu.gyr_valid_or_all()
-    gyr, valid, notes = bridge_gaps(imu.t_s, imu.gyr_rad_s, valid, imu.sample_timing)
+    gyr, valid, gap_notes = bridge_gaps(imu.t_s, imu.gyr_rad_s, valid, imu.sample_timing)
     gyr = np.where(valid[:, None], gyr, 0.0)
-    rest = F.rest_mask(imu.t_s, gyr, imu.acc_m_s2, exclude=~valid)
-    return replace(imu, gyr_rad_s=gyr, gyr_valid=valid, rest=rest, faults=tuple(imu.faults) + tuple(notes))
+    rest = F.rest_mask(imu.t_s, gyr, acc, exclude=~valid)
+    return replace(imu, gyr_rad_s=gyr, acc_m_s2=acc, saturated=sat, gyr_valid=valid, rest=rest,
+                   faults=tuple(imu.faults) + tuple(notes) + tuple(gap_notes))

@@ -70,7 +70,8 @@ class ImuSeq:
 
     t_s: (N,) strictly increasing seconds. gyr_rad_s: (N, 3) body angular rate, rad/s.
     acc_m_s2: (N, 3) body specific force, m/s^2 (points up at rest: about +9.81 on the upward body axis).
-    saturated: optional (N,) bool, samples where any raw channel hit the ADC limits.
+    saturated: optional (N,) bool, samples whose specific force is unusable as it reads: any raw channel at the ADC
+      limits, or an SI accelerometer channel at its clipping level (calibration.pipeline.repair_si).
     gyr_valid: optional (N,) bool, False where the gyro carries no rate information (frozen channels); the
       rate stored there is zero and estimators that understand the flag treat the rate as unknown.
     rest: optional (N,) bool, samples inside detected rest intervals.

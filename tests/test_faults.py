@@ -8,7 +8,7 @@ import scipy.io
 from orientrack import estimators
 from orientrack.benchmarks.faults_report import corrupt
 from orientrack.benchmarks.metrics import score
-from orientrack.calibration import model as cm, pipeline
+from orientrack.calibration import faults as F, model as cm, pipeline
 from conftest import SHORT
 from orientrack.calibration import sim
 from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
@@ -161,3 +161,71 @@ def test_the_batch_smoother_knows_a_long_gap_has_no_rate_unrepaired(timing):
     got = score(estimators.make("smoother").run(imu), truth)[0].inclination_rmse_deg
     want = score(estimators.make("smoother").run(pipeline.repair_si(imu)), truth)[0].inclination_rmse_deg
     assert got == pytest.approx(want, abs=0.05), (got, want)
+
+
+def test_a_clipped_channel_is_found_at_its_extreme_and_nowhere_else():
+    """A channel clipped at +/-2 g sits at its largest and smallest value in runs of samples: both levels are found,
+    on exactly the clipped samples; a constant gravity channel (below the floor of any full scale), a peak held by
+    one pair of samples (the most any BROAD trial's channel holds its extreme) and a gyro channel that never clips
+    are not."""
+    t = np.arange(3000) / 286.0
+    true = np.column_stack([25.0 * np.sin(2 * np.pi * 0.5 * t), np.full_like(t, 9.81), 30.0 * np.sin(2 * np.pi * 0.3 * t)])
+    acc = np.round(true, 4)
+    acc[:, 0] = np.clip(acc[:, 0], -19.6, 19.6)
+    acc[1000:1002, 2] = acc[:, 2].max() + 1.0
+    mask, found = F.clipped_mask(acc, F.ACC_CLIP_FLOOR_M_S2)
+    assert [(c, v) for c, v, _ in found] == [(0, 19.6), (0, -19.6)]
+    assert np.array_equal(mask[:, 0], np.abs(true[:, 0]) >= 19.6) and not mask[:, 1:].any()
+    assert F.clipped_mask(np.round(true[:, 2:] / 5.0, 4), F.GYR_CLIP_FLOOR_RAD_S)[1] == []
+
+
+def test_declip_puts_a_clipped_peak_back_beyond_its_level():
+    """Each clipped run becomes the cubic through the unclipped samples around it: at least the level (the sensor
+    felt that much), at most DECLIP_CAP times it, and much nearer the true peak than the level is."""
+    t = np.arange(3000) / 286.0
+    true = 25.0 * np.sin(2 * np.pi * 0.5 * t)[:, None]
+    clipped = np.clip(true, -19.6, 19.6)
+    mask = np.abs(true) >= 19.6
+    got = pipeline.declip(t, clipped, mask)
+    assert np.array_equal(got[~mask], clipped[~mask])
+    assert (np.abs(got[mask]) >= 19.6).all() and (np.abs(got[mask]) <= pipeline.DECLIP_CAP * 19.6).all()
+    err_level, err_got = np.abs(clipped - true)[mask].max(), np.abs(got - true)[mask].max()
+    assert err_level > 5.0 and err_got < 0.2 * err_level, (err_level, err_got)
+
+
+@pytest.fixture(scope="module")
+def clipped_translation():
+    """sim.violent_si with 15 m/s^2 RMS of linear acceleration, as recorded and with its accelerometer clipped at
+    +/-2 g (16 % of the samples), and the truth."""
+    imu, truth = sim.violent_si(lin_acc_m_s2=15.0, acc_decimals=3)
+    return imu, dataclasses.replace(imu, acc_m_s2=np.clip(imu.acc_m_s2, -19.6, 19.6)), truth
+
+
+def test_a_clipped_accelerometer_is_noted_reconstructed_and_weighted_as_saturated(clipped_translation):
+    """Repaired, the clipped recording says which channels are clipped where, and flags those samples saturated;
+    the unclipped one has no such note. The smoother's velocity model widens its IMU factors over them
+    (saturated_acc_m_s2): it scores the unclipped recording's total within 10 % (1.50 against 1.71), where integrating
+    the clipped specific force as it reads costs it 84 % (3.14); ukf skips those samples (1.79 against 1.82; as read
+    1.92)."""
+    imu, clipped, truth = clipped_translation
+    assert not any("clipped" in f for f in pipeline.repair_si(imu).faults)
+    rep = pipeline.repair_si(clipped)
+    (note,) = [f for f in rep.faults if "clipped" in f]
+    assert note.startswith(f"accelerometer clipped in {int(rep.saturated.sum())} samples (x at +19.60, x at -19.60,")
+    assert 0.1 < rep.saturated.mean() < 0.25
+    for name, as_read in (("smoother", 1.5), ("ukf", 1.0)):
+        clean = score(estimators.make(name).run(imu), truth)[0].total_rmse_deg
+        got = score(estimators.make(name).run(rep), truth)[0].total_rmse_deg
+        raw = score(estimators.make(name).run(clipped), truth)[0].total_rmse_deg
+        assert got < 1.1 * clean and raw > as_read * clean, (name, got, clean, raw)
+
+
+def test_track_says_an_si_csv_is_clipped(clipped_translation, tmp_path, capsys):
+    """track on an SI CSV whose accelerometer is clipped names the sensor, the samples and the levels on its line."""
+    from orientrack.benchmarks.cli import track_main
+    from orientrack.data.io import write_imu_csv
+    _, clipped, _ = clipped_translation
+    write_imu_csv(tmp_path / "c.csv", clipped)
+    assert track_main([str(tmp_path / "c.csv"), "--estimator", "gyro", "--out", str(tmp_path / "c.tum")]) == 0
+    line = capsys.readouterr().out
+    assert "; faults: accelerometer clipped in " in line and "z at -19.60 m/s^2: its full scale?)" in line, line
