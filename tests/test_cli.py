@@ -317,6 +317,17 @@ def test_scale_observability_smoke(sim_root, capsys):
     assert "--datasets" in capsys.readouterr().err
 
 
+def test_clipping_benchmark_smoke(capsys):
+    """The clipping benchmark behind docs/results.md runs on its simulated recording: a row as recorded and, per full
+    scale, one as read and one repaired; bad full scales are a one-line error, exit 2."""
+    from orientrack.benchmarks import clipping
+    assert clipping.main(["--estimators", "gyro", "--acc-full-scale-g", "2", "--gyr-full-scale-dps", "300"]) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| simulated")]
+    assert [r.split(" | ")[3] for r in rows] == ["as recorded", "as read", "repaired", "repaired (as read)", "no rate"]
+    assert clipping.main(["--acc-full-scale-g", "-1"]) == 2
+    assert "--acc-full-scale-g" in capsys.readouterr().err
+
+
 def test_spells_diagnostic_smoke(tmp_path, capsys):
     """The frozen-gyro diagnostic behind docs/results.md runs on simulated data with a spell: one row for it, the
     acc-only window among those asked for; a bad window list is a one-line error, exit 2."""
