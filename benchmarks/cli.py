@@ -155,6 +155,9 @@ def _track_live(a) -> int:
         counts = run()
     skipped = "".join(f"; {counts[k]} {what} skipped" for k, what in (
         ("skipped", "NaN/inf rows"), ("corrupt", f"rows {BEYOND_LIMITS} (corrupt)")) if counts[k])
+    skipped += "".join(f"; {counts[k]} samples with the {what}" for k, what in (
+        ("acc_clipped", "accelerometer clipped at its full scale (weighted as saturated)"),
+        ("gyr_clipped", "gyro clipped at its full scale (their rotation underestimated)")) if counts[k])
     sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}{skipped}{note}\n")
     return 0
 

@@ -7,7 +7,9 @@ Each recording is scored as recorded, then with every accelerometer channel clip
 and with every gyro channel clipped at +/- each gyro full scale (deg/s). "as read" gives the estimators the clipped
 samples as they are (calibration.pipeline.repair_si without its clipping step); "repaired" goes through repair_si
 (a clipped specific force reconstructed and weighted as saturated; a clipped rate kept and noted); for the gyro,
-"no rate" marks its clipped samples as without rate instead, the alternative repair_si does not take. Without
+"no rate" marks its clipped samples as without rate instead, the alternative repair_si does not take; with --live,
+"live" streams the clipped recording through ``track --live``'s loop (benchmarks.live: the clipped specific force
+flagged from the sample at which its level is known, not reconstructed; batch estimators n/a). Without
 --data-root: the simulated fast translation of tests/test_faults.py (sim.violent_si, 15 m/s^2 RMS). Cells:
 inclination / total RMSE, deg (a BROAD trial over its movement samples with truth, as bench scores it).
 """
@@ -20,6 +22,7 @@ import numpy as np
 
 from orientrack import estimators
 from orientrack.benchmarks.evaluate import evaluate
+from orientrack.benchmarks.metrics import score
 from orientrack.benchmarks.speed import parse_entry, split_entries
 from orientrack.calibration import pipeline, sim
 from orientrack.data.cli import Parser, guarded
@@ -44,21 +47,40 @@ def recordings(data_root, datasets: list[int]):
     return out
 
 
-def variants(imu, acc_g: list[float], gyr_dps: list[float]):
-    """(full scale label, fraction of samples clipped, {variant: ImuSeq before repair_si, clipping step on?})."""
-    yield "none", 0.0, {"as recorded": (imu, True)}
+def variants(imu, acc_g: list[float], gyr_dps: list[float], live: bool = False):
+    """(full scale label, fraction of samples clipped, {variant: (ImuSeq before repair_si, clipping step on?, streamed
+    live?)})."""
+    yield "none", 0.0, {"as recorded": (imu, True, False)}
     for fs in acc_g:
         lim = fs * G
         clipped = dataclasses.replace(imu, acc_m_s2=np.clip(imu.acc_m_s2, -lim, lim))
         frac = float((np.abs(imu.acc_m_s2) >= lim).any(axis=1).mean())
-        yield f"acc +/-{fs:g} g", frac, {"as read": (clipped, False), "repaired": (clipped, True)}
+        cases = {"as read": (clipped, False, False), "repaired": (clipped, True, False)}
+        if live:
+            cases["live"] = (clipped, False, True)
+        yield f"acc +/-{fs:g} g", frac, cases
     for fs in gyr_dps:
         lim = np.radians(fs)
         over = np.abs(imu.gyr_rad_s) >= lim
         clipped = dataclasses.replace(imu, gyr_rad_s=np.clip(imu.gyr_rad_s, -lim, lim))
         no_rate = dataclasses.replace(clipped, gyr_valid=~over.any(axis=1) & imu.gyr_valid_or_all())
         yield (f"gyro +/-{fs:g} deg/s", float(over.any(axis=1).mean()),
-               {"repaired (as read)": (clipped, True), "no rate": (no_rate, True)})
+               {"repaired (as read)": (clipped, True, False), "no rate": (no_rate, True, False)})
+
+
+def streamed(name: str, values: dict, imu):
+    """The track ``track --live`` writes for imu (its SI CSV rows streamed through the estimator), or None for a
+    batch estimator."""
+    from orientrack.benchmarks import live
+    from orientrack.data.io import imu_csv_text
+    from orientrack.data.model import Track
+    est = estimators.make(name, values)
+    if not est.streaming:
+        return None
+    rows = []
+    live.stream(est, imu_csv_text(imu).splitlines(), rows.append)
+    a = np.loadtxt(rows[1:], delimiter=",")
+    return Track(t_s=a[:, 0], quat_wxyz=a[:, 1:], name=name)
 
 
 def _numbers(text: str, flag: str) -> list[float]:
@@ -78,6 +100,7 @@ def main(argv=None) -> int:
     ap.add_argument("--datasets", default="15,18,25,28,30", help="BROAD trial numbers")
     ap.add_argument("--acc-full-scale-g", default="2,4")
     ap.add_argument("--gyr-full-scale-dps", default="", help="gyro full scales to clip at, deg/s (none by default)")
+    ap.add_argument("--live", action="store_true", help="also stream each clipped recording as track --live does")
     ap.add_argument("--estimators", default=DEFAULT_ESTIMATORS,
                     help="names, each optionally with settings: 'smoother[saturated_acc_m_s2=1]'")
     a = ap.parse_args(argv)
@@ -95,13 +118,20 @@ def main(argv=None) -> int:
     print("| recording | full scale | samples clipped | input | " + " | ".join(ests) + " |")
     print("|---|---|---|---|" + "---|" * len(ests))
     for label, imu, truth, mask, skip_s in recs:
-        for fs, frac, cases in variants(imu, acc_g, gyr_dps):
-            for case, (x, clipping) in cases.items():
+        for fs, frac, cases in variants(imu, acc_g, gyr_dps, a.live):
+            for case, (x, clipping, is_live) in cases.items():
                 rep = pipeline.repair_si(x, clipping=clipping)
                 cells = []
                 for name, values in parsed:
-                    s = evaluate(name, rep, truth, params=estimators.make_params(name, values), skip_s=skip_s,
-                                 score_mask=mask, warm=False).scores
+                    if is_live:
+                        track = streamed(name, values, x)
+                        if track is None:
+                            cells.append("n/a")
+                            continue
+                        s = score(track, truth, skip_s=skip_s, sample_mask=mask)[0]
+                    else:
+                        s = evaluate(name, rep, truth, params=estimators.make_params(name, values), skip_s=skip_s,
+                                     score_mask=mask, warm=False).scores
                     cells.append(f"{s.inclination_rmse_deg:.2f} / {s.total_rmse_deg:.2f}")
                 print(f"| {label} | {fs} | {frac:.1%} | {case} | " + " | ".join(cells) + " |", flush=True)
     return 0

@@ -10,7 +10,10 @@ row (``data.io.corrupt_samples``), stamps that are not seconds and a specific fo
 (``data.io.check_si_units``, on the initial window). Comment lines before the header are read as an SI CSV file's
 are (``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
 Gaps are not bridged (that needs the samples after them); over a step longer than ``data.model.UNKNOWN_GAP_S``
-the project's estimators know no rate, as over a recording's long gap (the peers hold the rate over it).
+the project's estimators know no rate, as over a recording's long gap (the peers hold the rate over it). A channel
+clipped at its full scale is found as the samples arrive (``calibration.faults.ClipWatch``, once its level has held
+the samples ``clipped_mask`` asks): from then on a clipped specific force reaches the estimator flagged invalid
+(not reconstructed: that needs the samples after it), and both sensors' clipped samples are counted.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import numpy as np
 
 from orientrack.data.io import (IMU_CSV_HEADER, MAX_CORRUPT_RUN, TRACK_CSV_HEADER, beyond_limits, check_si_units,
                                 imu_csv_preamble, units_error)
+from orientrack.calibration.faults import ACC_CLIP_FLOOR_M_S2, GYR_CLIP_FLOOR_RAD_S, ClipWatch
 from orientrack.data.model import ImuSeq, InputError
 
 
@@ -41,7 +45,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     (``t_s,qw,qx,qy,qz``, header first); each row's body rates are corrected to ``gyr_matrix @ rates`` first when
     given (an SI gyro calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
     The stream's sample timing (its comment lines) reaches the estimator and ``causal``.
-    Returns counts (samples, skipped NaN/inf rows, skipped corrupt rows)."""
+    Returns counts (samples, skipped NaN/inf rows, skipped corrupt rows, samples with the accelerometer and with the
+    gyro at a clipping level)."""
     if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
@@ -53,7 +58,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         causal.sample_timing = timing
     write(TRACK_CSV_HEADER + "\n")
     init_s = est.params.init_s
-    buf: list[list[float]] = []
+    buf: list[tuple[list[float], bool]] = []  # each row and whether its specific force is valid
+    acc_clip, gyr_clip = ClipWatch(ACC_CLIP_FLOOR_M_S2), ClipWatch(GYR_CLIP_FLOOR_RAD_S)
     n = skipped = corrupt = corrupt_run = 0
     started = False
     t_last = -math.inf
@@ -67,8 +73,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         for t, q in zip(*est.lagged_rows(finish=finish)[:2]):
             put(t, q)
 
-    def emit(row):
-        q = est.update(row[0], row[1:4], row[4:7])
+    def emit(row, acc_valid):
+        q = est.update(row[0], row[1:4], row[4:7], acc_valid=acc_valid)
         if lagged:
             put_lagged()
         else:
@@ -97,26 +103,29 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         n += 1
         if gyr_matrix is not None:
             row[1:4] = (gyr_matrix @ row[1:4]).tolist()
+        gyr_clip.push(row[1:4])
+        acc_valid = not acc_clip.push(row[4:7])
         if causal is not None:
             row[1:4] = causal.push(row[0], row[1:4], row[4:7])
         if started:
-            emit(row)
+            emit(row, acc_valid)
             continue
-        buf.append(row)
-        if row[0] - buf[0][0] >= init_s and len(buf) >= 2:
-            _initialise(est, buf, timing, where)
-            for r in buf:
-                emit(r)
+        buf.append((row, acc_valid))
+        if row[0] - buf[0][0][0] >= init_s and len(buf) >= 2:
+            _initialise(est, [r for r, _ in buf], timing, where)
+            for r, ok in buf:
+                emit(r, ok)
             started = True
     if not started:  # a stream shorter than the initial window: initialise on what there is
         if len(buf) < 2:
             raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
-        _initialise(est, buf, timing, where)
-        for r in buf:
-            emit(r)
+        _initialise(est, [r for r, _ in buf], timing, where)
+        for r, ok in buf:
+            emit(r, ok)
     if lagged:
         put_lagged(finish=True)
-    return {"samples": n, "skipped": skipped, "corrupt": corrupt}
+    return {"samples": n, "skipped": skipped, "corrupt": corrupt, "acc_clipped": acc_clip.clipped,
+            "gyr_clipped": gyr_clip.clipped}
 
 
 def _initialise(est, rows: list, sample_timing: str, where: str) -> None:

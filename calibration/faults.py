@@ -108,3 +108,33 @@ def clipped_mask(x: np.ndarray, floor: float, min_run: int = CLIP_MIN_RUN,
                 out[:, c] |= m
                 found.append((c, v, int(m.sum())))
     return out, found
+
+
+class ClipWatch:
+    """clipped_mask for a stream, causally: per channel the largest and smallest value so far and how many samples
+    have held each in runs of ``min_run`` or more; ``push`` says whether a sample sits at a level so held by at least
+    ``min_samples`` samples (from the sample that completes that count on). A value beyond a level starts it anew
+    (that level was not the full scale)."""
+
+    def __init__(self, floor: float, channels: int = 3, min_run: int = CLIP_MIN_RUN,
+                 min_samples: int = CLIP_MIN_SAMPLES):
+        self.floor, self.min_run, self.min_samples = floor, min_run, min_samples
+        # per channel and side (largest, smallest): [level, current run at it, samples held in runs >= min_run]
+        self.sides = [[[-np.inf, 0, 0], [np.inf, 0, 0]] for _ in range(channels)]
+        self.clipped = 0  # samples push has called clipped
+
+    def push(self, x) -> bool:
+        """Whether any channel of sample x (C,) sits at its clipping level."""
+        out = False
+        for c, v in enumerate(x):
+            for sign, side in zip((1.0, -1.0), self.sides[c]):
+                if sign * v > sign * side[0]:
+                    side[:] = [v, 1, 0]
+                elif v == side[0]:
+                    side[1] += 1
+                    side[2] += self.min_run if side[1] == self.min_run else int(side[1] > self.min_run)
+                else:
+                    side[1] = 0
+                out |= v == side[0] and abs(v) >= self.floor and side[2] >= self.min_samples
+        self.clipped += out
+        return out

@@ -319,11 +319,13 @@ def test_scale_observability_smoke(sim_root, capsys):
 
 def test_clipping_benchmark_smoke(capsys):
     """The clipping benchmark behind docs/results.md runs on its simulated recording: a row as recorded and, per full
-    scale, one as read and one repaired; bad full scales are a one-line error, exit 2."""
+    scale, one as read, one repaired and (--live) one streamed; bad full scales are a one-line error, exit 2."""
     from orientrack.benchmarks import clipping
-    assert clipping.main(["--estimators", "gyro", "--acc-full-scale-g", "2", "--gyr-full-scale-dps", "300"]) == 0
+    assert clipping.main(["--estimators", "gyro", "--acc-full-scale-g", "2", "--gyr-full-scale-dps", "300",
+                          "--live"]) == 0
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| simulated")]
-    assert [r.split(" | ")[3] for r in rows] == ["as recorded", "as read", "repaired", "repaired (as read)", "no rate"]
+    assert [r.split(" | ")[3] for r in rows] == ["as recorded", "as read", "repaired", "live", "repaired (as read)",
+                                                 "no rate"]
     assert clipping.main(["--acc-full-scale-g", "-1"]) == 2
     assert "--acc-full-scale-g" in capsys.readouterr().err
 

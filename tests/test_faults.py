@@ -221,7 +221,8 @@ def test_a_clipped_accelerometer_is_noted_reconstructed_and_weighted_as_saturate
 
 
 def test_track_says_an_si_csv_is_clipped(clipped_translation, tmp_path, capsys):
-    """track on an SI CSV whose accelerometer is clipped names the sensor, the samples and the levels on its line."""
+    """track on an SI CSV whose accelerometer is clipped names the sensor, the samples and the levels on its line;
+    track --live counts the samples it found clipped."""
     from orientrack.benchmarks.cli import track_main
     from orientrack.data.io import write_imu_csv
     _, clipped, _ = clipped_translation
@@ -229,3 +230,27 @@ def test_track_says_an_si_csv_is_clipped(clipped_translation, tmp_path, capsys):
     assert track_main([str(tmp_path / "c.csv"), "--estimator", "gyro", "--out", str(tmp_path / "c.tum")]) == 0
     line = capsys.readouterr().out
     assert "; faults: accelerometer clipped in " in line and "z at -19.60 m/s^2: its full scale?)" in line, line
+    assert track_main([str(tmp_path / "c.csv"), "--live", "--estimator", "gyro", "--out", "-"]) == 0
+    assert "samples with the accelerometer clipped at its full scale (weighted as saturated)" in capsys.readouterr().err
+
+
+def test_a_live_stream_flags_a_clipped_specific_force_once_its_level_is_known(clipped_translation):
+    """Streamed, a sample is called clipped from the one at which its level has held CLIP_MIN_SAMPLES samples in
+    runs (faults.ClipWatch): every sample so called is one clipped_mask finds in the whole recording, and at most
+    that many per level are missed. Flagged invalid (not reconstructed: that needs the samples after it), the
+    clipped specific force costs ukf less than as read (1.86 against 1.91 total; unclipped 1.82)."""
+    from orientrack.benchmarks import live
+    from orientrack.data.io import imu_csv_text
+    _, clipped, truth = clipped_translation
+    mask, found = F.clipped_mask(clipped.acc_m_s2, F.ACC_CLIP_FLOOR_M_S2)
+    watch = F.ClipWatch(F.ACC_CLIP_FLOOR_M_S2)
+    called = np.array([watch.push(a) for a in clipped.acc_m_s2])
+    batch = mask.any(axis=1)
+    assert not (called & ~batch).any() and batch.sum() - called.sum() <= len(found) * F.CLIP_MIN_SAMPLES
+    rows = []
+    counts = live.stream(estimators.make("ukf"), imu_csv_text(clipped).splitlines(), rows.append)
+    assert counts["acc_clipped"] == called.sum() and counts["gyr_clipped"] == 0
+    a = np.loadtxt(rows[1:], delimiter=",")
+    got = score(Track(t_s=a[:, 0], quat_wxyz=a[:, 1:]), truth)[0].total_rmse_deg
+    as_read = score(estimators.make("ukf").run(clipped), truth)[0].total_rmse_deg
+    assert got < as_read, (got, as_read)
