@@ -130,6 +130,6 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
 
 def _initialise(est, rows: list, sample_timing: str, where: str) -> None:
     a = np.asarray(rows, float)
-    check_si_units(a[:, 0], a[:, 4:7], f"{where}: the first {len(a)} samples")
+    check_si_units(a[:, 0], a[:, 4:7], f"{where}: the first {len(a)} samples", a[:, 1:4])
     est.initialise(ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name="live",
                           sample_timing=sample_timing))

@@ -500,18 +500,21 @@ def corrupt_samples(gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, where: str, fir
     return beyond
 
 
-def check_si_units(t_s: np.ndarray, acc_m_s2: np.ndarray, where: str) -> None:
+def check_si_units(t_s: np.ndarray, acc_m_s2: np.ndarray, where: str, gyr_rad_s: np.ndarray | None = None) -> None:
     """An InputError if an SI recording's stamps are not seconds (median step over MAX_MEDIAN_STEP_S: stamps in ms
     or us) or its specific force is not m/s^2 with gravity in it (median magnitude outside G/2..2G: in g, in mg, or
-    a linear acceleration with gravity removed)."""
+    a linear acceleration with gravity removed; the gyro columns' median magnitude inside it: the two swapped)."""
     step = float(np.median(np.diff(t_s)))
     if step > MAX_MEDIAN_STEP_S:
         raise InputError(f"{where}: median time step {step:.4g} s ({1 / step:.3g} Hz): t_s must be seconds (stamps in "
                          f"milliseconds or microseconds look like this)")
     f = float(np.median(np.linalg.norm(acc_m_s2, axis=1)))
     if not G / 2 <= f <= 2 * G:
+        w = None if gyr_rad_s is None else float(np.median(np.linalg.norm(gyr_rad_s, axis=1)))
+        swapped = "" if w is None or not 0.9 * G <= w <= 1.1 * G else (
+            f"; the gyro columns' median magnitude is {w:.2f}, gravity's: are they swapped with the acc columns?")
         raise InputError(f"{where}: median specific force {f:.2f} m/s^2, where gravity alone is {G:.2f}: the acc "
-                         f"columns must be m/s^2 with gravity in them (in g, multiply by {G})")
+                         f"columns must be m/s^2 with gravity in them (in g, multiply by {G}){swapped}")
 
 
 def read_imu_csv(path, name: str | None = None) -> ImuSeq:
@@ -537,7 +540,7 @@ def read_imu_csv(path, name: str | None = None) -> ImuSeq:
         faults = tuple(f"{int(m.sum())} {what} skipped" for m, what in (
             (nan, "NaN/inf samples"), (beyond, f"samples {BEYOND_LIMITS} (corrupt)")) if m.any())
         a = a[~bad]
-    check_si_units(a[:, 0], a[:, 4:7], str(path))
+    check_si_units(a[:, 0], a[:, 4:7], str(path), a[:, 1:4])
     fast = float(np.percentile(np.linalg.norm(a[:, 1:4], axis=1), 99))
     if fast > GYR_NOTE_RAD_S:
         faults += (f"gyro rates reach {fast:.0f} rad/s (99th percentile), beyond most gyros' +/-2000 deg/s "

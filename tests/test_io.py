@@ -73,10 +73,12 @@ def test_imu_csv_with_a_byte_order_mark_reads_as_without(tmp_path):
     (lambda r: r - [0, 0, 0, 0, 0.5, -0.3, 9.79], "with gravity in them"),
     (lambda r: r * [1, 1, 1, 1, 1000, 1000, 1000], "rows 2-401: specific force up to .*mg values"),
     (lambda r: r * [1, 57.3, 57.3, 57.3, 1, 1, 1], "rows .*: rates up to .*deg/s values"),
+    (lambda r: (r * [1, 0.3, 0.3, 0.3, 1, 1, 1])[:, [0, 4, 5, 6, 1, 2, 3]],
+     "median specific force 2.07 m/s.2.*gyro columns' median magnitude is 9.8.*swapped with the acc columns"),
 ])
 def test_imu_csv_in_other_units_is_a_one_line_error(tmp_path, edit, match):
-    """Stamps in ms or us, a specific force in g, in mg or without gravity, rates in deg/s: each an InputError
-    naming the file, the likely unit and where."""
+    """Stamps in ms or us, a specific force in g, in mg or without gravity, rates in deg/s, the gyro and acc columns
+    swapped: each an InputError naming the file, the likely unit or mistake and where."""
     p = tmp_path / "i.csv"
     _write_rows(p, edit(_si_rows()))
     with pytest.raises(InputError, match=match) as e:
