@@ -12,7 +12,8 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
 - frozen gyro (calibration.faults): rate unknown;
 - SI recordings: a channel clipped at its full scale (calibration.faults.clipped_mask). A clipped specific force is
   reconstructed (``declip``) and flagged saturated, so that the estimators also widen or skip it; a clipped rate
-  is noted and kept (the rotation over it is underestimated; marking it unknown scores worse: docs/results.md).
+  is noted, kept (the rotation over it is underestimated; marking it unknown scores worse: docs/results.md) and
+  flagged (``ImuSeq.gyr_clipped``: the smoother's velocity model widens the rotation about a clipped axis).
 """
 from __future__ import annotations
 
@@ -164,14 +165,16 @@ def repair_si(imu: ImuSeq, clipping: bool = True) -> ImuSeq:
     notes = clipping_note(acc_clip, acc_found, "accelerometer", "m/s^2", "reconstructed there and weighted as "
                           "saturated")
     notes += clipping_note(gyr_clip, gyr_found, "gyro", "rad/s", "the rotation there is underestimated (a wider "
-                           "range would avoid it)")
-    acc, sat = imu.acc_m_s2, imu.saturated
+                           "range would avoid it), and the smoother weights those rates less")
+    acc, sat, gyr_clipped = imu.acc_m_s2, imu.saturated, imu.gyr_clipped
     if acc_found:
         acc = declip(imu.t_s, acc, acc_clip)
         sat = acc_clip.any(axis=1) | (False if sat is None else sat)
+    if gyr_found:
+        gyr_clipped = gyr_clip | (False if gyr_clipped is None else gyr_clipped)
     valid = imu.gyr_valid_or_all()
     gyr, valid, gap_notes = bridge_gaps(imu.t_s, imu.gyr_rad_s, valid, imu.sample_timing)
     gyr = np.where(valid[:, None], gyr, 0.0)
     rest = F.rest_mask(imu.t_s, gyr, acc, exclude=~valid)
     return replace(imu, gyr_rad_s=gyr, acc_m_s2=acc, saturated=sat, gyr_valid=valid, rest=rest,
-                   faults=tuple(imu.faults) + tuple(notes) + tuple(gap_notes))
+                   gyr_clipped=gyr_clipped, faults=tuple(imu.faults) + tuple(notes) + tuple(gap_notes))

@@ -75,6 +75,8 @@ class ImuSeq:
     gyr_valid: optional (N,) bool, False where the gyro carries no rate information (frozen channels); the
       rate stored there is zero and estimators that understand the flag treat the rate as unknown.
     rest: optional (N,) bool, samples inside detected rest intervals.
+    gyr_clipped: optional (N, 3) bool, gyro channels at their clipping level (an SI recording,
+      calibration.pipeline.repair_si): the rate there is at least what it reads, by an unknown amount.
     faults: human-readable descriptions of faults found while loading (gaps, skipped NaN samples, ...).
     """
 
@@ -86,6 +88,7 @@ class ImuSeq:
     faults: tuple = ()
     gyr_valid: np.ndarray | None = None
     rest: np.ndarray | None = None
+    gyr_clipped: np.ndarray | None = None
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty stated by the calibration
     acc_scale_std: float | None = None  # relative accelerometer scale uncertainty stated by the calibration
     # which interval sample k's rate (and specific force) covers: "end" = (t_k-1, t_k], the interval that ends at its
@@ -113,6 +116,11 @@ class ImuSeq:
                 if v.size != t.size:
                     raise InputError(f"{where}: {attr} flags have {v.size} entries for {t.size} samples")
                 object.__setattr__(self, attr, v)
+        if self.gyr_clipped is not None:
+            v = np.asarray(self.gyr_clipped, dtype=bool)
+            if v.shape != (t.size, 3):
+                raise InputError(f"{where}: gyr_clipped flags have shape {v.shape}, expected ({t.size}, 3)")
+            object.__setattr__(self, "gyr_clipped", v)
 
     def __len__(self) -> int:
         return self.t_s.size
@@ -124,7 +132,7 @@ class ImuSeq:
 
     def select(self, mask: np.ndarray) -> "ImuSeq":
         flags = {a: (None if getattr(self, a) is None else getattr(self, a)[mask])
-                 for a in ("saturated", "gyr_valid", "rest")}
+                 for a in ("saturated", "gyr_valid", "rest", "gyr_clipped")}
         return replace(self, t_s=self.t_s[mask], gyr_rad_s=self.gyr_rad_s[mask], acc_m_s2=self.acc_m_s2[mask],
                        **flags)
 

@@ -69,6 +69,9 @@ class GraphParams(Params):
     init_tilt_std_rad: float = 0.05  # prior on the initial tilt, rad
     init_yaw_std_rad: float = 1.0  # prior on the initial heading (the world yaw's gauge), rad
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over a keyframe interval without gyro rate
+    # the velocity model's rotation random walk about a body axis while its rate is clipped (ImuSeq.gyr_clipped;
+    # chosen on clipped BROAD trials: docs/results.md, Clipped channels)
+    clipped_rate_rad_sqrt_s: float = 0.1
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else tuned
     # what a scale uncertainty widens (base.scaled_gyro_density2): "each" axis by its own rate, or "all" axes by the
     # whole rate
@@ -104,8 +107,9 @@ class GraphParams(Params):
     acc_bias_rw_m_s3_sqrt_hz: float = 0.0001
     POSITIVE = ("init_s", "key_dt_s", "bias_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale",
                 "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
-                "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "rest_min_s", "rest_block_s",
-                "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2", "rest_rate_std_rad_s",
+                "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "clipped_rate_rad_sqrt_s",
+                "rest_min_s", "rest_block_s", "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2",
+                "rest_rate_std_rad_s",
                 "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz", "acc_noise_scale", "saturated_acc_m_s2",
                 "pos_prior_std_m", "vel_prior_std_m_s", "rest_vel_std_m_s", "acc_bias_prior_std_m_s2",
                 "acc_bias_rw_m_s3_sqrt_hz")

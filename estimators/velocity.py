@@ -22,7 +22,8 @@ Graph (all gtsam calls through estimators/gtsam_adapter.py):
   bias per ``bias_dt_s`` segment with random-walk links;
 - an IMU factor between consecutive keyframes (preintegrated exactly, whatever the interval's rotation:
   gtsam_adapter); samples without rate hold the orientation (bias-corrected rate zero) and the interval's gyro
-  density grows with ``unknown_rate_rad_sqrt_s`` over their time; over saturated samples (a clipped specific force)
+  density grows with ``unknown_rate_rad_sqrt_s`` over their time, and a body axis's with ``clipped_rate_rad_sqrt_s``
+  over the time its rate is clipped (``ImuSeq.gyr_clipped``); over saturated samples (a clipped specific force)
   its accelerometer density grows so that the interval's velocity change may be off by ``saturated_acc_m_s2``
   times their time;
 - priors: the initial tilt and a weak yaw, position zero, the initial rest's velocity (zero) and bias;
@@ -67,12 +68,16 @@ def imu_bias_link(g, p, j: int) -> None:
                        p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s))
 
 
-def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts, axes: str):
+def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts, axes: str,
+                  clipped=None, clipped_rate: float = 0.0):
     """base.scaled_gyro_density2 of one keyframe interval's rates (each held over dts (m,) s), the density squared
-    per axis also widened by unknown_rate (rad/sqrt(s)) over the time without rate."""
+    per axis also widened by unknown_rate (rad/sqrt(s)) over the time without rate, and per body axis by clipped_rate
+    (rad/sqrt(s)) over the time that axis's rate is clipped (clipped (m, 3) bool, or None)."""
     w, d2 = scaled_gyro_density2(gyr_density, kappa, b0, w, ok, axes)
     if not ok.all():
         d2 += unknown_rate ** 2 * float(dts[~ok].sum() / dts.sum())
+    if clipped is not None and clipped.any():
+        d2 = d2 + clipped_rate ** 2 * (dts[:, None] * (clipped & ok[:, None])).sum(axis=0) / dts.sum()
     return w, d2
 
 
@@ -201,6 +206,7 @@ class VelocityGraph:
         self.t = t
         # k over [t_k, t_k+1]
         self.gyr_h, self.acc_h, self.valid_h, sat_h = held_over_step(imu.sample_timing, gyr, acc, valid, gb.sat)
+        clip_h = None if imu.gyr_clipped is None else held_over_step(imu.sample_timing, imu.gyr_clipped)[0]
         if p.acc_instant_frac != 0.5:  # each specific force into the body frame of its interval's middle
             step = np.r_[np.diff(t), 0.0] * (p.acc_instant_frac - 0.5) * self.valid_h
             self.acc_h = quat.rotate(quat.exp((self.gyr_h - b0) * step[:, None]), self.acc_h)
@@ -209,7 +215,8 @@ class VelocityGraph:
             a, b = int(k_idx[i]), int(k_idx[i + 1])
             dts = np.diff(t[a:b + 1])
             w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, self.gyr_h[a:b],
-                                  self.valid_h[a:b], dts, p.gyr_scale_axes)
+                                  self.valid_h[a:b], dts, p.gyr_scale_axes,
+                                  None if clip_h is None else clip_h[a:b], p.clipped_rate_rad_sqrt_s)
             seg = int(L.seg_of_interval[i])
             acc_i = interval_acc_density(acc_d, p.saturated_acc_m_s2, sat_h[a:b], dts)
             _, slot = self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2, acc_i)

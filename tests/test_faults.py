@@ -254,3 +254,19 @@ def test_a_live_stream_flags_a_clipped_specific_force_once_its_level_is_known(cl
     got = score(Track(t_s=a[:, 0], quat_wxyz=a[:, 1:]), truth)[0].total_rmse_deg
     as_read = score(estimators.make("ukf").run(clipped), truth)[0].total_rmse_deg
     assert got < as_read, (got, as_read)
+
+
+def test_a_clipped_gyro_is_noted_flagged_and_weighted_by_the_smoother():
+    """A gyro clipped at +/-6 rad/s (sim.violent_si: 16 % of the samples) keeps its rates, gets a note and per-axis
+    flags (ImuSeq.gyr_clipped); the smoother's velocity model lets the rotation about a clipped axis random-walk
+    (clipped_rate_rad_sqrt_s), so that the accelerometer can correct the tilt: 5.02 deg inclination against 7.99
+    with the walk off (the gyro alone: 38 deg total)."""
+    imu, truth = sim.violent_si(lin_acc_m_s2=6.0)
+    rep = pipeline.repair_si(dataclasses.replace(imu, gyr_rad_s=np.clip(np.round(imu.gyr_rad_s, 4), -6.0, 6.0)))
+    (note,) = [f for f in rep.faults if "clipped" in f]
+    assert note.startswith(f"gyro clipped in {int(rep.gyr_clipped.any(axis=1).sum())} samples (x at -6.00, y at +6.00")
+    assert np.array_equal(rep.gyr_clipped, np.abs(np.round(imu.gyr_rad_s, 4)) >= 6.0)
+    assert rep.saturated is None and np.array_equal(rep.gyr_rad_s, np.clip(np.round(imu.gyr_rad_s, 4), -6.0, 6.0))
+    walk, off = (score(estimators.make("smoother", kw).run(rep), truth)[0].inclination_rmse_deg
+                 for kw in ({}, {"clipped_rate_rad_sqrt_s": 1e-9}))
+    assert walk < 0.75 * off, (walk, off)
