@@ -6,7 +6,8 @@
 Each recording is scored as recorded, then with every accelerometer channel clipped at +/- each full scale (in g)
 and with every gyro channel clipped at +/- each gyro full scale (deg/s). "as read" gives the estimators the clipped
 samples as they are (calibration.pipeline.repair_si without its clipping step); "repaired" goes through repair_si
-(a clipped specific force reconstructed and weighted as saturated; a clipped rate kept and noted); for the gyro,
+(a clipped specific force reconstructed and weighted as saturated; a clipped rate kept, noted and flagged, which
+the smoother weights less); for the gyro,
 "no rate" marks its clipped samples as without rate instead, the alternative repair_si does not take; with --live,
 "live" streams the clipped recording through ``track --live``'s loop (benchmarks.live: the clipped specific force
 flagged from the sample at which its level is known, not reconstructed; batch estimators n/a). Without
@@ -120,7 +121,7 @@ def main(argv=None) -> int:
     for label, imu, truth, mask, skip_s in recs:
         for fs, frac, cases in variants(imu, acc_g, gyr_dps, a.live):
             for case, (x, clipping, is_live) in cases.items():
-                rep = pipeline.repair_si(x, clipping=clipping)
+                rep = None if is_live else pipeline.repair_si(x, clipping=clipping)
                 cells = []
                 for name, values in parsed:
                     if is_live:
