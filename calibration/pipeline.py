@@ -7,8 +7,9 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
   that rotation over its length (trapezoid when fewer samples exist) instead of the last sample;
   gaps longer than ``UNKNOWN_GAP_S`` carry no rate information (gyr_valid = False over them);
 - saturated ADC counts: flagged; a saturated gyro channel makes the rate unknown (gyr_valid = False), a
-  saturated accelerometer channel makes the estimators skip that sample's gravity direction, and the smoothers'
-  velocity model widen the IMU factor over it (``saturated_acc_m_s2``);
+  saturated accelerometer channel makes the estimators skip that sample's gravity direction, the smoothers'
+  velocity model widen the IMU factor over it (``saturated_acc_m_s2``), and the fixed lag and the filters weigh
+  their low-passed gravity direction down while it holds saturated samples (``saturated_sigma_gain``);
 - frozen gyro (calibration.faults): rate unknown;
 - SI recordings: a channel clipped at its full scale (calibration.faults.clipped_mask). A clipped specific force is
   reconstructed (``declip``) and flagged saturated, so that the estimators also widen or skip it; a clipped rate

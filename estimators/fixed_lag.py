@@ -102,9 +102,15 @@ class FixedLagParams(GraphParams):
     # the gate; the folds choose 6 with acc_sigma_rad 0.7 (0.928), whose heading on exact gyro data turns 0.51 deg
     # in 15 s at 1000 Hz (tests/test_smoother.py holds it within 0.3; 0.30 at acc_sigma_rad 1): a choice under that
     acc_spread_gate_m_s2: float | None = 11.0
+    # each keyframe's gravity-direction sigma times 1 + this * s, s the share of saturated samples (a clipped
+    # specific force, reconstructed or not) in the low-pass (their indicator low-passed with tau_acc_s): what they
+    # read is off by an unknown amount, and the low-pass carries it for seconds; None: off. Chosen among 10, 30, 100
+    # and 300 on clipped BROAD trials and a simulated recording (docs/results.md, Clipped channels); nothing changes
+    # where no sample is saturated
+    saturated_sigma_gain: float | None = 100.0
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
     POSITIVE = GraphParams.POSITIVE + ("lag_s", "relin_threshold_rad", "relin_skip", "tau_acc_s",
-                                       "acc_spread_gate_m_s2")
+                                       "acc_spread_gate_m_s2", "saturated_sigma_gain")
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("delay_s",)
     CHOICES = {**GraphParams.CHOICES, "output": ("lagged", "filtered")}
 
@@ -118,7 +124,7 @@ class FixedLagParams(GraphParams):
 
 
 _NO_LP = (math.nan, math.nan, math.nan)
-_NO_LP_SPREAD = _NO_LP + (math.nan,)  # the low-pass and its mean squared deviation
+_NO_LP_SPREAD = _NO_LP + (math.nan, 0.0)  # the low-pass, its mean squared deviation and its share of saturated samples
 # a step without rate longer than this (s; in practice a gap whose rotation is unknown) leaves the per-sample
 # attitude, the next keyframe's starting estimate, relevelled to the specific force (heading kept), not held
 RELEVEL_S = 0.1
@@ -212,7 +218,7 @@ class _Engine:
         self.q = tuple(self.q0)
         self.b = self.b0.copy()
         self.lp = _NO_LP_SPREAD  # tau_acc_s set: the specific force low-passed in the estimated world frame (NaN:
-        # restart), and its mean squared deviation from that
+        # restart), its mean squared deviation from that, and the share of saturated samples in it
         self.lp_body = _NO_LP  # the same in the current orientation's body frame
 
     # --- per sample
@@ -318,6 +324,8 @@ class _Engine:
                 sigma, gate = self.p.acc_sigma_rad, self.p.acc_spread_gate_m_s2
                 if gate is not None and not math.isnan(self.lp[3]):
                     sigma *= math.sqrt(1.0 + self.lp[3] / gate ** 2)
+                if self.lp[4] > 0.0 and self.p.saturated_sigma_gain is not None:
+                    sigma *= 1.0 + self.p.saturated_sigma_gain * self.lp[4]
                 self._gravity_factor(g, i, mean / na, sigma)
             return
         gyr, valid = self._step_rates(arr[:, 0], arr[:, 1:4], arr[:, 7] > 0)

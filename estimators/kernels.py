@@ -99,22 +99,27 @@ def rotate_inv(q, v, out):
 
 
 @jit
-def world_lowpass(q, acc, dt, tau, lp, R, acc_w, out):
+def world_lowpass(q, acc, sat, dt, tau, lp, R, acc_w, out):
     """lp[0:3] (world frame, NaN to restart) += (1 - exp(-dt / tau)) (R(q) acc - lp[0:3]); out = lp[0:3] in q's body
-    frame; lp[3] (NaN to restart) the specific force's mean squared deviation from it (m^2/s^4), low-passed with the
-    same gain. acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays (acc_w:
+    frame; lp[3] (NaN to restart) the specific force's mean squared deviation from it (m^2/s^4), and lp[4] the share
+    of saturated samples in it (sat: this one is, its reading off by an unknown amount), low-passed with the same
+    gain. acc: specific force (m/s^2, body), dt and tau in s; R (3, 3) and acc_w (3,) are work arrays (acc_w:
     R(q) acc). Linear acceleration averages out in a quasi-inertial frame over tau; gravity does not."""
     qmatrix(q, R)
     for i in range(3):
         acc_w[i] = R[i, 0] * acc[0] + R[i, 1] * acc[1] + R[i, 2] * acc[2]
     alpha = 1.0
+    s = 1.0 if sat else 0.0
     if math.isnan(lp[0]):
         for i in range(3):
             lp[i] = acc_w[i]
+        lp[4] = s
     else:
         alpha = 1.0 - math.exp(-dt / tau)
         for i in range(3):
             lp[i] += alpha * (acc_w[i] - lp[i])
+        if s != 0.0 or lp[4] != 0.0:
+            lp[4] += alpha * (s - lp[4])
     for i in range(3):
         out[i] = R[0, i] * lp[0] + R[1, i] * lp[1] + R[2, i] * lp[2]
     d2 = (acc_w[0] - lp[0]) ** 2 + (acc_w[1] - lp[1]) ** 2 + (acc_w[2] - lp[2]) ** 2
@@ -170,7 +175,8 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
                       blocks, out_q, relevel_s=math.inf):
     """The fixed-lag smoother's per-sample step over rows[k0:] (t, gyr xyz, acc xyz, gyr_valid, acc_valid; prev the
     row before rows[k0]): the strapdown of q (4,) with bias b, the world-frame low-pass lp[0:3] / lp_body (3,) and
-    its spread lp[3] of world_lowpass where lowpass is set (NaN after a sample without rate), the rest-block sums
+    its spread lp[3] and saturated share lp[4] (acc_valid 0) of world_lowpass where lowpass is set (NaN after a
+    sample without rate), the rest-block sums
     (rest: blocks (m, 9) rows [block, count, gyr xyz, acc xyz, any without rate], row 0 the current block) and out_q[k] = q.
     Stops after the first sample that closes a keyframe (t - t_key >= key_dt - dt / 2) or before one that would
     start a block beyond the next or beyond blocks' rows. Returns (index, code, blocks used): code 1, rows[index]
@@ -226,7 +232,7 @@ def fixed_lag_advance(rows, k0, prev, q, b, lp, lp_body, end, lowpass, tau, key_
                 lp[3] = math.nan
             else:
                 acc[0], acc[1], acc[2] = rows[k, 4], rows[k, 5], rows[k, 6]
-                world_lowpass(q, acc, dt, tau, lp, R, aw, lp_body)
+                world_lowpass(q, acc, rows[k, 8] == 0, dt, tau, lp, R, aw, lp_body)
         for i in range(4):
             out_q[k, i] = q[i]
         if t - t_key >= key_dt - 0.5 * dt:

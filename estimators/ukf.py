@@ -84,8 +84,13 @@ class UkfCommonParams(Params):
     # acceleration, a lever arm in fast rotation); None: off. Leave-one-recording-out across ESE650 and BROAD with
     # acc_noise_m_s2 (docs/tuning/ukf_corpora_spread.md, ukf_bias_corpora_spread.md)
     acc_spread_gate_m_s2: float | None = 2.0
+    # R_acc *= (1 + this * s)^2, s the share of saturated samples (a clipped specific force, reconstructed or not) in
+    # the low-pass (their indicator low-passed with tau_acc_s): what they read is off by an unknown amount, and the
+    # low-pass carries it for seconds; None: off. Chosen among 10, 30, 100 and 300 on clipped BROAD trials and a
+    # simulated recording (docs/results.md, Clipped channels); nothing changes where no sample is saturated
+    saturated_sigma_gain: float | None = 10.0
     POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "acc_gate_m_s2", "mean_iter", "mean_tol_rad",
-                "heading_std_cap_rad", "tau_acc_s", "acc_spread_gate_m_s2")
+                "heading_std_cap_rad", "tau_acc_s", "acc_spread_gate_m_s2", "saturated_sigma_gain")
     NONNEGATIVE = ("unknown_rate_rad_sqrt_s", "init_att_std_rad", "gyr_scale_std")
     CHOICES = {"sigma_scale": ("n", "kraft"), "mean": ("gradient", "eigen")}
 
@@ -122,6 +127,7 @@ class UkfBiasParams(UkfCommonParams):
     # with acc_spread_gate_m_s2 and the class's scale uncertainty (docs/tuning/ukf_bias_corpora_scale_noise*.md)
     acc_noise_m_s2: float = 4.8
     heading_std_cap_rad: float | None = 0.05
+    saturated_sigma_gain: float | None = 30.0  # chosen as ukf's (docs/results.md, Clipped channels)
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
     # squared Mahalanobis distance of the accelerometer innovation beyond which its noise is inflated in proportion
@@ -161,16 +167,18 @@ class UkfBiasParams(UkfCommonParams):
 # ------------------------------------------------------------------ kernel configuration: one named slot each
 
 KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
-               "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc", "end_timed", "spread_gate")
+               "sigma_scale", "w_before", "unknown2", "kappa2", "heading_cap2", "tau_acc", "end_timed", "spread_gate",
+               "sat_gain")
 BIAS_SLOTS = ("q_proc2", "b_proc2", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
               "sigma_scale", "unknown2", "kappa2", "end_timed", "maha2", "learn_gyr", "learn_acc", "heading_cap2",
-              "tau_acc", "spread_gate", "s_proc2")
+              "tau_acc", "spread_gate", "s_proc2", "sat_gain")
 (KR_Q_PROC2, KR_W_PROC2, KR_R_GYR, KR_R_ACC, KR_GATE, KR_G_REST, KR_EIGEN, KR_MEAN_ITER, KR_MEAN_TOL, KR_WANT_COV,
- KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED, KR_SPREAD_GATE) = \
+ KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED, KR_SPREAD_GATE,
+ KR_SAT_GAIN) = \
     range(len(KRAFT_SLOTS))
 (BI_Q_PROC2, BI_B_PROC2, BI_R_ACC, BI_GATE, BI_G_REST, BI_EIGEN, BI_MEAN_ITER, BI_MEAN_TOL, BI_WANT_COV, BI_SIGMA_SCALE,
  BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC,
- BI_SPREAD_GATE, BI_S_PROC2) = range(len(BIAS_SLOTS))
+ BI_SPREAD_GATE, BI_S_PROC2, BI_SAT_GAIN) = range(len(BIAS_SLOTS))
 
 
 def pack(slots: tuple, **values) -> np.ndarray:
@@ -613,24 +621,28 @@ def unscented_predict(q, x, dt, control, gyr, scale, use_eigen, iters, tol, wk, 
 
 
 @jit_inline
-def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, spread_gate, wk, Z):
+def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_acc, gate, spread_gate, sat_gain, wk,
+                        Z):
     """The measured gravity direction into wk.zm[0:3] (returns its variance) and each sigma point's predicted one
     into Z[:, 0:3] (wk.Z, or a 3-column measurement's own).
 
     The specific force acc (m/s^2, body) is low-passed in the estimated world frame with tau_acc (s; lp holds the
     world-frame state, restarted after a step without rate, when the frame the filter holds is not quasi-inertial;
-    lp[3] the mean squared deviation from it, m^2/s^4, which spread_gate > 0 turns into a variance factor);
-    tau_acc <= 0 measures each sample's own direction. An invalid (saturated) accelerometer sample measures nothing."""
+    lp[3] the mean squared deviation from it, m^2/s^4, which spread_gate > 0 turns into a variance factor; lp[4] the
+    share of saturated samples in it, which sat_gain > 0 turns into one); tau_acc <= 0 measures each sample's own
+    direction. An invalid (saturated) accelerometer sample measures nothing."""
     for i in range(3):
         wk.acc_use[i] = acc[i]
     if tau_acc > 0.0 and not rate_known:
         lp[0] = np.nan
         lp[3] = np.nan
     elif tau_acc > 0.0:
-        K.world_lowpass(wk.qbar, acc, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
+        K.world_lowpass(wk.qbar, acc, not acc_valid, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
     if spread_gate > 0.0 and tau_acc > 0.0 and not math.isnan(lp[3]):
         r_a *= 1.0 + lp[3] / (spread_gate * spread_gate)
+    if sat_gain > 0.0 and tau_acc > 0.0 and lp[4] > 0.0:
+        r_a *= (1.0 + sat_gain * lp[4]) ** 2
     if not acc_valid:
         r_a = 1e8
     for s in range(wk.Yq.shape[0]):
@@ -687,8 +699,8 @@ def _kraft_end_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk, wk3):
         return False
     if cfg[KR_HEADING_CAP2] > 0.0:
         cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
-    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:6], cfg[KR_G_REST],
-                              cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], wk, wk3.Z)
+    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:7], cfg[KR_G_REST],
+                              cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], cfg[KR_SAT_GAIN], wk, wk3.Z)
     measurement_moments(wk3.Z, wk.Wp, wk3.zbar, wk3.Pzz, wk3.Pxz)
     for i in range(3):
         wk3.Pzz[i, i] += r_a
@@ -729,8 +741,8 @@ def _kraft_step(k, dt, gyr, acc, gv, av, q, w, P, tprev, cfg, wk):
     if cfg[KR_HEADING_CAP2] > 0.0:
         cap_heading_variance(wk.qbar, P, cfg[KR_HEADING_CAP2])
     # --- measurement: gravity direction in the body frame, and omega
-    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:6], cfg[KR_G_REST],
-                              cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], wk, wk.Z)
+    r_a = gravity_measurement(acc[k], av[k], dt, step_valid, cfg[KR_TAU_ACC], tprev[2:7], cfg[KR_G_REST],
+                              cfg[KR_R_ACC], cfg[KR_GATE], cfg[KR_SPREAD_GATE], cfg[KR_SAT_GAIN], wk, wk.Z)
     for i in range(3):
         wk.zm[3 + i] = gyr[k, i]
     for s in range(wk.Yq.shape[0]):
@@ -760,7 +772,7 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     _kraft_step).
 
     State arrays q (4), w (3), P (6, 6) and tprev = [t_prev, gyr_prev_valid, low-passed specific force (3, world
-    frame), its mean squared deviation (m^2/s^4)] are updated in place. Returns -1 on success or the index of the
+    frame), its mean squared deviation (m^2/s^4), its saturated share] are updated in place. Returns -1 on success or the index of the
     sample where P + Q lost positive-definiteness.
     """
     want_cov = cfg[KR_WANT_COV] > 0.5
@@ -790,7 +802,8 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     the entries of a symmetric E (9,) (rate = (I - E) (gyr - bias); P then 12 x 12).
 
     cfg: the vector pack(BIAS_SLOTS, ...) builds (one named slot each); tw = [t_prev, gyr_prev (3),
-    gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4)]. Over a step
+    gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4), its saturated
+    share]. Over a step
     whose gyro sample is invalid the rotation is unknown: no rotation is applied and the tilt variance grows with the
     unknown-rate density instead (yaw stays put: nothing observes it); after a long one the attitude is relevelled
     to the specific force (``unknown_step``).
@@ -811,7 +824,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     learn_acc = cfg[BI_LEARN_ACC]  # ... and ||acc| - g_rest| < learn_acc (m/s^2); <= 0: always
     heading_cap2 = cfg[BI_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[BI_TAU_ACC]  # > 0: the specific force is low-passed with this time constant (s) in the estimated world
-    # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:9] holds it
+    # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:10] holds it
     wk = work_buffers(3, P.shape[0])
     for k in range(n):
         if end:
@@ -831,8 +844,8 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             if heading_cap2 > 0.0:
                 cap_heading_variance(wk.qbar, P, heading_cap2)
             # --- accelerometer update with the transformed sigma points
-            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:9], g_rest, r_acc, gate,
-                                       cfg[BI_SPREAD_GATE], wk, wk.Z)
+            r_a = gravity_measurement(acc[k], av[k], dt, valid, tau_acc, tw[5:10], g_rest, r_acc, gate,
+                                       cfg[BI_SPREAD_GATE], cfg[BI_SAT_GAIN], wk, wk.Z)
             measurement_moments(wk.Z, wk.Wp, wk.zbar, wk.Pzz, wk.Pxz)
             for i in range(3):
                 wk.Pzz[i, i] += r_a
@@ -919,7 +932,8 @@ class _UkfBase(Estimator):
                     unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
                     heading_cap2=0.0 if plain or p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
                     tau_acc=0.0 if plain or p.tau_acc_s is None else p.tau_acc_s,
-                    spread_gate=0.0 if plain or p.acc_spread_gate_m_s2 is None else p.acc_spread_gate_m_s2)
+                    spread_gate=0.0 if plain or p.acc_spread_gate_m_s2 is None else p.acc_spread_gate_m_s2,
+                    sat_gain=0.0 if plain or p.saturated_sigma_gain is None else p.saturated_sigma_gain)
 
 
 class Ukf(_UkfBase):
@@ -941,7 +955,7 @@ class Ukf(_UkfBase):
         p = self.params
         P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_rate_std_rad_s ** 2] * 3)
         return {"q": q0.copy(), "w": np.zeros(3), "P": P,
-                "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan, np.nan]),
+                "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan, np.nan, 0.0]),
                 "b0": b0.copy(), "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
@@ -992,7 +1006,7 @@ class UkfBias(_UkfBase):
             diag += [std ** 2] * k
             x = np.concatenate([x, np.zeros(k)])
         return {"q": q0.copy(), "b": x, "P": np.diag(diag),
-                "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan]),
+                "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan, 0.0]),
                 "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):

@@ -220,6 +220,22 @@ def test_a_clipped_accelerometer_is_noted_reconstructed_and_weighted_as_saturate
         assert got < 1.1 * clean and raw > as_read * clean, (name, got, clean, raw)
 
 
+def test_the_fixed_lag_weighs_down_gravity_while_its_low_pass_holds_saturated_samples(clipped_translation):
+    """The fixed lag's gravity direction is its specific force low-passed over seconds: a reconstructed clipped
+    sample biases it long after the sample. Weighted down by the saturated share of the low-pass
+    (saturated_sigma_gain), the repaired clipped recording scores under the gyro alone (1.84 against 2.04 deg
+    total; without the weighting 2.96, unclipped 2.50); with nothing saturated the weighting changes nothing."""
+    imu, clipped, truth = clipped_translation
+    rep = pipeline.repair_si(clipped)
+    on, off = (estimators.make("smoother_fixed_lag", kw).run(rep) for kw in ({}, {"saturated_sigma_gain": None}))
+    got, without = (score(tr, truth)[0].total_rmse_deg for tr in (on, off))
+    gyro = score(estimators.make("gyro").run(rep), truth)[0].total_rmse_deg
+    assert got < gyro and got < 0.75 * without, (got, gyro, without)
+    short = imu.select(imu.t_s < imu.t_s[0] + 12.0)
+    a, b = (estimators.make("smoother_fixed_lag", kw).run(short) for kw in ({}, {"saturated_sigma_gain": None}))
+    assert np.array_equal(a.quat_wxyz, b.quat_wxyz)
+
+
 def test_track_says_an_si_csv_is_clipped(clipped_translation, tmp_path, capsys):
     """track on an SI CSV whose accelerometer is clipped names the sensor, the samples and the levels on its line;
     track --live counts the samples it found clipped."""
@@ -238,7 +254,7 @@ def test_a_live_stream_flags_a_clipped_specific_force_once_its_level_is_known(cl
     """Streamed, a sample is called clipped from the one at which its level has held CLIP_MIN_SAMPLES samples in
     runs (faults.ClipWatch): every sample so called is one clipped_mask finds in the whole recording, and at most
     that many per level are missed. Flagged invalid (not reconstructed: that needs the samples after it), the
-    clipped specific force costs ukf less than as read (1.86 against 1.91 total; unclipped 1.82)."""
+    clipped specific force costs the fixed lag less than as read (1.91 against 2.85 total; unclipped 2.50)."""
     from orientrack.benchmarks import live
     from orientrack.data.io import imu_csv_text
     _, clipped, truth = clipped_translation
@@ -248,11 +264,11 @@ def test_a_live_stream_flags_a_clipped_specific_force_once_its_level_is_known(cl
     batch = mask.any(axis=1)
     assert not (called & ~batch).any() and batch.sum() - called.sum() <= len(found) * F.CLIP_MIN_SAMPLES
     rows = []
-    counts = live.stream(estimators.make("ukf"), imu_csv_text(clipped).splitlines(), rows.append)
+    counts = live.stream(estimators.make("smoother_fixed_lag"), imu_csv_text(clipped).splitlines(), rows.append)
     assert counts["acc_clipped"] == called.sum() and counts["gyr_clipped"] == 0
     a = np.loadtxt(rows[1:], delimiter=",")
     got = score(Track(t_s=a[:, 0], quat_wxyz=a[:, 1:]), truth)[0].total_rmse_deg
-    as_read = score(estimators.make("ukf").run(clipped), truth)[0].total_rmse_deg
+    as_read = score(estimators.make("smoother_fixed_lag").run(clipped), truth)[0].total_rmse_deg
     assert got < as_read, (got, as_read)
 
 

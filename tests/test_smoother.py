@@ -248,29 +248,35 @@ def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
 
 def test_fixed_lag_spread_is_the_low_passed_squared_deviation():
     """The fixed lag's per-sample step keeps, beside the world-frame low-pass of the specific force, its mean squared
-    deviation from that low-pass with the same gain (what acc_spread_gate_m_s2 widens the gravity direction by):
-    without rotation the recursion written out in numpy, restarted by a sample without rate."""
+    deviation from that low-pass (what acc_spread_gate_m_s2 widens the gravity direction by) and the share of
+    saturated samples in it (what saturated_sigma_gain widens it by), both with the same gain: without rotation the
+    recursions written out in numpy, restarted by a sample without rate."""
     from orientrack.estimators import kernels as K
     rng = np.random.default_rng(4)
     n, dt, tau = 400, 0.01, 0.5
     acc = np.array([0.0, 0.0, 9.81]) + rng.normal(size=(n, 3)) * 2.0
     valid = np.ones(n)
     valid[150] = 0.0
-    rows = np.column_stack([np.arange(n) * dt, np.zeros((n, 3)), acc, valid, np.ones(n)])
-    q, lp, lpb = np.array([1.0, 0, 0, 0]), np.full(4, np.nan), np.full(3, np.nan)
+    acc_valid = np.ones(n)
+    acc_valid[[100, 151, 300, 301, 302]] = 0.0  # saturated: one before the restart, its first sample, three after
+    rows = np.column_stack([np.arange(n) * dt, np.zeros((n, 3)), acc, valid, acc_valid])
+    q, lp, lpb = np.array([1.0, 0, 0, 0]), np.r_[np.full(4, np.nan), 0.0], np.full(3, np.nan)
     out_q = np.empty((n, 4))
     j, code, _ = K.fixed_lag_advance(rows, 1, rows[0], q, np.zeros(3), lp, lpb, True, True, tau, 1e9, 0.0, False,
                                      0.0, 0.1, np.zeros((2, 9)), out_q)
     assert (j, code) == (n, 0)
-    m, v, gain = np.full(3, np.nan), np.nan, 1.0 - np.exp(-dt / tau)
+    m, v, s, gain = np.full(3, np.nan), np.nan, 0.0, 1.0 - np.exp(-dt / tau)
     for k in range(1, n):
         if not valid[k]:
             m, v = np.full(3, np.nan), np.nan
             continue
+        sat = float(acc_valid[k] == 0)
+        s = sat if np.isnan(m[0]) else s + gain * (sat - s)
         m = acc[k].copy() if np.isnan(m[0]) else m + gain * (acc[k] - m)
         d2 = float(np.sum((acc[k] - m) ** 2))
         v = d2 if np.isnan(v) else v + gain * (d2 - v)
     assert np.allclose(lp[:3], m) and lp[3] == pytest.approx(v, rel=1e-12) and 6.0 < v < 20.0  # 3 axes of 2^2
+    assert lp[4] == pytest.approx(s, rel=1e-12) and 0.01 < s < 0.1
 
 
 def test_fixed_lag_finds_the_batch_rest_intervals_causally():

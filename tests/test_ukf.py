@@ -204,8 +204,9 @@ def test_spread_gate_on_a_still_constant_input_changes_nothing():
         a = on.run(imu)
         b = estimators.make(name, {"acc_spread_gate_m_s2": None}).run(imu)
         assert np.array_equal(a.quat_wxyz, b.quat_wxyz), name
-        lp = on.state["tprev" if name == "ukf" else "tw"][-4:]
-        assert lp[3] < 1e-12 and np.allclose(lp[:3], [0.0, 0.0, np.linalg.norm(acc[0])], atol=1e-6), (name, lp)
+        lp = on.state["tprev" if name == "ukf" else "tw"][-5:]
+        assert lp[3] < 1e-12 and lp[4] == 0.0 and np.allclose(lp[:3], [0.0, 0.0, np.linalg.norm(acc[0])], atol=1e-6), \
+            (name, lp)
 
 
 @pytest.mark.parametrize("name", ["ukf", "ukf_bias"])
