@@ -127,7 +127,7 @@ class UkfBiasParams(UkfCommonParams):
     # with acc_spread_gate_m_s2 and the class's scale uncertainty (docs/tuning/ukf_bias_corpora_scale_noise*.md)
     acc_noise_m_s2: float = 4.8
     heading_std_cap_rad: float | None = 0.05
-    saturated_sigma_gain: float | None = 30.0  # chosen as ukf's (docs/results.md, Clipped channels)
+    saturated_sigma_gain: float | None = 30.0  # chosen as ukf's, on the same cases (docs/results.md, Clipped channels)
     gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
     # squared Mahalanobis distance of the accelerometer innovation beyond which its noise is inflated in proportion
@@ -636,6 +636,7 @@ def gravity_measurement(acc, acc_valid, dt, rate_known, tau_acc, lp, g_rest, r_a
     if tau_acc > 0.0 and not rate_known:
         lp[0] = np.nan
         lp[3] = np.nan
+        lp[4] = 0.0
     elif tau_acc > 0.0:
         K.world_lowpass(wk.qbar, acc, not acc_valid, dt, tau_acc, lp, wk.R_lp, wk.acc_w, wk.acc_use)
     r_a = _acc_meas(wk.acc_use, g_rest, r_acc, gate, wk.zm)
@@ -772,8 +773,8 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
     _kraft_step).
 
     State arrays q (4), w (3), P (6, 6) and tprev = [t_prev, gyr_prev_valid, low-passed specific force (3, world
-    frame), its mean squared deviation (m^2/s^4), its saturated share] are updated in place. Returns -1 on success or the index of the
-    sample where P + Q lost positive-definiteness.
+    frame), its mean squared deviation (m^2/s^4), its saturated share] are updated in place. Returns -1 on success
+    or the index of the sample where P + Q lost positive-definiteness.
     """
     want_cov = cfg[KR_WANT_COV] > 0.5
     end = cfg[KR_END_TIMED] > 0.5  # a gyro sample measures the rate of the step that ends at it
