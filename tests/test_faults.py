@@ -205,8 +205,8 @@ def test_a_clipped_accelerometer_is_noted_reconstructed_and_weighted_as_saturate
     """Repaired, the clipped recording says which channels are clipped where, and flags those samples saturated;
     the unclipped one has no such note. The smoother's velocity model widens its IMU factors over them
     (saturated_acc_m_s2): it scores the unclipped recording's total within 10 % (1.50 against 1.71), where integrating
-    the clipped specific force as it reads costs it 84 % (3.14); ukf skips those samples (1.79 against 1.82; as read
-    1.92)."""
+    the clipped specific force as it reads costs it 84 % (3.14); ukf skips those samples and weighs its low-passed
+    gravity direction down while they are in it (1.97 against 1.82; as read 1.92, without the weighting 1.79)."""
     imu, clipped, truth = clipped_translation
     assert not any("clipped" in f for f in pipeline.repair_si(imu).faults)
     rep = pipeline.repair_si(clipped)
