@@ -9,7 +9,10 @@ all together are reported. A second table does the same for three simulated 30 s
 end-timed, BROAD-like rotation up to 4 rad/s at 286 Hz): 5 % of the samples dropped in bursts, and 1 % NaN
 samples; one row bridges each gap on the sample before it, the rule for a start-timed recording
 (calibration.pipeline.bridge_gaps), to show what the sample timing is worth there, and the last drops two 3 s
-stretches, over which the rotation is unknown.
+stretches, over which the rotation is unknown. Two more rows put one-sample glitches into the recording (SPIKES of the
+rate and as many of the specific force, at random samples after the initial rest, SPIKE_GYR_RAD_S and SPIKE_ACC_M_S2
+in size, random directions): kept as they read (repair_si without its spike step), and replaced
+(calibration.pipeline.despike).
 """
 from __future__ import annotations
 
@@ -30,6 +33,9 @@ from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
 from orientrack.data.model import ImuSeq, RawImu, Track
 
 OFFSET = 440.0  # counts added to raw accelerometer x: it saturates when x points down
+SPIKES = 10  # one-sample glitches per sensor in the SI recordings' spike rows ...
+SPIKE_GYR_RAD_S = (20.0, 200.0)  # ... each this large (uniform in the range), in a random direction
+SPIKE_ACC_M_S2 = (200.0, 2000.0)
 
 
 def _bursts(rng, n: int, longest: int) -> np.ndarray:
@@ -95,9 +101,20 @@ def main(argv=None) -> int:
     return 0
 
 
+def _spiked(rng, t_s: np.ndarray, x: np.ndarray, size: tuple) -> np.ndarray:
+    """x (N, 3) with SPIKES one-sample glitches of a size uniform in ``size``, in random directions, at random
+    samples at least 10 apart, after the first 5 s."""
+    out = x.copy()
+    k = rng.choice(np.flatnonzero(t_s > t_s[0] + 5.0)[:-1:10], SPIKES, replace=False)
+    d = rng.normal(size=(SPIKES, 3))
+    out[k] += d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(*size, size=(SPIKES, 1))
+    return out
+
+
 def _si_table(ests: list, seed: int) -> None:
     """The SI recordings' table: mean over three simulated recordings of each estimator's incl / total."""
-    labels = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed", "two 3 s dropouts"]
+    labels = ["none", "dropped bursts", "NaN samples", "dropped bursts, bridged as start-timed", "two 3 s dropouts",
+              "spikes, kept", "spikes"]
     cells = {c: {e: [] for e in ests} for c in labels}
     for k in range(3):
         s = sim.simulate_si(sim.BROAD_SPEC, seed=seed + k)
@@ -111,11 +128,17 @@ def _si_table(ests: list, seed: int) -> None:
         nan[rng.choice(np.flatnonzero(keep & (s.t_s > 3.0)), int(0.01 * n), replace=False)] = False
         ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
         truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
-        # each case: the samples kept, and the sample timing their gaps are bridged as (they are end-timed)
-        cases = zip(labels, [np.ones(n, bool), keep, nan, keep, long], ["end", "end", "end", "start", "end"])
-        for label, m, timing in cases:
-            imu = pipeline.repair_si(ImuSeq(t_s=s.t_s[m], gyr_rad_s=s.gyr_rad_s[m], acc_m_s2=s.acc_m_s2[m],
-                                            sample_timing=timing))
+        gyr_sp, acc_sp = _spiked(rng, s.t_s, s.gyr_rad_s, SPIKE_GYR_RAD_S), _spiked(rng, s.t_s, s.acc_m_s2,
+                                                                                   SPIKE_ACC_M_S2)
+        every = np.ones(n, bool)
+        # each case: the samples kept, the sample timing their gaps are bridged as (they are end-timed), the rates
+        # and specific forces, and whether spikes are replaced
+        cases = zip(labels, [every, keep, nan, keep, long, every, every], ["end", "end", "end", "start", "end",
+                                                                          "end", "end"],
+                    [(s.gyr_rad_s, s.acc_m_s2)] * 5 + [(gyr_sp, acc_sp)] * 2, [True] * 5 + [False, True])
+        for label, m, timing, (gyr, acc), despike in cases:
+            imu = pipeline.repair_si(ImuSeq(t_s=s.t_s[m], gyr_rad_s=gyr[m], acc_m_s2=acc[m], sample_timing=timing),
+                                     spikes=despike)
             imu = dataclasses.replace(imu, sample_timing="end")
             for e in ests:
                 cells[label][e].append(score(estimators.make(e).run(imu), truth)[0])

@@ -12,6 +12,10 @@ Clipped channels (SI recordings, whose ADC limits are not known): a channel that
 value, the channel's largest or smallest, in runs of samples (a tap clipped at 286 Hz: runs of one or two, each
 sign); a natural peak reaches its channel's extreme once, at one sample or two (BROAD's 20 trials: at most one pair
 at any channel's extreme).
+
+Spikes: a glitch in one sample's transfer puts that sample far off the line between its neighbours while the
+samples around them stay on theirs; a real shock rings for several samples (BROAD's tapping trial: no sample is
+more than 2.3 times as far off its neighbours' line as every other sample within 5 of it, its two neighbours aside).
 """
 from __future__ import annotations
 
@@ -23,6 +27,11 @@ CLIP_MIN_RUN = 2  # a clipping level holds its channel for runs of at least this
 CLIP_MIN_SAMPLES = 5  # ... and for at least this many samples in such runs
 GYR_CLIP_FLOOR_RAD_S = 2.0  # no clipping level below this: the smallest gyro full scale is +/-125 deg/s (2.18)
 ACC_CLIP_FLOOR_M_S2 = 1.5 * G  # no clipping level below this: the smallest accelerometer full scale is +/-2 g
+SPIKE_ACC_FLOOR_M_S2 = 50.0  # a spike is at least this far off its neighbours' line (BROAD and ESE650: at most 35, a
+# real impact on ESE650 4 that is 9.6 times as far as any other sample within 5 of it)
+SPIKE_GYR_FLOOR_RAD_S = 2.0  # (BROAD and ESE650: at most 5.7, 4.7 times any other sample within 5 of it)
+SPIKE_RATIO = 10.0  # ... and this many times as far as any other sample within SPIKE_CONTEXT samples of it
+SPIKE_CONTEXT = 5
 
 
 def _rolling_std(x: np.ndarray, w: int) -> np.ndarray:
@@ -108,6 +117,31 @@ def clipped_mask(x: np.ndarray, floor: float, min_run: int = CLIP_MIN_RUN,
                 out[:, c] |= m
                 found.append((c, v, int(m.sum())))
     return out, found
+
+
+def spike_mask(t_s: np.ndarray, x: np.ndarray, floor: float, ok: np.ndarray | None = None,
+               ratio: float = SPIKE_RATIO, context: int = SPIKE_CONTEXT) -> np.ndarray:
+    """(N,) True at the isolated one-sample spikes of x (N, C): a sample whose distance (norm over C) from the line
+    through its two neighbours (in time t_s (N,) s) is beyond ``floor`` and ``ratio`` times that of every other
+    sample within ``context`` samples of it (its two neighbours aside: a spike moves each of theirs by half its
+    own). Only samples that are ``ok`` (N,) with ok neighbours are tested (default: all but the two ends); two
+    spikes side by side are neither found."""
+    n = len(t_s)
+    out = np.zeros(n, bool)
+    if n < 3:
+        return out
+    f = (t_s[1:-1] - t_s[:-2]) / (t_s[2:] - t_s[:-2])
+    d = np.zeros(n)
+    d[1:-1] = np.linalg.norm(x[1:-1] - x[:-2] - (x[2:] - x[:-2]) * f[:, None], axis=1)
+    near = np.zeros(n)  # the largest distance within context samples, the sample and its neighbours aside
+    for k in range(2, context + 1):
+        near[k:] = np.maximum(near[k:], d[:-k])
+        near[:-k] = np.maximum(near[:-k], d[k:])
+    out[1:-1] = (d[1:-1] > floor) & (d[1:-1] > ratio * near[1:-1])
+    if ok is not None:
+        out[1:-1] &= ok[1:-1] & ok[:-2] & ok[2:]
+    out[1:-1] &= ~out[:-2] & ~out[2:]
+    return out
 
 
 class ClipWatch:

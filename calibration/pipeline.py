@@ -11,6 +11,8 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
   velocity model widen the IMU factor over it (``saturated_acc_m_s2``), and the fixed lag and the filters weigh
   their low-passed gravity direction down while it holds saturated samples (``saturated_sigma_gain``);
 - frozen gyro (calibration.faults): rate unknown;
+- a one-sample spike (calibration.faults.spike_mask: a glitch, far off its neighbours' line while the samples around
+  stay on theirs) of the rate or the specific force: replaced by the line through its neighbours (``despike``);
 - SI recordings: a channel clipped at its full scale (calibration.faults.clipped_mask). A clipped specific force is
   reconstructed (``declip``) and flagged saturated, so that the estimators also widen or skip it; a clipped rate
   is noted, kept (the rotation over it is underestimated; marking it unknown scores worse: docs/results.md) and
@@ -66,10 +68,12 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
         found.append(f"frozen gyro in {int(frozen.sum())} samples: " +
                      ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans) + " (rate treated as unknown)")
         valid &= ~frozen
+    gyr, acc, spike_notes = remove_spikes(raw.t_s, gyr, imu.acc_m_s2, valid, ~imu.saturated)
+    found += spike_notes
     gyr, valid, gap_note = bridge_gaps(raw.t_s, gyr, valid, imu.sample_timing)
     found += gap_note
     gyr[~valid] = 0.0
-    rest = F.rest_mask(raw.t_s, gyr, imu.acc_m_s2, exclude=~valid)
+    rest = F.rest_mask(raw.t_s, gyr, acc, exclude=~valid)
     if refresh_bias and rest.any():
         spans = F.intervals(rest, raw.t_s)
         tc = np.array([(a + b) / 2 for a, b in spans])
@@ -77,7 +81,7 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
         track = np.column_stack([np.interp(raw.t_s, tc, bias[:, i]) for i in range(3)])
         gyr = np.where(valid[:, None], gyr - track, 0.0)
         found.append(f"gyro bias refreshed in {len(spans)} rest intervals")
-    return replace(imu, gyr_rad_s=gyr, gyr_valid=valid, rest=rest, faults=tuple(found))
+    return replace(imu, gyr_rad_s=gyr, acc_m_s2=acc, gyr_valid=valid, rest=rest, faults=tuple(found))
 
 
 def bridge_gaps(t_s: np.ndarray, gyr: np.ndarray, valid: np.ndarray, sample_timing: str):
@@ -149,6 +153,41 @@ def declip(t_s: np.ndarray, x: np.ndarray, clipped: np.ndarray, cap: float = DEC
     return out
 
 
+def despike(t_s: np.ndarray, x: np.ndarray, spikes: np.ndarray) -> np.ndarray:
+    """x (N, C) with each sample flagged in spikes (N,) (faults.spike_mask: never the first or last, never side by
+    side) replaced by the line through its two neighbours at its stamp (t_s (N,) s)."""
+    out = x.copy()
+    k = np.flatnonzero(spikes)
+    f = (t_s[k] - t_s[k - 1]) / (t_s[k + 1] - t_s[k - 1])
+    out[k] = x[k - 1] + (x[k + 1] - x[k - 1]) * f[:, None]
+    return out
+
+
+def spikes_note(t_s: np.ndarray, x: np.ndarray, fixed: np.ndarray, spikes: np.ndarray, what: str,
+                unit: str) -> list[str]:
+    """One fault line for a sensor's spikes (x as read, fixed after despike), none if it has none."""
+    k = np.flatnonzero(spikes)
+    if not k.size:
+        return []
+    off = float(np.linalg.norm(x[k] - fixed[k], axis=1).max())
+    at = ", ".join(f"{t_s[i] - t_s[0]:.2f}" for i in k[:5]) + (", ..." if k.size > 5 else "")
+    return [f"{what} spikes in {k.size} samples (at {at} s; up to {off:.4g} {unit} off their neighbours' line): "
+            f"each replaced by that line"]
+
+
+def remove_spikes(t_s: np.ndarray, gyr: np.ndarray, acc: np.ndarray, gyr_ok=None, acc_ok=None):
+    """The rates (N, 3) rad/s and specific forces (N, 3) m/s^2 with their one-sample spikes replaced (despike;
+    only samples that are ok (N,) and have ok neighbours are tested), and the fault lines for them."""
+    out, notes = [], []
+    for x, ok, floor, what, unit in ((gyr, gyr_ok, F.SPIKE_GYR_FLOOR_RAD_S, "gyro", "rad/s"),
+                                     (acc, acc_ok, F.SPIKE_ACC_FLOOR_M_S2, "accelerometer", "m/s^2")):
+        m = F.spike_mask(t_s, x, floor, ok)
+        fixed = despike(t_s, x, m) if m.any() else x
+        out.append(fixed)
+        notes += spikes_note(t_s, x, fixed, m, what, unit)
+    return out[0], out[1], notes
+
+
 def clipping_note(mask: np.ndarray, found: list, what: str, unit: str, then: str) -> list[str]:
     """One fault line for a sensor's clipped channels (clipped_mask's mask and levels), none if it has none."""
     if not found:
@@ -157,24 +196,29 @@ def clipping_note(mask: np.ndarray, found: list, what: str, unit: str, then: str
     return [f"{what} clipped in {int(mask.any(axis=1).sum())} samples ({levels} {unit}: its full scale?): {then}"]
 
 
-def repair_si(imu: ImuSeq, clipping: bool = True) -> ImuSeq:
-    """Fault handling for already calibrated SI input (no raw counts): clipped channels found (``clipping``; the
-    specific force reconstructed and flagged saturated), gaps bridged, rest intervals found."""
-    none = (np.zeros(imu.acc_m_s2.shape, bool), [])
-    acc_clip, acc_found = F.clipped_mask(imu.acc_m_s2, F.ACC_CLIP_FLOOR_M_S2) if clipping else none
-    gyr_clip, gyr_found = F.clipped_mask(imu.gyr_rad_s, F.GYR_CLIP_FLOOR_RAD_S) if clipping else none
-    notes = clipping_note(acc_clip, acc_found, "accelerometer", "m/s^2", "reconstructed there and weighted as "
-                          "saturated")
+def repair_si(imu: ImuSeq, clipping: bool = True, spikes: bool = True) -> ImuSeq:
+    """Fault handling for already calibrated SI input (no raw counts): one-sample spikes replaced (``spikes``),
+    clipped channels found (``clipping``; the specific force reconstructed and flagged saturated), gaps bridged,
+    rest intervals found."""
+    gyr, acc, notes = imu.gyr_rad_s, imu.acc_m_s2, []
+    if spikes:
+        gyr, acc, notes = remove_spikes(imu.t_s, gyr, acc, imu.gyr_valid, None if imu.saturated is None else
+                                        ~imu.saturated)
+    none = (np.zeros(acc.shape, bool), [])
+    acc_clip, acc_found = F.clipped_mask(acc, F.ACC_CLIP_FLOOR_M_S2) if clipping else none
+    gyr_clip, gyr_found = F.clipped_mask(gyr, F.GYR_CLIP_FLOOR_RAD_S) if clipping else none
+    notes += clipping_note(acc_clip, acc_found, "accelerometer", "m/s^2", "reconstructed there and weighted as "
+                           "saturated")
     notes += clipping_note(gyr_clip, gyr_found, "gyro", "rad/s", "the rotation there is underestimated (a wider "
                            "range would avoid it), and the smoother weights those rates less")
-    acc, sat, gyr_clipped = imu.acc_m_s2, imu.saturated, imu.gyr_clipped
+    sat, gyr_clipped = imu.saturated, imu.gyr_clipped
     if acc_found:
         acc = declip(imu.t_s, acc, acc_clip)
         sat = acc_clip.any(axis=1) | (False if sat is None else sat)
     if gyr_found:
         gyr_clipped = gyr_clip | (False if gyr_clipped is None else gyr_clipped)
     valid = imu.gyr_valid_or_all()
-    gyr, valid, gap_notes = bridge_gaps(imu.t_s, imu.gyr_rad_s, valid, imu.sample_timing)
+    gyr, valid, gap_notes = bridge_gaps(imu.t_s, gyr, valid, imu.sample_timing)
     gyr = np.where(valid[:, None], gyr, 0.0)
     rest = F.rest_mask(imu.t_s, gyr, acc, exclude=~valid)
     return replace(imu, gyr_rad_s=gyr, acc_m_s2=acc, saturated=sat, gyr_valid=valid, rest=rest,

@@ -193,6 +193,79 @@ def test_declip_puts_a_clipped_peak_back_beyond_its_level():
     assert err_level > 5.0 and err_got < 0.2 * err_level, (err_level, err_got)
 
 
+def test_a_one_sample_glitch_is_found_and_a_ringing_shock_is_not():
+    """spike_mask flags a sample far off its neighbours' line while the samples around stay on theirs: a 300 m/s^2
+    glitch in fast motion, at 286 and at 100 Hz; not a shock of that size that rings over 6 samples (as BROAD's taps
+    do), two glitches side by side, a glitch whose neighbour is not ok, or noise. A 5 rad/s glitch of the rate in
+    3 rad/s motion is found too."""
+    for rate in (286.0, 100.0):
+        rng = np.random.default_rng(1)
+        t = np.arange(3000) / rate
+        acc = np.column_stack([20 * np.sin(2 * np.pi * 1.5 * t), 15 * np.cos(2 * np.pi * 2 * t), np.full_like(t, 9.81)])
+        acc += rng.normal(scale=0.05, size=acc.shape)
+        acc[1000, 2] += 300.0
+        acc[2000:2006, 1] += 300.0 * np.exp(-np.arange(6) / 2) * (-1.0) ** np.arange(6)
+        acc[2500:2502, 0] += 300.0
+        acc[1500, 0] += 300.0
+        ok = np.ones(len(t), bool)
+        ok[1501] = False
+        assert np.flatnonzero(F.spike_mask(t, acc, F.SPIKE_ACC_FLOOR_M_S2, ok)).tolist() == [1000]
+        gyr = 3.0 * np.column_stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * 0.7 * t), np.zeros_like(t)])
+        gyr += rng.normal(scale=0.01, size=gyr.shape)
+        assert not F.spike_mask(t, gyr, F.SPIKE_GYR_FLOOR_RAD_S).any()
+        gyr[700, 0] += 5.0
+        assert np.flatnonzero(F.spike_mask(t, gyr, F.SPIKE_GYR_FLOOR_RAD_S)).tolist() == [700]
+
+
+def test_despike_puts_a_glitch_on_its_neighbours_line():
+    """On uneven stamps a glitch in a signal linear in time goes back to the line exactly; nothing else moves."""
+    rng = np.random.default_rng(2)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.002, 0.005, 99)])
+    x = np.column_stack([1.0 + 3.0 * t, -2.0 * t, np.full_like(t, 9.81)])
+    y = x.copy()
+    y[40] += [500.0, -300.0, 100.0]
+    m = np.zeros(len(t), bool)
+    m[40] = True
+    np.testing.assert_allclose(pipeline.despike(t, y, m), x, atol=1e-12)
+
+
+def test_glitches_are_noted_replaced_and_cost_the_estimators_nothing():
+    """One glitch of the specific force (3900 m/s^2, 15 s in) and one of the rate (50 rad/s, 25 s in) in the fast
+    motion of sim.violent_si: repair_si notes each and puts it back within the noise (0.05 m/s^2, 0.007 rad/s); every
+    estimator then scores the clean recording's total, where the glitches as they read cost the smoother 4.3 times
+    its total (5.68 deg against 1.32) and the gyro alone 3.5 times (7.24 against 2.04)."""
+    imu, truth = sim.violent_si()
+    acc, gyr = imu.acc_m_s2.copy(), imu.gyr_rad_s.copy()
+    k_acc, k_gyr = np.searchsorted(imu.t_s, imu.t_s[0] + np.array([15.0, 25.0]))
+    acc[k_acc] += [0.0, 0.0, 3900.0]
+    gyr[k_gyr] += [50.0, 0.0, 0.0]
+    bad = dataclasses.replace(imu, acc_m_s2=acc, gyr_rad_s=gyr)
+    rep, kept = pipeline.repair_si(bad), pipeline.repair_si(bad, spikes=False)
+    assert [f for f in rep.faults if "spikes" in f] == [
+        "gyro spikes in 1 samples (at 25.00 s; up to 50 rad/s off their neighbours' line): each replaced by that line",
+        "accelerometer spikes in 1 samples (at 15.00 s; up to 3900 m/s^2 off their neighbours' line): each replaced by "
+        "that line"]
+    assert not any("spikes" in f for f in kept.faults + pipeline.repair_si(imu).faults)
+    assert np.abs(rep.acc_m_s2 - imu.acc_m_s2).max() < 0.2 and np.abs(rep.gyr_rad_s - imu.gyr_rad_s).max() < 0.02
+    for name in ("gyro", "smoother"):
+        clean, got, as_read = (score(estimators.make(name).run(x), truth)[0].total_rmse_deg for x in (imu, rep, kept))
+        assert got == pytest.approx(clean, abs=0.01) and as_read > 3 * clean, (name, clean, got, as_read)
+
+
+def test_a_raw_recording_s_glitch_is_replaced(clean_and_faulty):
+    """A gyro count 300 off in one sample of a raw recording (about 5 rad/s) is noted by calibrate_raw and replaced;
+    the clean recording has no such note."""
+    raw = clean_and_faulty[0]
+    assert not any("spikes" in f for f in pipeline.calibrate_raw(raw, cm.SEED).faults)
+    vals = raw.vals.copy()
+    vals[cm.SEED.gyr_rows[0], 1500] += 300
+    imu = pipeline.calibrate_raw(dataclasses.replace(raw, vals=vals), cm.SEED)
+    (note,) = [f for f in imu.faults if "spikes" in f]
+    assert note.startswith("gyro spikes in 1 samples (at ")
+    clean = pipeline.calibrate_raw(raw, cm.SEED)
+    assert np.abs(imu.gyr_rad_s - clean.gyr_rad_s).max() < 0.1
+
+
 @pytest.fixture(scope="module")
 def clipped_translation():
     """sim.violent_si with 15 m/s^2 RMS of linear acceleration, as recorded and with its accelerometer clipped at
