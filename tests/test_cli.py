@@ -331,6 +331,20 @@ def test_clipping_benchmark_smoke(capsys):
     assert "--acc-full-scale-g" in capsys.readouterr().err
 
 
+def test_gyro_units_benchmark_smoke(tmp_path, capsys):
+    """The gyro-unit benchmark behind docs/results.md runs on its simulated recordings: no recording in rad/s, nor
+    with a wrong channel map or sign, is noted as deg/s, and some in deg/s are; a folder without recordings is a
+    one-line error, exit 2."""
+    from orientrack.benchmarks import gyro_units
+    assert gyro_units.main([]) == 0
+    rows = {r.split(" | ")[0][2:]: r.split(" | ") for r in capsys.readouterr().out.splitlines() if r.startswith("| rad")
+            or r.startswith("| deg")}
+    assert rows["rad/s"][1:3] == ["5", "0"] and rows["rad/s, a wrong channel map or sign"][1:3] == ["235", "0"]
+    assert int(rows["deg/s"][2]) >= 1
+    assert gyro_units.main(["--data-root", str(tmp_path)]) == 2
+    assert "--data-root" in capsys.readouterr().err
+
+
 def test_spells_diagnostic_smoke(tmp_path, capsys):
     """The frozen-gyro diagnostic behind docs/results.md runs on simulated data with a spell: one row for it, the
     acc-only window among those asked for; a bad window list is a one-line error, exit 2."""

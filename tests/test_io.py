@@ -97,6 +97,22 @@ def test_rates_that_look_like_deg_s_are_noted(tmp_path):
     assert note.startswith("gyro rates reach ") and note.endswith("(34.9 rad/s): are they deg/s?")
 
 
+def test_slow_rates_in_deg_s_are_told_by_the_accelerometer(tmp_path):
+    """Slow rotation (up to 0.5 rad/s, 29 deg/s: under the 99th-percentile note's 2000 deg/s; 0.3 m/s^2 of linear
+    acceleration) with its rates written in deg/s turns the gravity direction 57 times too far when read as rad/s:
+    read with a fault that asks whether they are deg/s. The same recording in rad/s, and with its x and y rates
+    swapped (a wrong channel map, not a unit: read as deg/s the rates explain none of the tilt changes), has none."""
+    import dataclasses
+    from orientrack.calibration import sim
+    s = sim.simulate_si(dataclasses.replace(sim.BROAD_SPEC, max_rate_rad_s=0.5, lin_acc_m_s2=0.3))
+    for name, gyr in (("rad", s.gyr_rad_s), ("deg", np.degrees(s.gyr_rad_s)), ("swapped", s.gyr_rad_s[:, [1, 0, 2]])):
+        write_imu_csv(tmp_path / f"{name}.csv", ImuSeq(t_s=s.t_s, gyr_rad_s=gyr, acc_m_s2=s.acc_m_s2))
+    assert read_imu_csv(tmp_path / "rad.csv").faults == () and read_imu_csv(tmp_path / "swapped.csv").faults == ()
+    (note,) = read_imu_csv(tmp_path / "deg.csv").faults
+    assert note.startswith("gyro rates match the accelerometer's tilt changes (median ")
+    assert " as deg/s (median miss " in note and note.endswith(" deg): are they deg/s?")
+
+
 def test_isolated_corrupt_samples_are_skipped_as_nan_samples_are(tmp_path):
     """A sample beyond any IMU's range (a corrupt value) is dropped and said so, as a NaN sample is: the recording
     reads as the one with NaN in those rows; three such samples in a row are an error naming their rows."""
