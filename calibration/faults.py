@@ -27,9 +27,11 @@ CLIP_MIN_RUN = 2  # a clipping level holds its channel for runs of at least this
 CLIP_MIN_SAMPLES = 5  # ... and for at least this many samples in such runs
 GYR_CLIP_FLOOR_RAD_S = 2.0  # no clipping level below this: the smallest gyro full scale is +/-125 deg/s (2.18)
 ACC_CLIP_FLOOR_M_S2 = 1.5 * G  # no clipping level below this: the smallest accelerometer full scale is +/-2 g
-SPIKE_ACC_FLOOR_M_S2 = 50.0  # a spike is at least this far off its neighbours' line (BROAD and ESE650: at most 35, a
-# real impact on ESE650 4 that is 9.6 times as far as any other sample within 5 of it)
-SPIKE_GYR_FLOOR_RAD_S = 2.0  # (BROAD and ESE650: at most 5.7, 4.7 times any other sample within 5 of it)
+SPIKE_ACC_FLOOR_M_S2 = 50.0  # a spike is at least this far off its neighbours' line (ESE650 and BROAD but its tapping
+# trial: at most 35, a real impact on ESE650 4 that is 9.6 times as far as any other sample within 5 of it; the taps
+# reach 204 and ring)
+SPIKE_GYR_FLOOR_RAD_S = 2.0  # (ESE650 and BROAD: at most 5.7, on the tapping trial; nowhere beyond 1 rad/s and 4.7
+# times any other sample within 5 of it)
 SPIKE_RATIO = 10.0  # ... and this many times as far as any other sample within SPIKE_CONTEXT samples of it
 SPIKE_CONTEXT = 5
 
