@@ -126,13 +126,13 @@ def _track_live(a) -> int:
 
     def run(causal=None):
         if a.imu_file == "-":
-            return live.stream(est, sys.stdin, write, where="stdin", gyr_matrix=si, causal=causal)
+            return live.stream(est, sys.stdin, write, where="stdin", gyr_matrix=si, causal=causal, despike=a.despike)
         try:
             f = open(a.imu_file, errors="replace")
         except OSError as e:
             raise InputError(f"{a.imu_file}: cannot open ({e.strerror})") from None
         with f:
-            return live.stream(est, f, write, where=a.imu_file, gyr_matrix=si, causal=causal)
+            return live.stream(est, f, write, where=a.imu_file, gyr_matrix=si, causal=causal, despike=a.despike)
 
     note = ""
     if a.calibration == "causal":
@@ -157,7 +157,9 @@ def _track_live(a) -> int:
         ("skipped", "NaN/inf rows"), ("corrupt", f"rows {BEYOND_LIMITS} (corrupt)")) if counts[k])
     skipped += "".join(f"; {counts[k]} samples with the {what}" for k, what in (
         ("acc_clipped", "accelerometer clipped at its full scale (weighted as saturated)"),
-        ("gyr_clipped", "gyro clipped at its full scale (their rotation underestimated)")) if counts[k])
+        ("gyr_clipped", "gyro clipped at its full scale (their rotation underestimated)"),
+        ("gyr_spikes", "rate a one-sample spike (put on its neighbours' line)"),
+        ("acc_spikes", "specific force a one-sample spike (put on its neighbours' line)")) if counts[k])
     sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}{skipped}{note}\n")
     return 0
 
@@ -165,6 +167,7 @@ def _track_live(a) -> int:
 @guarded
 def track_main(argv=None):
     from orientrack.calibration import pipeline, select
+    from orientrack.calibration.faults import SPIKE_CONTEXT
     from orientrack.calibration.si_gyro import read_si
     from orientrack.data.io import mat_kind, read_imu_raw, write_track
 
@@ -188,6 +191,9 @@ def track_main(argv=None):
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--live", action="store_true",
                     help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
+    ap.add_argument("--despike", action="store_true",
+                    help="with --live: replace one-sample spikes of the rate or the specific force as a whole "
+                         f"recording's are (each row then written {SPIKE_CONTEXT + 2} samples later)")
     ap.add_argument("--truth", help="a truth track in the recording's clock (TUM or t_s,qw,qx,qy,qz CSV): the track "
                                     "is also scored against it, as score scores it")
     ap.add_argument("--plot", help="also draw the track, its error over time (with --truth) beside |a| - g, |omega| "
@@ -206,6 +212,8 @@ def track_main(argv=None):
         raise InputError(f"--causal-delay-s {a.causal_delay_s}: must be a number of seconds >= 0")
     if a.causal_delay_s and a.calibration != "causal":
         raise InputError("--causal-delay-s delays the refits of --calibration causal; pass that too")
+    if a.despike and not a.live:
+        raise InputError("--despike is for --live: a whole recording's one-sample spikes are always replaced")
     if a.live:
         if a.truth or a.plot:
             raise InputError("--truth and --plot score and draw a whole track: track the file without --live")

@@ -13,7 +13,9 @@ Gaps are not bridged (that needs the samples after them); over a step longer tha
 the project's estimators know no rate, as over a recording's long gap (the peers hold the rate over it). A channel
 clipped at its full scale is found as the samples arrive (``calibration.faults.ClipWatch``, once its level has held
 the samples ``clipped_mask`` asks): from then on a clipped specific force reaches the estimator flagged invalid
-(not reconstructed: that needs the samples after it), and both sensors' clipped samples are counted.
+(not reconstructed: that needs the samples after it), and both sensors' clipped samples are counted. With
+``despike`` (``track --live --despike``) one-sample spikes are replaced as ``repair_si`` replaces them, every row
+then written SPIKE_CONTEXT + 2 samples later.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ import numpy as np
 
 from orientrack.data.io import (IMU_CSV_HEADER, MAX_CORRUPT_RUN, TRACK_CSV_HEADER, beyond_limits, check_si_units,
                                 imu_csv_preamble, units_error)
-from orientrack.calibration.faults import ACC_CLIP_FLOOR_M_S2, GYR_CLIP_FLOOR_RAD_S, ClipWatch
+from orientrack.calibration.faults import ACC_CLIP_FLOOR_M_S2, GYR_CLIP_FLOOR_RAD_S, ClipWatch, SpikeWatch
 from orientrack.data.model import ImuSeq, InputError
 
 
@@ -40,13 +42,15 @@ def _parse(line: str, lineno: int, where: str):
 
 
 def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin",
-           gyr_matrix: np.ndarray | None = None, causal=None) -> dict:
+           gyr_matrix: np.ndarray | None = None, causal=None, despike: bool = False) -> dict:
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
-    (``t_s,qw,qx,qy,qz``, header first); each row's body rates are corrected to ``gyr_matrix @ rates`` first when
-    given (an SI gyro calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
+    (``t_s,qw,qx,qy,qz``, header first); with ``despike`` each row first waits SPIKE_CONTEXT + 2 rows for
+    ``calibration.faults.SpikeWatch`` (a one-sample spike put on its neighbours' line, as a whole recording's
+    ``repair_si`` puts it); each row's body rates are corrected to ``gyr_matrix @ rates`` when given (an SI gyro
+    calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
     The stream's sample timing (its comment lines) reaches the estimator and ``causal``.
     Returns counts (samples, skipped NaN/inf rows, skipped corrupt rows, samples with the accelerometer and with the
-    gyro at a clipping level)."""
+    gyro at a clipping level, spikes of the rate and of the specific force replaced)."""
     if not est.streaming:
         raise InputError(f"{est.name} is a batch method and cannot run live (smoother_fixed_lag is its online "
                          f"counterpart)")
@@ -80,6 +84,26 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
         else:
             put(row[0], q)
 
+    watch = SpikeWatch() if despike else None
+
+    def take(row):  # a row that has passed the spike watch: on to the estimator, or the initial window
+        nonlocal started
+        if gyr_matrix is not None:
+            row[1:4] = (gyr_matrix @ row[1:4]).tolist()
+        gyr_clip.push(row[1:4])
+        acc_valid = not acc_clip.push(row[4:7])
+        if causal is not None:
+            row[1:4] = causal.push(row[0], row[1:4], row[4:7])
+        if started:
+            emit(row, acc_valid)
+            return
+        buf.append((row, acc_valid))
+        if row[0] - buf[0][0][0] >= init_s and len(buf) >= 2:
+            _initialise(est, [r for r, _ in buf], timing, where)
+            for r, ok in buf:
+                emit(r, ok)
+            started = True
+
     for lineno, line in enumerate(it, start=at + 1):
         if not line.strip():
             continue
@@ -101,21 +125,14 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
                              f"({t_last:.6f} s)")
         t_last = row[0]
         n += 1
-        if gyr_matrix is not None:
-            row[1:4] = (gyr_matrix @ row[1:4]).tolist()
-        gyr_clip.push(row[1:4])
-        acc_valid = not acc_clip.push(row[4:7])
-        if causal is not None:
-            row[1:4] = causal.push(row[0], row[1:4], row[4:7])
-        if started:
-            emit(row, acc_valid)
+        if watch is None:
+            take(row)
             continue
-        buf.append((row, acc_valid))
-        if row[0] - buf[0][0][0] >= init_s and len(buf) >= 2:
-            _initialise(est, [r for r, _ in buf], timing, where)
-            for r, ok in buf:
-                emit(r, ok)
-            started = True
+        for t, gyr, acc, _ in watch.push(row[0], row[1:4], row[4:7]):
+            take([t, *gyr.tolist(), *acc.tolist()])
+    if watch is not None:
+        for t, gyr, acc, _ in watch.finish():
+            take([t, *gyr.tolist(), *acc.tolist()])
     if not started:  # a stream shorter than the initial window: initialise on what there is
         if len(buf) < 2:
             raise InputError(f"{where}: needs at least 2 samples, got {len(buf)}")
@@ -124,8 +141,9 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
             emit(r, ok)
     if lagged:
         put_lagged(finish=True)
+    spikes = (0, 0) if watch is None else watch.found
     return {"samples": n, "skipped": skipped, "corrupt": corrupt, "acc_clipped": acc_clip.clipped,
-            "gyr_clipped": gyr_clip.clipped}
+            "gyr_clipped": gyr_clip.clipped, "gyr_spikes": spikes[0], "acc_spikes": spikes[1]}
 
 
 def _initialise(est, rows: list, sample_timing: str, where: str) -> None:

@@ -34,6 +34,7 @@ SPIKE_GYR_FLOOR_RAD_S = 2.0  # (ESE650 and BROAD: at most 5.7, on the tapping tr
 # times any other sample within 5 of it)
 SPIKE_RATIO = 10.0  # ... and this many times as far as any other sample within SPIKE_CONTEXT samples of it
 SPIKE_CONTEXT = 5
+SIDE_BY_SIDE = 0.75
 
 
 def _rolling_std(x: np.ndarray, w: int) -> np.ndarray:
@@ -126,8 +127,8 @@ def spike_mask(t_s: np.ndarray, x: np.ndarray, floor: float, ok: np.ndarray | No
     """(N,) True at the isolated one-sample spikes of x (N, C): a sample whose distance (norm over C) from the line
     through its two neighbours (in time t_s (N,) s) is beyond ``floor`` and ``ratio`` times that of every other
     sample within ``context`` samples of it (its two neighbours aside: a spike moves each of theirs by half its
-    own). Only samples that are ``ok`` (N,) with ok neighbours are tested (default: all but the two ends); two
-    spikes side by side are neither found."""
+    own). Only samples that are ``ok`` (N,) with ok neighbours are tested (default: all but the two ends); of two
+    such samples side by side neither is a spike unless it is the farther off by more than 1 / SIDE_BY_SIDE."""
     n = len(t_s)
     out = np.zeros(n, bool)
     if n < 3:
@@ -139,11 +140,68 @@ def spike_mask(t_s: np.ndarray, x: np.ndarray, floor: float, ok: np.ndarray | No
     for k in range(2, context + 1):
         near[k:] = np.maximum(near[k:], d[:-k])
         near[:-k] = np.maximum(near[:-k], d[k:])
-    out[1:-1] = (d[1:-1] > floor) & (d[1:-1] > ratio * near[1:-1])
+    cand = np.zeros(n, bool)
+    cand[1:-1] = (d[1:-1] > floor) & (d[1:-1] > ratio * near[1:-1])
     if ok is not None:
-        out[1:-1] &= ok[1:-1] & ok[:-2] & ok[2:]
-    out[1:-1] &= ~out[:-2] & ~out[2:]
+        cand[1:-1] &= ok[1:-1] & ok[:-2] & ok[2:]
+    # a spike's neighbours are half as far off their lines: a candidate beside one at least SIDE_BY_SIDE as far off
+    # is not one (nor are two spikes side by side)
+    out[1:-1] = cand[1:-1] & ~(cand[:-2] & (d[:-2] >= SIDE_BY_SIDE * d[1:-1])) & \
+        ~(cand[2:] & (d[2:] >= SIDE_BY_SIDE * d[1:-1]))
     return out
+
+
+class SpikeWatch:
+    """spike_mask and pipeline.despike for a stream, each sample's rate and specific force (3,) judged on the samples
+    within SPIKE_CONTEXT + 2 of it, as the whole recording's spike_mask judges it (every sample ok): ``push`` gives
+    back the samples that have as many after them, each a spike put on its neighbours' line, ``finish`` the rest.
+    Each sample leaves SPIKE_CONTEXT + 2 samples after it arrives."""
+
+    FLOORS = (SPIKE_GYR_FLOOR_RAD_S, SPIKE_ACC_FLOOR_M_S2)
+
+    def __init__(self, context: int = SPIKE_CONTEXT):
+        self.c = context
+        self.win: list = []  # (t_s, rate, specific force, payload) as read: the newest and up to 2 c + 4 before it
+        self.next = 0  # the index in win of the next sample to leave
+        self.found = [0, 0]  # spikes of the rate, of the specific force
+
+    def push(self, t_s: float, gyr, acc, payload=None) -> list:
+        """Take a sample; return the (t_s, rate, specific force, payload) that may leave now, in order."""
+        self.win.append((t_s, np.asarray(gyr, float), np.asarray(acc, float), payload))
+        out = []
+        while len(self.win) - 1 - self.next >= self.c + 2:
+            out.append(self._leave())
+        return out
+
+    def finish(self) -> list:
+        """The samples still held, at the end of the stream."""
+        out = []
+        while self.next < len(self.win):
+            out.append(self._leave())
+        return out
+
+    def _leave(self):
+        k = self.next
+        t_s, *xs, payload = self.win[k]
+        if 0 < k < len(self.win) - 1:
+            (t0, *x0, _), (t1, *x1, _) = self.win[k - 1], self.win[k + 1]
+            f = (t_s - t0) / (t1 - t0)
+            for j, floor in enumerate(self.FLOORS):
+                line = x0[j] + (x1[j] - x0[j]) * f
+                if np.linalg.norm(xs[j] - line) > floor and self._is_spike(k, j + 1, floor):
+                    xs[j] = line
+                    self.found[j] += 1
+        self.next += 1
+        drop = self.next - (self.c + 2)  # samples no later judgement reads
+        if drop > 0:
+            del self.win[:drop]
+            self.next -= drop
+        return (t_s, *xs, payload)
+
+    def _is_spike(self, k: int, j: int, floor: float) -> bool:
+        lo = max(0, k - self.c - 2)
+        w = self.win[lo:k + self.c + 3]
+        return bool(spike_mask(np.array([s[0] for s in w]), np.array([s[j] for s in w]), floor)[k - lo])
 
 
 class ClipWatch:

@@ -252,6 +252,81 @@ def test_glitches_are_noted_replaced_and_cost_the_estimators_nothing():
         assert got == pytest.approx(clean, abs=0.01) and as_read > 3 * clean, (name, clean, got, as_read)
 
 
+def test_a_stream_s_spikes_are_replaced_as_the_whole_recording_s():
+    """faults.SpikeWatch, sample by sample, replaces exactly the samples spike_mask finds in the whole recording and
+    as despike does: spikes at its second and second-last samples, two within SPIKE_CONTEXT of each other (neither is
+    found: each is in the other's context), two side by side (neither found), on uneven stamps; each sample leaves
+    SPIKE_CONTEXT + 2 samples after it arrives."""
+    rng = np.random.default_rng(5)
+    n = 400
+    t = np.cumsum(rng.uniform(0.003, 0.004, n))
+    gyr = np.column_stack([np.sin(3 * t), np.cos(2 * t), t]) + rng.normal(scale=0.01, size=(n, 3))
+    acc = np.column_stack([np.sin(t), np.zeros(n), np.full(n, 9.81)]) + rng.normal(scale=0.05, size=(n, 3))
+    for k in (1, 100, 103, 200, 201, n - 2):
+        acc[k, 2] += 500.0
+    for k in (1, 150, 300):
+        gyr[k, 0] += 40.0
+    watch, out, lag = F.SpikeWatch(), [], []
+    for k in range(n):
+        got = watch.push(t[k], gyr[k], acc[k], k)
+        lag += [k - p for *_, p in got]
+        out += got
+    out += watch.finish()
+    assert set(lag) == {F.SPIKE_CONTEXT + 2} and [p for *_, p in out] == list(range(n))
+    for j, (x, floor) in enumerate(((gyr, F.SPIKE_GYR_FLOOR_RAD_S), (acc, F.SPIKE_ACC_FLOOR_M_S2))):
+        m = F.spike_mask(t, x, floor)
+        np.testing.assert_array_equal(np.array([o[1 + j] for o in out]), pipeline.despike(t, x, m))
+        assert watch.found[j] == m.sum()
+    assert np.flatnonzero(F.spike_mask(t, acc, F.SPIKE_ACC_FLOOR_M_S2)).tolist() == [1, n - 2]
+    assert np.flatnonzero(F.spike_mask(t, gyr, F.SPIKE_GYR_FLOOR_RAD_S)).tolist() == [1, 150, 300]
+
+
+def test_a_live_stream_with_despike_tracks_the_repaired_recording():
+    """track --live --despike: one glitch of each sensor in sim.violent_si streamed through ukf gives the rows that
+    the recording with its glitches replaced (pipeline.remove_spikes) gives streamed without it (to the 9 decimals
+    its CSV holds the replaced values to), and counts them; without despike the glitches stay (1.51 deg total clean,
+    2.33 kept)."""
+    from orientrack.benchmarks import live
+    from orientrack.data.io import imu_csv_text
+    imu, truth = sim.violent_si()
+    acc, gyr = imu.acc_m_s2.copy(), imu.gyr_rad_s.copy()
+    k_acc, k_gyr = np.searchsorted(imu.t_s, imu.t_s[0] + np.array([15.0, 25.0]))
+    acc[k_acc] += [0.0, 0.0, 3900.0]
+    gyr[k_gyr] += [50.0, 0.0, 0.0]
+    acc, gyr = np.round(acc, 9), np.round(gyr, 9)  # as the CSV holds them
+    bad = dataclasses.replace(imu, acc_m_s2=acc, gyr_rad_s=gyr)
+    gyr_fixed, acc_fixed, _ = pipeline.remove_spikes(bad.t_s, gyr, acc)
+    fixed = dataclasses.replace(imu, acc_m_s2=acc_fixed, gyr_rad_s=gyr_fixed)
+    rows, want, kept = [], [], []
+    counts = live.stream(estimators.make("ukf"), imu_csv_text(bad).splitlines(), rows.append, despike=True)
+    assert (counts["gyr_spikes"], counts["acc_spikes"]) == (1, 1)
+    live.stream(estimators.make("ukf"), imu_csv_text(fixed).splitlines(), want.append)
+    got, exp = (np.loadtxt(r[1:], delimiter=",") for r in (rows, want))
+    assert np.array_equal(got[:, 0], exp[:, 0]) and np.abs(got[:, 1:] - exp[:, 1:]).max() < 1e-7
+    live.stream(estimators.make("ukf"), imu_csv_text(bad).splitlines(), kept.append)
+    totals = [score(Track(t_s=a[:, 0], quat_wxyz=a[:, 1:]), truth)[0].total_rmse_deg
+              for a in (got, np.loadtxt(kept[1:], delimiter=","))]
+    assert totals[1] > 1.3 * totals[0], totals
+
+
+def test_track_live_despike_counts_the_spikes_and_is_refused_without_live(tmp_path, capsys):
+    """track --live --despike says how many rates and specific forces it put on their neighbours' line; --despike
+    without --live is a one-line error, exit 2 (a whole recording's spikes are always replaced)."""
+    from orientrack.benchmarks.cli import track_main
+    from orientrack.data.io import write_imu_csv
+    imu, _ = sim.violent_si()
+    acc = imu.acc_m_s2.copy()
+    acc[3000] += [0.0, 0.0, 1500.0]
+    write_imu_csv(tmp_path / "g.csv", dataclasses.replace(imu, acc_m_s2=acc))
+    assert track_main([str(tmp_path / "g.csv"), "--live", "--despike", "--estimator", "gyro", "--out", "-"]) == 0
+    assert "; 1 samples with the specific force a one-sample spike (put on its neighbours' line)" in \
+        capsys.readouterr().err
+    assert track_main([str(tmp_path / "g.csv"), "--despike", "--estimator", "gyro", "--out",
+                       str(tmp_path / "g.tum")]) == 2
+    err = capsys.readouterr().err
+    assert "--despike is for --live" in err and err.count("\n") == 1 and not (tmp_path / "g.tum").exists()
+
+
 def test_a_raw_recording_s_glitch_is_replaced(clean_and_faulty):
     """A gyro count 300 off in one sample of a raw recording (about 5 rad/s) is noted by calibrate_raw and replaced;
     the clean recording has no such note."""
