@@ -130,13 +130,13 @@ def _si_table(ests: list, seed: int) -> None:
         truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])
         gyr_sp, acc_sp = _spiked(rng, s.t_s, s.gyr_rad_s, SPIKE_GYR_RAD_S), _spiked(rng, s.t_s, s.acc_m_s2,
                                                                                    SPIKE_ACC_M_S2)
-        every = np.ones(n, bool)
+        every, read, spiked = np.ones(n, bool), (s.gyr_rad_s, s.acc_m_s2), (gyr_sp, acc_sp)
         # each case: the samples kept, the sample timing their gaps are bridged as (they are end-timed), the rates
         # and specific forces, and whether spikes are replaced
-        cases = zip(labels, [every, keep, nan, keep, long, every, every], ["end", "end", "end", "start", "end",
-                                                                          "end", "end"],
-                    [(s.gyr_rad_s, s.acc_m_s2)] * 5 + [(gyr_sp, acc_sp)] * 2, [True] * 5 + [False, True])
-        for label, m, timing, (gyr, acc), despike in cases:
+        cases = [(every, "end", read, True), (keep, "end", read, True), (nan, "end", read, True),
+                 (keep, "start", read, True), (long, "end", read, True), (every, "end", spiked, False),
+                 (every, "end", spiked, True)]
+        for label, (m, timing, (gyr, acc), despike) in zip(labels, cases, strict=True):
             imu = pipeline.repair_si(ImuSeq(t_s=s.t_s[m], gyr_rad_s=gyr[m], acc_m_s2=acc[m], sample_timing=timing),
                                      spikes=despike)
             imu = dataclasses.replace(imu, sample_timing="end")

@@ -122,6 +122,13 @@ def clipped_mask(x: np.ndarray, floor: float, min_run: int = CLIP_MIN_RUN,
     return out, found
 
 
+def neighbours_line(t_s: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(N - 2, C): at each sample of x (N, C) but the first and last, the line through its two neighbours at its
+    stamp (t_s (N,) s)."""
+    f = (t_s[1:-1] - t_s[:-2]) / (t_s[2:] - t_s[:-2])
+    return x[:-2] + (x[2:] - x[:-2]) * f[:, None]
+
+
 def spike_mask(t_s: np.ndarray, x: np.ndarray, floor: float, ok: np.ndarray | None = None,
                ratio: float = SPIKE_RATIO, context: int = SPIKE_CONTEXT) -> np.ndarray:
     """(N,) True at the isolated one-sample spikes of x (N, C): a sample whose distance (norm over C) from the line
@@ -133,9 +140,8 @@ def spike_mask(t_s: np.ndarray, x: np.ndarray, floor: float, ok: np.ndarray | No
     out = np.zeros(n, bool)
     if n < 3:
         return out
-    f = (t_s[1:-1] - t_s[:-2]) / (t_s[2:] - t_s[:-2])
     d = np.zeros(n)
-    d[1:-1] = np.linalg.norm(x[1:-1] - x[:-2] - (x[2:] - x[:-2]) * f[:, None], axis=1)
+    d[1:-1] = np.linalg.norm(x[1:-1] - neighbours_line(t_s, x), axis=1)
     near = np.zeros(n)  # the largest distance within context samples, the sample and its neighbours aside
     for k in range(2, context + 1):
         near[k:] = np.maximum(near[k:], d[:-k])
@@ -184,10 +190,10 @@ class SpikeWatch:
         k = self.next
         t_s, *xs, payload = self.win[k]
         if 0 < k < len(self.win) - 1:
-            (t0, *x0, _), (t1, *x1, _) = self.win[k - 1], self.win[k + 1]
-            f = (t_s - t0) / (t1 - t0)
+            three = self.win[k - 1:k + 2]
+            t3 = np.array([s[0] for s in three])
             for j, floor in enumerate(self.FLOORS):
-                line = x0[j] + (x1[j] - x0[j]) * f
+                line = neighbours_line(t3, np.array([s[j + 1] for s in three]))[0]
                 if np.linalg.norm(xs[j] - line) > floor and self._is_spike(k, j + 1, floor):
                     xs[j] = line
                     self.found[j] += 1

@@ -157,9 +157,7 @@ def despike(t_s: np.ndarray, x: np.ndarray, spikes: np.ndarray) -> np.ndarray:
     """x (N, C) with each sample flagged in spikes (N,) (faults.spike_mask: never the first or last, never side by
     side) replaced by the line through its two neighbours at its stamp (t_s (N,) s)."""
     out = x.copy()
-    k = np.flatnonzero(spikes)
-    f = (t_s[k] - t_s[k - 1]) / (t_s[k + 1] - t_s[k - 1])
-    out[k] = x[k - 1] + (x[k + 1] - x[k - 1]) * f[:, None]
+    out[spikes] = F.neighbours_line(t_s, x)[spikes[1:-1]]
     return out
 
 
