@@ -51,10 +51,6 @@ def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_param
     root = open_root(root_path, cam_dir)
     if root.kind in SI_ROOT_KINDS:  # SI (no calibration to SI units); the truth in the IMU clock unless estimated
         ds = load_dataset(root, n, repair=repair)
-        si, what = select.si_gyro_for(calib_kind, n, **calib_args)
-        if si is not None:
-            ds.imu = si.apply(ds.imu)
-            ds.info.update(calibration=what, **si.info())
         offset = 0.0
         if truth_max_offset_s is not None and ds.gt is not None:
             from orientrack.calibration.clock import estimate_offset
@@ -189,13 +185,13 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
         raise InputError(f"{root.root}: truth_clock = \"estimate\" is for SI recordings and BROAD trials (a raw rig's "
                          f"clock offset is estimated with --calibration rig or loo)")
     from orientrack.calibration import select
+    if si and b["calibration"] != "seed":
+        raise InputError(f"{root.root}: SI recordings are read as they are (calibration seed); calibration "
+                         f"{b['calibration']!r} calibrates a raw rig")
     calib_args = {} if si else select.provider_args(b["calibration"], root, datasets, b["rig_file"] or None)
     t_start = time.perf_counter()
     rows = {}
     with executor(b["executor"], b["jobs"]) as ex:
-        if si:
-            calib_args = select.si_provider_args(b["calibration"], root, datasets, b["rig_file"] or None, ex.map,
-                                                 b["causal_first_rad"], b["causal_delay_s"])
         # a dataset without truth has no best: it takes the smoother, else the first estimator
         pano = {**cfg["panorama"], "unscored": "smoother" if "smoother" in est_names else est_names[0]} \
             if b["panorama"] else None
@@ -215,23 +211,16 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     cal_note = {"seed": "seed (datasheet) calibration, no clock offset",
                 "rig": "rig calibration (fitted on datasets 1-9: scores on 1-9 are NOT held out)",
                 "loo": "leave-one-dataset-out calibration (each dataset scored with a fit that excluded it)"}
-    si_note = {"seed": "", "rig": f"gyro corrected by {b['rig_file']}, ",
-               "loo": "each trial's gyro corrected by the mean fit of the other trials (calibrate gyro, no truth), ",
-               "self": "each trial's gyro corrected by the fit of its own recording (calibrate gyro, no truth; "
-                       "offline), ",
-               "causal": "each trial's gyro corrected by fits of its own past (no truth; causal), "}
     if broad:
         clock = ("truth clock offsets estimated from the angular rates: NOT the BROAD protocol, which scores the "
                  "truth as given" if b["truth_clock"] == "estimate" else "truth in the IMU clock")
         title = (f"orientrack bench: BROAD trials {datasets} in {root.root} (SI, {clock}), "
-                 f"{si_note[b['calibration']]}"
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg over each trial's movement samples after "
                  f"constant heading offset removal; kS/s = thousand IMU samples per second")
     elif si:
         clock = ("each truth file's clock offset estimated" if b["truth_clock"] == "estimate"
                  else "truth files in the recordings' clock")
         title = (f"orientrack bench: SI recordings {datasets} in {root.root} ({clock}), "
-                 f"{si_note[b['calibration']]}"
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg after constant heading offset removal, "
                  f"first {b['skip_s']} s skipped; kS/s = thousand IMU samples per second")
     else:

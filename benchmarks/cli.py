@@ -9,6 +9,9 @@ from pathlib import Path
 from orientrack.data.cli import Parser, guarded
 from orientrack.data.model import TRUTH_MAX_GAP_S, InputError
 
+FILE_ESTIMATOR = "smoother"  # track's estimator for a whole recording
+LIVE_ESTIMATOR = "smoother_fixed_lag"  # track --live's
+
 
 def _progress_bar():
     if os.environ.get("CI") or not sys.stderr.isatty():
@@ -39,13 +42,11 @@ def bench_main(argv=None):
                                         "recordings NN_name.csv with their truth NN_name.truth.csv or .tum; default: "
                                         "simulated datasets")
     ap.add_argument("--estimators", help="comma-separated registry names (default: all available)")
-    ap.add_argument("--calibration", choices=["seed", "rig", "loo", "self", "causal"],
-                    help="SI trials: the gyro as recorded (seed), corrected by --rig-file (rig), by the mean fit of "
-                         "the other trials (loo), by its own recording's fit (self, offline) or by fits of its own "
-                         "past (causal); raw: seed, rig, loo")
+    ap.add_argument("--calibration", choices=["seed", "rig", "loo"],
+                    help="a raw rig: datasheet scales (seed), --rig-file (rig) or fitted on the other datasets' "
+                         "truth (loo); SI recordings are read as they are (seed)")
     ap.add_argument("--rig-file", help="with --calibration rig: a raw rig's calibration TOML (default "
-                                       "calibration/rigs/ese650.toml) or, for BROAD trials, an SI gyro calibration "
-                                       "written by calibrate gyro")
+                                       "calibration/rigs/ese650.toml)")
     ap.add_argument("--config", help="TOML config; flags override it")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     ap.add_argument("--jobs", type=int)
@@ -99,14 +100,6 @@ def _estimator_from_args(a):
     return estimators.make(a.estimator, cfg["estimators"].get(a.estimator, {}))
 
 
-def _si_gyro(a):
-    """track's SI gyro calibration from --rig-file (None without one)."""
-    if not a.rig_file:
-        return None
-    from orientrack.calibration.si_gyro import SiGyroCalibration
-    return SiGyroCalibration.from_toml(a.rig_file)
-
-
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
     from orientrack.data.io import BEYOND_LIMITS
@@ -117,42 +110,20 @@ def _track_live(a) -> int:
     if a.imu_file != "-" and not a.imu_file.endswith(".csv"):
         raise InputError(f"{a.imu_file}: --live reads an SI .csv (or '-' for standard input)")
     est = _estimator_from_args(a)
-    si = _si_gyro(a)
-    si = None if si is None else si.matrix
 
     def write(line):
         sys.stdout.write(line)
         sys.stdout.flush()
 
-    def run(causal=None):
-        if a.imu_file == "-":
-            return live.stream(est, sys.stdin, write, where="stdin", gyr_matrix=si, causal=causal, despike=a.despike)
+    if a.imu_file == "-":
+        counts = live.stream(est, sys.stdin, write, where="stdin", despike=a.despike)
+    else:
         try:
             f = open(a.imu_file, errors="replace")
         except OSError as e:
             raise InputError(f"{a.imu_file}: cannot open ({e.strerror})") from None
         with f:
-            return live.stream(est, f, write, where=a.imu_file, gyr_matrix=si, causal=causal, despike=a.despike)
-
-    note = ""
-    if a.calibration == "causal":
-        import concurrent.futures as cf
-        import multiprocessing
-        from orientrack.calibration.si_gyro import CausalRefitter, refits_text, warm_up_fit
-        # the refits solve in another process while the stream goes on (spawned, not forked: this one may be
-        # running gtsam's and numba's threads already), which loads the solver while the first samples arrive
-        with cf.ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as ex:
-            ex.submit(warm_up_fit)
-            causal = CausalRefitter(delay_s=a.causal_delay_s, submit=ex.submit)
-            try:
-                counts = run(causal)
-            finally:
-                ex.shutdown(wait=True, cancel_futures=True)
-        k = len(causal.pieces)
-        note = (f"; gyro corrected from its own past ({refits_text(k, a.causal_delay_s)}; "
-                f"{causal.waited_s:.1f} s waited)")
-    else:
-        counts = run()
+            counts = live.stream(est, f, write, where=a.imu_file, despike=a.despike)
     skipped = "".join(f"; {counts[k]} {what} skipped" for k, what in (
         ("skipped", "NaN/inf rows"), ("corrupt", f"rows {BEYOND_LIMITS} (corrupt)")) if counts[k])
     skipped += "".join(f"; {counts[k]} samples with the {what}" for k, what in (
@@ -160,7 +131,7 @@ def _track_live(a) -> int:
         ("gyr_clipped", "gyro clipped at its full scale (their rotation underestimated)"),
         ("gyr_spikes", "rate a one-sample spike (put on its neighbours' line)"),
         ("acc_spikes", "specific force a one-sample spike (put on its neighbours' line)")) if counts[k])
-    sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}{skipped}{note}\n")
+    sys.stderr.write(f"track: {counts['samples']} samples streamed through {a.estimator}{skipped}\n")
     return 0
 
 
@@ -168,25 +139,21 @@ def _track_live(a) -> int:
 def track_main(argv=None):
     from orientrack.calibration import pipeline, select
     from orientrack.calibration.faults import SPIKE_CONTEXT
-    from orientrack.calibration.si_gyro import read_si
+    from orientrack.calibration.pipeline import read_si
     from orientrack.data.io import mat_kind, read_imu_raw, write_track
 
     ap = Parser(prog="track", description="Estimate the orientation track of one IMU recording.")
     ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat, a BROAD trial NN_name.mat or an SI CSV ('-' with "
                                      "--live: standard input)")
-    ap.add_argument("--estimator", required=True)
+    ap.add_argument("--estimator", help=f"registry name (default: {FILE_ESTIMATOR} for a file, {LIVE_ESTIMATOR} "
+                                        f"with --live)")
     ap.add_argument("--config", help="TOML config with [estimators.NAME] parameters")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="estimator parameter (KEY or NAME.KEY)")
-    ap.add_argument("--calibration", choices=["seed", "rig", "causal"], default="rig",
-                    help="for raw .mat files: the committed rig calibration (default) or the seed one; causal (SI "
-                         "recordings, --live too): the gyro also corrected by fits of the recording's own past")
-    ap.add_argument("--causal-delay-s", type=float, default=0.0, metavar="S",
-                    help="calibration causal: each refit corrects the samples from S seconds after the instant it is "
-                         "fitted up to (default 0: from that instant, which --live waits for while the refit solves)")
+    ap.add_argument("--calibration", choices=["seed", "rig"], default="rig",
+                    help="for raw .mat files: the committed rig calibration (default) or the seed one")
     ap.add_argument("--rig-file", help="raw .mat files: the rig calibration TOML (default "
-                                       "calibration/rigs/ese650.toml); SI recordings (BROAD .mat, .csv, --live): an "
-                                       "SI gyro calibration written by calibrate gyro (default: the gyro as recorded)")
+                                       "calibration/rigs/ese650.toml)")
     ap.add_argument("--out", required=True, help="output track, .tum or .csv ('-' with --live: standard output)")
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--live", action="store_true",
@@ -208,10 +175,7 @@ def track_main(argv=None):
     if a.truth_clock == "estimate" and not a.truth:
         raise InputError("--truth-clock estimate estimates the offset of --truth's clock; pass --truth too")
     _check_positive_s(a.truth_max_offset_s, "--truth-max-offset-s")
-    if not (a.causal_delay_s >= 0 and math.isfinite(a.causal_delay_s)):
-        raise InputError(f"--causal-delay-s {a.causal_delay_s}: must be a number of seconds >= 0")
-    if a.causal_delay_s and a.calibration != "causal":
-        raise InputError("--causal-delay-s delays the refits of --calibration causal; pass that too")
+    a.estimator = a.estimator or (LIVE_ESTIMATOR if a.live else FILE_ESTIMATOR)
     if a.despike and not a.live:
         raise InputError("--despike is for --live: a whole recording's one-sample spikes are always replaced")
     if a.live:
@@ -234,22 +198,14 @@ def track_main(argv=None):
     p = Path(a.imu_file)
     raw = p.suffix == ".mat" and mat_kind(p) != "broad"
     note = ""
-    if raw and a.calibration == "causal":
-        raise InputError(f"{p}: --calibration causal corrects an SI recording's gyro from its own past; raw "
-                         f"recordings take seed or rig")
+    if a.rig_file and not raw:
+        raise InputError(f"{p}: --rig-file calibrates a raw rig's counts; an SI recording is read as it is")
     if raw:
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
     elif p.suffix in (".mat", ".csv"):
         imu = read_si(p)
         if imu.sample_timing == "start":
             note = "; each sample's rate held over the interval that starts at its stamp (sample_timing = start)"
-        si = _si_gyro(a)
-        imu = imu if si is None else si.apply(imu)
-        if a.calibration == "causal":
-            from orientrack.calibration.si_gyro import causal_fits, refits_text
-            causal = causal_fits(imu, delay_s=a.causal_delay_s)
-            imu = causal.apply(imu)
-            note += f"; gyro corrected from its own past ({refits_text(len(causal.pieces), a.causal_delay_s)})"
     else:
         raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     if gt is not None and a.truth_clock == "estimate":

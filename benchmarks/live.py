@@ -42,13 +42,11 @@ def _parse(line: str, lineno: int, where: str):
 
 
 def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str = "stdin",
-           gyr_matrix: np.ndarray | None = None, causal=None, despike: bool = False) -> dict:
+           despike: bool = False) -> dict:
     """Run estimator ``est`` over CSV ``lines`` (header first), calling ``write`` with each output row
     (``t_s,qw,qx,qy,qz``, header first); with ``despike`` each row first waits SPIKE_CONTEXT + 2 rows for
     ``calibration.faults.SpikeWatch`` (a one-sample spike put on its neighbours' line, as a whole recording's
-    ``repair_si`` puts it); each row's body rates are corrected to ``gyr_matrix @ rates`` when given (an SI gyro
-    calibration), then by ``causal`` (a ``si_gyro.CausalRefitter``, fed every sample) when given.
-    The stream's sample timing (its comment lines) reaches the estimator and ``causal``.
+    ``repair_si`` puts it). The stream's sample timing (its comment lines) reaches the estimator.
     Returns counts (samples, skipped NaN/inf rows, skipped corrupt rows, samples with the accelerometer and with the
     gyro at a clipping level, spikes of the rate and of the specific force replaced)."""
     if not est.streaming:
@@ -58,8 +56,6 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
     timing, header, at = imu_csv_preamble(it, where)
     if header is None or header.strip().replace(" ", "") != IMU_CSV_HEADER:
         raise InputError(f"{where}: line {at if header is not None else at + 1} must be the header {IMU_CSV_HEADER}")
-    if causal is not None:
-        causal.sample_timing = timing
     write(TRACK_CSV_HEADER + "\n")
     init_s = est.params.init_s
     buf: list[tuple[list[float], bool]] = []  # each row and whether its specific force is valid
@@ -88,12 +84,8 @@ def stream(est, lines: Iterable[str], write: Callable[[str], None], where: str =
 
     def take(row):  # a row that has passed the spike watch: on to the estimator, or the initial window
         nonlocal started
-        if gyr_matrix is not None:
-            row[1:4] = (gyr_matrix @ row[1:4]).tolist()
         gyr_clip.push(row[1:4])
         acc_valid = not acc_clip.push(row[4:7])
-        if causal is not None:
-            row[1:4] = causal.push(row[0], row[1:4], row[4:7])
         if started:
             emit(row, acc_valid)
             return

@@ -10,7 +10,7 @@ frame and about the world vertical (what drives a 6-axis heading); M's diagonal 
 the truth per body axis (positive: it reads high), and from the symmetric part of its off-diagonal the coupling of
 the gyro's axes. Printed beside them: the sample-by-sample
 integration's commutation (coning) term in motion, (1/12) w_k-1 x w_k dt, about the world vertical, and the
-smoother's own estimate of the change (its bias track in motion minus at rest, without its gyro scale fit) at each
+smoother's own estimate of the change (its bias track in motion minus at rest) at each
 ``--bias-rw``.
 The truth is used throughout: a measurement of the data, not a method.
 
@@ -41,8 +41,7 @@ from .evaluate import evaluate, load_broad
 
 MIN_WINDOWS = 3  # windows of each kind a trial needs for its figures
 # the estimators --bound scores, and the gyros it scores them on
-BOUND_ESTIMATORS = (("smoother", {"gyr_scale_fit": "none"}, "smoother without its scale fit"), ("smoother", {}, "smoother"),
-                    ("vqf_offline", {}, "vqf_offline"))
+BOUND_ESTIMATORS = (("smoother", {}, "smoother"), ("vqf_offline", {}, "vqf_offline"))
 BOUND_GYROS = (("as recorded", False, False), ("M undone", True, False), ("M and the change undone", True, True))
 
 
@@ -172,9 +171,8 @@ def bound_scores(ds, m: MotionBias) -> np.ndarray:
 
 
 def smoother_change(imu: ImuSeq, moving: np.ndarray, values: dict) -> np.ndarray:
-    """The smoother's bias track (rad/s, body) in motion minus at rest, with parameters ``values`` (without its gyro
-    scale fit unless they name one)."""
-    b = estimators.make("smoother", {"gyr_scale_fit": "none", **values}).run(imu).bias_rad_s
+    """The smoother's bias track (rad/s, body) in motion minus at rest, with parameters ``values``."""
+    b = estimators.make("smoother", values).run(imu).bias_rad_s
     return b[moving].mean(axis=0) - b[~moving].mean(axis=0)
 
 

@@ -109,9 +109,7 @@ class RigCalibration:
         known = set(cls.__dataclass_fields__)
         for k in d:
             if k not in known:
-                hint = (" (an SI gyro calibration from calibrate gyro: raw recordings take a rig calibration from "
-                        "calibrate fit)") if k == "gyr_matrix" else ""
-                raise InputError(f"{where}: unknown calibration key '{k}'{hint}")
+                raise InputError(f"{where}: unknown calibration key '{k}'")
         kw = {k: (tuple(tuple(r) if isinstance(r, list) else r for r in v) if isinstance(v, list) else v)
               for k, v in d.items()}
         try:

@@ -21,6 +21,7 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -221,3 +222,17 @@ def repair_si(imu: ImuSeq, clipping: bool = True, spikes: bool = True) -> ImuSeq
     rest = F.rest_mask(imu.t_s, gyr, acc, exclude=~valid)
     return replace(imu, gyr_rad_s=gyr, acc_m_s2=acc, saturated=sat, gyr_valid=valid, rest=rest,
                    gyr_clipped=gyr_clipped, faults=tuple(imu.faults) + tuple(notes) + tuple(gap_notes))
+
+
+def read_si(path) -> ImuSeq:
+    """An SI recording as the estimators see it (gaps bridged, rest found): a BROAD trial .mat or an SI CSV."""
+    from orientrack.data.io import mat_kind, read_broad, read_imu_csv
+    p = Path(path)
+    if p.suffix == ".mat":
+        if mat_kind(p) != "broad":
+            raise InputError(f"{p}: raw counts, not an SI recording (a raw rig's gyro is calibrated against Vicon "
+                             f"by calibrate fit)")
+        return repair_si(read_broad(p).imu)
+    if p.suffix == ".csv":
+        return repair_si(read_imu_csv(p))
+    raise InputError(f"{p}: an SI recording is a BROAD trial .mat or an SI .csv")

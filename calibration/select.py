@@ -5,19 +5,10 @@
 - loo:  dataset k is calibrated with a fit on the other training datasets only (never on k's own truth).
 With rig and loo the clock offset is estimated per dataset by cross-correlating angular-rate magnitudes.
 
-An SI recording (a BROAD trial) needs no calibration to SI units; its gyro can be corrected (``si_gyro``):
-- seed: the gyro as recorded.
-- rig:  the SI gyro calibration file given (``calibrate gyro``), for every trial.
-- loo:  trial k's gyro corrected by the mean of the fits of the folder's other trials (no truth involved; k's own
-        recording is not used either, as for a new recording of the same IMU).
-- self: trial k's gyro corrected by the fit of its own recording (no truth involved; the fit sees the whole
-        recording, so a filter scored this way is an offline two-pass method, as offline VQF is).
-- causal: trial k's gyro corrected from its own past only (``si_gyro.causal_fits``: refitted on the samples
-        before each instant at which it has turned 25, 50, 100, ... rad), so a filter scored this way stays causal.
+An SI recording (a BROAD trial, an SI CSV) needs no calibration: it is read as it is (seed).
 """
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
 from orientrack.data.io import DataRoot
@@ -54,9 +45,6 @@ def provider_args(kind: str, root: DataRoot, datasets: list[int], rig_file=None)
             others = [m for m in train if m != n]
             fits[n] = {"toml": fit.fit(root, others).to_toml(), "trained_on": others}
         return {"loo": fits}
-    if kind in ("self", "causal"):
-        raise InputError(f"{root.root}: calibration {kind} fits an SI recording's gyro from the recording itself; raw "
-                         f"recordings take seed, rig or loo")
     raise InputError(f"unknown calibration '{kind}' (use seed, rig or loo)")
 
 
@@ -81,61 +69,3 @@ def provider_from_args(kind: str, root: DataRoot, **args):
 
 def provider(kind: str, root: DataRoot, datasets: list[int], rig_file=None):
     return provider_from_args(kind, root, **provider_args(kind, root, datasets, rig_file))
-
-
-def si_provider_args(kind: str, root, datasets: list[int], rig_file=None, map_fn=map,
-                     causal_first_rad: float | None = None, causal_delay_s: float = 0.0) -> dict:
-    """Everything a worker needs to correct a folder of SI trials' gyros (picklable); ``map_fn`` maps
-    ``si_gyro.fit_file`` (``causal_fit_file``) over the trial paths (a pool's map for loo, self and causal)."""
-    from . import si_gyro
-    if kind == "seed":
-        return {}
-    if kind == "rig":
-        if not rig_file:
-            raise InputError(f"{root.root}: --calibration rig on SI trials needs an SI gyro calibration: "
-                             f"--rig-file FILE (written by calibrate gyro)")
-        return {"si_toml": si_gyro.SiGyroCalibration.from_toml(rig_file).to_toml(), "si_path": str(rig_file)}
-    if kind == "loo":
-        every = root.datasets()
-        if len(every) < 2:
-            raise InputError(f"{root.root}: leave-one-out gyro calibration needs at least 2 trials")
-        fits = dict(zip(every, map_fn(si_gyro.fit_file, [root.trial_path(m) for m in every])))
-        out = {}
-        for n in datasets:
-            others = {root.name(m): fits[m] for m in every if m != n}
-            out[n] = si_gyro.combine(others).to_toml()
-        return {"si_trial": out}
-    if kind == "self":
-        fits = map_fn(si_gyro.fit_file, [root.trial_path(n) for n in datasets])
-        return {"si_trial": {n: si_gyro.combine({root.name(n): m}).to_toml() for n, m in zip(datasets, fits)}}
-    if kind == "causal":
-        first = si_gyro.CAUSAL_FIRST_RAD if causal_first_rad is None else float(causal_first_rad)
-        fits = map_fn(functools.partial(si_gyro.causal_fit_file, first_rad=first, delay_s=causal_delay_s),
-                      [root.trial_path(n) for n in datasets])
-        return {"si_causal": dict(zip(datasets, fits)), "first_rad": first, "delay_s": float(causal_delay_s)}
-    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")
-
-
-def si_gyro_for(kind: str, n: int, **args):
-    """The SI gyro calibration of trial n (None: the gyro as recorded) and its one-line description."""
-    from . import si_gyro
-    if kind == "seed":
-        return None, "none (SI recording)"
-    if kind == "rig":
-        return (si_gyro.SiGyroCalibration.from_toml_text(args["si_toml"], args["si_path"]),
-                f"gyro corrected by {args['si_path']}")
-    if kind in ("loo", "self"):  # one calibration per trial (si_trial)
-        if n not in args["si_trial"]:
-            which = "leave-one-out" if kind == "loo" else "own-recording"
-            raise InputError(f"no {which} gyro calibration prepared for trial {n}")
-        cal = si_gyro.SiGyroCalibration.from_toml_text(args["si_trial"][n], f"{kind}-{n}")
-        if kind == "self":
-            return cal, "gyro corrected by the fit of its own recording"
-        return cal, f"gyro corrected by the mean fit of the other {cal.source['n_recordings']} trials"
-    if kind == "causal":
-        if n not in args["si_causal"]:
-            raise InputError(f"no causal gyro correction prepared for trial {n}")
-        cal = args["si_causal"][n]
-        what = si_gyro.refits_text(len(cal.pieces), args.get("delay_s", 0.0), args["first_rad"])
-        return cal, f"gyro corrected by fits of its own past ({what})"
-    raise InputError(f"unknown calibration '{kind}' (use seed, rig, loo, self or causal)")

@@ -14,14 +14,10 @@ DEFAULTS = {
         "cam_dir": "",  # camera folder when it is not <data_root>/cam
         "datasets": "all",  # "all", "1-9", "1,3,5" or a list of ints
         "estimators": [],  # empty: every estimator available in this installation
-        "calibration": "seed",  # seed | rig | loo | self | causal. SI trials: the gyro as recorded | corrected by
-        # rig_file | by the other trials' mean fit | by its own recording's fit (offline) | by fits of its own past.
-        # Raw recordings: seed | rig | loo
-        "causal_first_rad": 25.0,  # calibration causal: the first refit once a trial has turned this far (rad)
-        "causal_delay_s": 0.0,  # calibration causal: each refit corrects the samples from this long after its instant
-        # raw rigs: rig calibration TOML (empty: the committed calibration/rigs/ese650.toml); SI trials: an SI gyro
-        # calibration (calibrate gyro), needed by rig
-        "rig_file": "",
+        # a raw rig's calibration: seed (datasheet) | rig (rig_file) | loo (fitted on the other datasets' truth).
+        # SI recordings are read as they are: seed
+        "calibration": "seed",
+        "rig_file": "",  # with calibration rig: the rig calibration TOML (empty: calibration/rigs/ese650.toml)
         "repair": True,  # handle frozen gyro, gaps, NaN samples and saturation (calibration/pipeline.py)
         "refresh_bias": False,  # re-measure the gyro bias in every detected rest interval (interpolated between)
         "skip_s": 2.0,  # seconds skipped at the start of each recording when scoring
@@ -112,8 +108,7 @@ def parse_datasets(spec, where: str = "datasets") -> list[int] | None:
 # the numbers of [bench] and [panorama] that have a range: (section, key, lowest, lowest excluded, highest or None,
 # highest excluded). A panorama's size is capped where its memory nears 1 GiB: `panorama build` at 4096 x 2048 peaked
 # at 828 MB RSS (1024 x 512: 334 MB); the camera's 5.3 pixels a degree already fill 1920 x 960
-_RANGES = (("bench", "causal_first_rad", 0, True, None, False), ("bench", "causal_delay_s", 0, False, None, False),
-           ("bench", "truth_max_offset_s", 0, True, None, False), ("bench", "skip_s", 0, False, None, False),
+_RANGES = (("bench", "truth_max_offset_s", 0, True, None, False), ("bench", "skip_s", 0, False, None, False),
            ("bench", "max_gap_s", 0, True, None, False), ("bench", "jobs", 1, False, None, False),
            ("bench", "sim_datasets", 1, False, None, False), ("panorama", "dataset", 1, False, None, False),
            ("panorama", "width", 8, False, 4096, False), ("panorama", "height", 4, False, 2048, False),
@@ -178,8 +173,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     merged = {**cfg["estimators"].get(name, {}), **params}
                     make_params(name, merged, f"{where} [estimators.{name}]")
                     cfg["estimators"][name] = merged
-    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo", "self", "causal"):
-        raise InputError(f"calibration must be seed, rig, loo, self or causal, got {cfg['bench']['calibration']!r}")
+    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo"):
+        raise InputError(f"calibration must be seed, rig or loo, got {cfg['bench']['calibration']!r}")
     for section, key, *bounds in _RANGES:
         if not _in_range(cfg[section][key], *bounds):
             raise InputError(f"[{section}] {key} must be {_range_text(*bounds)}, got {cfg[section][key]!r}")

@@ -386,7 +386,7 @@ class _Engine:
         w, d2 = interval_gyro(self.gyr_density, self.kappa, p.unknown_rate_rad_sqrt_s, self.b0, gyr[:-1], valid[:-1],
                               dts, p.gyr_scale_axes)
         acc_d = interval_acc_density(self.imu_factors.acc_d, p.saturated_acc_m_s2, sat[:-1], dts)
-        pim, _ = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2, acc_d)
+        pim = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2, acc_d)
         g.insert_predicted(i + 1, *self.fl.predict(i, pim, bias_hat))
         keyframe_priors(g, p, i + 1)
         self._close_keyframe(g, i + 1, t_new, seg, stamps, arr)

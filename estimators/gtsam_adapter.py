@@ -177,10 +177,6 @@ class Graph:
 class NavGraph(Graph):
     """A factor graph over Pose3 / velocity keyframes and 6-D IMU biases (accelerometer, gyro)."""
 
-    def __init__(self):
-        super().__init__()
-        self.attitude_slots: list[int] = []  # graph slots of the gravity-direction factors
-
     def insert_nav(self, i: int, q_wxyz: np.ndarray, p_m: np.ndarray, v_m_s: np.ndarray) -> None:
         self.values.insert(pose_key(i), gtsam.Pose3(rot3(q_wxyz), np.asarray(p_m, float)))
         self.values.insert(vel_key(i), np.asarray(v_m_s, float))
@@ -220,20 +216,10 @@ class NavGraph(Graph):
         self.graph.add(gtsam.BetweenFactorConstantBias(imu_bias_key(j0), imu_bias_key(j1),
                                                        imu_bias(np.zeros(3), np.zeros(3)), n))
 
-    def imu(self, i: int, j: int, b: int, pim) -> int:
-        """The IMU factor from keyframe i to j with bias segment b; returns its slot in the graph."""
+    def imu(self, i: int, j: int, b: int, pim) -> None:
+        """The IMU factor from keyframe i to j with bias segment b."""
         self.graph.add(gtsam.GalileanImuFactor(pose_key(i), vel_key(i), pose_key(j), vel_key(j), imu_bias_key(b),
                                                pim))
-        return int(self.graph.size()) - 1
-
-    def replace_imu(self, slot: int, i: int, j: int, b: int, pim) -> None:
-        """The IMU factor in graph slot ``slot`` (from imu()) preintegrated anew."""
-        self.graph.replace(slot, gtsam.GalileanImuFactor(pose_key(i), vel_key(i), pose_key(j), vel_key(j),
-                                                         imu_bias_key(b), pim))
-
-    def start_from(self, values) -> None:
-        """Start the next optimize() from ``values`` (a solution of this graph's keys)."""
-        self.values = values
 
     def between_rotation_only(self, i: int, j: int, sigma_rad: float) -> None:
         """No rotation between poses i and j (sigma rad); their translation is left free."""
@@ -242,34 +228,10 @@ class NavGraph(Graph):
 
     def attitude_pose(self, i: int, acc_dir_b: np.ndarray, sigma_rad: float, robust: str = "huber",
                       k: float = 1.345) -> None:
-        """Keyframe i's gravity-direction factor; its graph slot is appended to attitude_slots."""
+        """Keyframe i's gravity-direction factor."""
         n = _robust(gtsam.noiseModel.Isotropic.Sigma(2, sigma_rad), robust, k)
-        self.attitude_slots.append(int(self.graph.size()))
         self.graph.add(gtsam.AttitudeFactorPose3(pose_key(i), gtsam.Unit3(np.array([0.0, 0.0, 1.0])), n,
                                                  gtsam.Unit3(np.asarray(acc_dir_b, float))))
-
-
-def linearized(graph, values):
-    """The graph linearized at ``values``, whitened: (linear graph, A (m, n) scipy CSR, b (m,), row0 (factors + 1,))
-    with A dx - b the residual of a tangent step dx (columns in gtsam's ordering) and factor k's rows
-    row0[k]:row0[k + 1]; the graph's error is half the squared residual."""
-    import scipy.sparse as sp
-    lin = graph.linearize(values)
-    ijs = lin.sparseJacobian_()  # 1-based (row, column, value) of [A | b]
-    rows, cols = ijs[0].astype(np.int64) - 1, ijs[1].astype(np.int64) - 1
-    row0 = np.r_[0, np.cumsum([graph.at(k).dim() for k in range(graph.size())])].astype(np.int64)
-    m, n = int(row0[-1]), int(values.dim())
-    is_b = cols == n
-    A = sp.csr_matrix((ijs[2][~is_b], (rows[~is_b], cols[~is_b])), shape=(m, n))
-    b = np.zeros(m)
-    b[rows[is_b]] = ijs[2][is_b]
-    return lin, A, b, row0
-
-
-def imu_gyro_bias_jacobian(lin, slot: int) -> np.ndarray:
-    """(9, 3): the whitened Jacobian of the linearized IMU factor in graph slot ``slot`` (NavGraph.imu) with respect
-    to its bias's gyro part (the factor's last key; a ConstantBias's tangent is accelerometer, then gyro)."""
-    return np.asarray(lin.at(slot).jacobian()[0])[:, -3:]
 
 
 def pose_rots_of(values, n: int) -> np.ndarray:

@@ -15,12 +15,6 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
 - a prior that fixes the tilt from the rest window and anchors yaw only weakly;
 - a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``rest_mask``: gyro and specific
   force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
-Either graph (this one or the velocity model's, estimators/velocity.py) fits the gyro's scale on named body axes
-to the recording itself (``gyr_scale_fit``, body z, x, y by default; no truth involved): the graph's final error at a
-few scales (solved there, or for the velocity graph modelled from its unscaled solution: ``gyr_scale_fit_probes``),
-the minimum of that error plus a prior on the scale, kept per axis where a likelihood-ratio test says the data ask
-for it; or (``"matrix"``) the gyro's symmetric correction, scales and axis couplings, fitted to the error of the
-IMU factors alone in ``gyr_scale_fit_steps`` Gauss-Newton steps.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -34,7 +28,6 @@ import math
 import time
 
 import numpy as np
-from scipy.stats import chi2
 
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, Track, runs
@@ -141,68 +134,18 @@ class SmootherParams(GraphParams):
     # accelerometer sees the rotation; the gravity-direction factors and keyframe priors there are widened by
     # sqrt(key_dt_s / this), so their weight per second stays that of the regular keyframes
     unknown_rate_key_dt_s: float | None = 0.2
-    # the gyro's scale on the body axes named here ("z", "xyz", ...; "none": off) fitted to the recording itself, a
-    # MAP estimate: per axis, the graph's final error at scales 1 - step, 1 and 1 + step (gyr_scale_fit_probes), the
-    # parabola through them plus a Gaussian prior about 1 (gyr_scale_fit_std, relative), its minimum (within
-    # gyr_scale_fit_max of 1) probed too, and the lowest of the three kept if its error with the prior is lower than
-    # the axis's scale had and the likelihood-ratio test below passes; the axes one after another, in the order
-    # named. Chosen leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_corpora_scale_fit_model.md,
-    # with the modelled probes): "zxy" with 0.006 and the test at 0.02 costs 0.753 against 0.888 off (BROAD 2.02
-    # against 2.84, ESE650 1.87 against 1.93); without the test it falls below `gyro` on BROAD 15
-    # "matrix": instead, the gyro's symmetric correction (three scales and three axis couplings) that minimises the
-    # error of the graph without its gravity-direction factors (the IMU factors model the specific force; in fast
-    # rotation the gravity-direction factors see a lever arm's centripetal acceleration) plus the same prior per
-    # entry: gyr_scale_fit_steps Gauss-Newton steps, each modelled from the previous solution
-    # (VelocityGraph.matrix_model) and solved at; the first kept only if the likelihood-ratio test below passes
-    # (chi-square with 6 degrees of freedom). Across ESE650 and BROAD two steps without the test cost 0.719 against
-    # the default's 0.753 (docs/tuning/smoother_corpora_scale_fit_matrix_steps.md, data/configs/smoother_matrix.toml)
-    # at about half its speed (docs/results.md): an option
-    gyr_scale_fit: str = "zxy"
-    gyr_scale_fit_std: float = 0.006
-    gyr_scale_fit_step: float = 0.005
-    gyr_scale_fit_max: float = 0.02
-    # "matrix": Gauss-Newton steps on the correction, each modelled at the solution of the one before (one more
-    # preintegration and solve each)
-    gyr_scale_fit_steps: int = 1
-    # an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square) by more than half the
-    # chi-square(1) quantile at 1 - this level (a likelihood-ratio test against the scale the axis had; None: no
-    # test)
-    gyr_scale_fit_alpha: float | None = 0.02
-    # how the velocity graph's error at a probed scale is found: "model", the quadratic of VelocityGraph.scale_model
-    # from the unscaled solution (no preintegration or solve per probe; one solve at the chosen scale), or "solve",
-    # the graph preintegrated and solved at every probe, up to nine more preintegrations and solves
-    # (docs/tuning/smoother_corpora_scale_fit_probes.md: solving costs 0.751 against the model's 0.753, BROAD 1.99
-    # against 2.02, at a sixth of the model's speed at 10 min and 300 Hz, below the smoother's speed target:
-    # docs/results.md). The gravity-direction graph always solves (its gravity directions depend on the gyro too)
-    gyr_scale_fit_probes: str = "model"
     # the velocity model's instant of each accelerometer sample inside the interval the sample covers (its
     # sample_timing), as a fraction of that interval: 0.5 its middle (a sample that averages its interval: gtsam's
     # exact preintegration holds the body-frame specific force over the interval), 1 its end, 0 its start
     acc_instant_frac: float = 0.5
-    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "gyr_scale_fit_std", "gyr_scale_fit_step",
-                                       "gyr_scale_fit_max", "gyr_scale_fit_steps", "unknown_rate_key_dt_s")
+    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "unknown_rate_key_dt_s")
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("acc_instant_frac",)
-    CHOICES = {**GraphParams.CHOICES, "gyr_scale_fit_probes": ("model", "solve")}
 
     def check(self):
         super().check()
-        if self.gyr_scale_fit not in ("none", "matrix") and (
-                not self.gyr_scale_fit or set(self.gyr_scale_fit) - set("xyz")
-                or len(set(self.gyr_scale_fit)) != len(self.gyr_scale_fit)):
-            raise InputError(f"{type(self).__name__}.gyr_scale_fit: 'none', 'matrix' or body axes from x, y, z (e.g. "
-                             f"'z', 'xyz'), got {self.gyr_scale_fit!r}")
-        if self.gyr_scale_fit == "matrix" and (self.motion_model != "velocity" or self.gyr_scale_fit_probes != "model"):
-            raise InputError(f"{type(self).__name__}.gyr_scale_fit = 'matrix' needs motion_model = 'velocity' and "
-                             f"gyr_scale_fit_probes = 'model'")
-        if self.gyr_scale_fit_steps != 1 and self.gyr_scale_fit != "matrix":
-            raise InputError(f"{type(self).__name__}.gyr_scale_fit_steps: steps of gyr_scale_fit = 'matrix' only, "
-                             f"got {self.gyr_scale_fit_steps!r} with gyr_scale_fit = {self.gyr_scale_fit!r}")
         if not self.acc_instant_frac <= 1.0:
             raise InputError(f"{type(self).__name__}.acc_instant_frac: a fraction of the sample's interval in [0, 1], "
                              f"got {self.acc_instant_frac!r}")
-        if self.gyr_scale_fit_alpha is not None and not 0.0 < self.gyr_scale_fit_alpha < 1.0:
-            raise InputError(f"{type(self).__name__}.gyr_scale_fit_alpha: a significance level in (0, 1) or none, "
-                             f"got {self.gyr_scale_fit_alpha!r}")
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -536,9 +479,7 @@ class _GraphBuilder:
     its buffered samples with the module's functions)."""
 
     def __init__(self, p: SmootherParams, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray,
-                 default_scale_std: float = 0.02, like: "_GraphBuilder | None" = None):
-        """``like``: a builder whose gyro density, scale uncertainty and still windows this one takes over (the
-        same recording with its gyro rescaled)."""
+                 default_scale_std: float = 0.02):
         from . import gtsam_adapter as ga
         self.ga = ga
         self.p = p
@@ -571,9 +512,6 @@ class _GraphBuilder:
         self.half = half
         self.rest = (rest_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
                      else np.zeros(len(imu), bool))
-        if like is not None:
-            self.gyr_density, self.kappa, self.rest = like.gyr_density, like.kappa, like.rest
-            self.bias_prior_std, self.g_rest = like.bias_prior_std, like.g_rest
 
     def priors(self, g) -> None:
         p = self.p
@@ -638,135 +576,7 @@ class Smoother(Estimator):
             # the gravity-direction graph holds each sample over the step after it
             gyr_h, acc_h, valid_h = held_over_step("end", imu.gyr_rad_s, imu.acc_m_s2, imu.gyr_valid_or_all())
             imu = dataclasses.replace(imu, gyr_rad_s=gyr_h, acc_m_s2=acc_h, gyr_valid=valid_h, sample_timing="start")
-        if p.gyr_scale_fit == "none":
-            return self._solve(imu, *self._prepare(imu))
-        if p.gyr_scale_fit == "matrix":
-            return self._fit_matrix(imu)
-        return self._fit_scale(imu)
-
-    def _fit_matrix(self, imu: ImuSeq) -> Track:
-        """The smoother with the gyro's rates times I + D, D the symmetric correction gyr_scale_fit "matrix" fits
-        (SmootherParams): gyr_scale_fit_steps Gauss-Newton steps on D, each modelled at the previous one's solution
-        (VelocityGraph.matrix_model) with the prior on the whole D, the graph solved at each."""
-        from .velocity import VelocityGraph, sym_matrix
-        p = self.params
-        t0 = time.perf_counter()
-        vg = VelocityGraph(self, imu, *self._prepare(imu)[1:])
-        sol = vg.optimize()
-        prior = np.eye(6) / p.gyr_scale_fit_std ** 2
-        d, gain, steps = np.zeros(6), 0.0, 0
-        gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 6))
-        for step in range(p.gyr_scale_fit_steps):
-            model = vg.matrix_model(sol[0])
-            if model is None:
-                break
-            grad = model[0] + prior @ d  # of the error with the prior, in the change of D
-            change = -np.linalg.solve(model[1] + prior, grad)
-            if step == 0:
-                gain = -0.5 * float(grad @ change)  # the modelled fall of the error with the prior
-                if gain <= gain_min:
-                    break
-            if not np.all(np.abs(d + change) <= p.gyr_scale_fit_max):
-                break
-            d = d + change
-            vg.rescale(np.eye(3) + sym_matrix(d))
-            sol = vg.optimize(sol[0])
-            steps += 1
-        best = vg.track(*sol, time.perf_counter() - t0)
-        best.info.update(gyr_scale_fit=(np.eye(3) + sym_matrix(d)).tolist(), scale_fit_modelled_gain=gain,
-                         scale_fit_solves=1 + steps, run_s=time.perf_counter() - t0)
-        return best
-
-    def _scaled(self, imu: ImuSeq, scale: np.ndarray, gb0: "_GraphBuilder"):
-        """_prepare on the gyro times scale (3,), with the noise densities, scale term and still windows of the
-        unscaled recording's builder gb0, so that the graph errors at different scales compare."""
-        t0 = time.perf_counter()
-        x = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * scale)
-        q0, b0, at_rest = initial_window(x, self.params.init_s)
-        gb = _GraphBuilder(self.params, x, q0, b0, self.default_gyr_scale_std, like=gb0)
-        return x, t0, q0, b0, at_rest, gb
-
-    def _fit_scale(self, imu: ImuSeq) -> Track:
-        """The smoother at the gyro scales (gyr_scale_fit's axes) that minimise its own final graph error plus the
-        scales' prior (gtsam's error: half the whitened squares)."""
-        p = self.params
-        t0 = time.perf_counter()
-        base = self._prepare(imu)
-        w = 1.0 / p.gyr_scale_fit_std ** 2
-        modelled = p.motion_model == "velocity" and p.gyr_scale_fit_probes == "model"
-        if p.motion_model == "velocity":
-            # only the IMU factors change with the scale, and every solve starts from the unscaled solution
-            from .velocity import VelocityGraph
-            vg = VelocityGraph(self, imu, *base[1:])
-            sol0 = vg.optimize()  # (values, iterations, final error)
-            err0 = sol0[2]
-            model = vg.scale_model(sol0[0]) if modelled else None
-            modelled = model is not None  # a singular linear system: the probes are solved
-            if modelled:
-                grad, hess = model
-
-                def error_at(sc):
-                    d = sc - 1.0
-                    return err0 + float(grad @ d + 0.5 * d @ hess @ d), None
-
-                def track_at(sc, sol):
-                    if np.array_equal(sc, np.ones(3)):
-                        return vg.track(*sol0, time.perf_counter() - t0)
-                    vg.rescale(sc)
-                    return vg.track(*vg.optimize(sol0[0]), time.perf_counter() - t0)
-            else:
-                def error_at(sc):
-                    vg.rescale(sc)
-                    sol = vg.optimize(sol0[0])
-                    return sol[2], sol
-
-                def track_at(sc, sol):
-                    if not np.array_equal(vg.scale, sc):
-                        vg.rescale(sc, factors=p.output_cov)  # the marginals need the factors at sc
-                    return vg.track(*sol, time.perf_counter() - t0)
-        else:
-            sol0 = self._solve(imu, *base)  # the track
-            err0 = sol0.info["final_error"]
-
-            def error_at(sc):
-                tr = self._solve(*self._scaled(imu, sc, base[-1]))
-                return tr.info["final_error"], tr
-
-            def track_at(sc, sol):
-                return sol
-
-        def cost(err, sc):
-            return err + 0.5 * w * float(np.sum((sc - 1.0) ** 2))
-
-        gain_min = 0.0 if p.gyr_scale_fit_alpha is None else 0.5 * float(chi2.ppf(1.0 - p.gyr_scale_fit_alpha, 1))
-        scale, err, sol = np.ones(3), err0, sol0
-        probes = [(scale.tolist(), float(err0))]
-        h = p.gyr_scale_fit_step
-        for axis in ("xyz".index(c) for c in p.gyr_scale_fit):
-            s0 = scale[axis]
-            tried = {}
-            for d in (-h, h):
-                trial = scale.copy()
-                trial[axis] = s0 + d
-                tried[d] = (trial, *error_at(trial))
-            e_lo, e_hi = tried[-h][1], tried[h][1]
-            slope, curv = (e_hi - e_lo) / (2 * h), max((e_hi - 2.0 * err + e_lo) / h ** 2, 0.0)
-            # minimum of err + slope (s - s0) + curv (s - s0)^2 / 2 + w (s - 1)^2 / 2
-            trial = scale.copy()
-            trial[axis] = float(np.clip((curv * s0 - slope + w) / (curv + w), 1.0 - p.gyr_scale_fit_max,
-                                        1.0 + p.gyr_scale_fit_max))
-            if abs(trial[axis] - s0) > 1e-9:
-                tried[0] = (trial, *error_at(trial))
-            probes += [(c[0].tolist(), float(c[1])) for c in tried.values()]
-            cand = min(tried.values(), key=lambda c: cost(c[1], c[0]))
-            if cost(cand[1], cand[0]) < cost(err, scale) and err - cand[1] > gain_min:
-                scale, err, sol = cand
-        best = track_at(scale, sol)
-        # solved: the unscaled graph and every probe; modelled: the unscaled graph and the chosen scale unless it is 1
-        solves = 1 + (not np.array_equal(scale, np.ones(3))) if modelled else len(probes)
-        best.info.update(gyr_scale_fit=scale.tolist(), scale_fit_solves=solves, scale_fit_probes=probes,
-                         scale_fit_probes_modelled=modelled, run_s=time.perf_counter() - t0)
-        return best
+        return self._solve(imu, *self._prepare(imu))
 
     def _solve(self, imu: ImuSeq, t0, q0, b0, at_rest, gb) -> Track:
         p = self.params

@@ -8,9 +8,7 @@ principal eigenvector of sum q q^T); covariance from the error rotation vectors;
 gravity direction in the body frame (accelerometer) and omega (gyro); cross-covariance, gain, update.
 
 ``ukf_bias``: x = (q_wb, gyro bias b), gyro as control input q * exp((gyr - b) dt), bias a random walk,
-accelerometer as the only measurement. With ``gyr_scale_state_std`` the gyro's relative scale error per axis e joins
-the state (9-dim error covariance, 18 sigma points) and the rate is (gyr - b) * (1 - e); with
-``gyr_scale_state_form = "symmetric"`` a symmetric correction I - E (12-dim, 24 sigma points), rate (I - E)(gyr - b).
+accelerometer as the only measurement.
 
 Error rotation vectors are taken on the right (body frame) everywhere: sigma points q * exp(w), errors
 log(qbar^-1 * q_i), update q = qbar * exp(dx). (Kraft writes the errors as q_i * qbar^-1 while drawing
@@ -42,13 +40,13 @@ import math
 
 import numpy as np
 
-from orientrack.data.model import G, InputError
+from orientrack.data.model import G
 from . import kernels as K
 from .base import Estimator, Params, resolve_scale_std, rest_statistics
 
 jit = K.jit
 jit_inline = K.jit_inline
-N_ERR = 6  # the error state of Kraft's filter and of ukf_bias; ukf_bias with its gyro scale in the state has 9 or 12
+N_ERR = 6  # the error state of Kraft's filter and of ukf_bias
 # a step without rate whose tilt random walk (unknown_rate_rad_sqrt_s^2 dt) exceeds LONG_UNKNOWN_TILT_VAR (rad^2,
 # 0.32 rad std) is more than the filters' Gaussian can hold (its sigma points would wrap): the attitude is relevelled
 # to the specific force (heading kept) and its tilt variance grows by RELEVELLED_TILT_VAR (0.1 rad std, one
@@ -141,27 +139,9 @@ class UkfBiasParams(UkfCommonParams):
     bias_learn_gyr_rad_s: float | None = None
     bias_learn_acc_m_s2: float = 0.5
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
-    # the gyro's relative scale error per axis in the state, with this initial std (rate = (gyr - b) * (1 - e)),
-    # learned from the recording as it goes (a calibration that states a larger scale uncertainty widens it to
-    # that); it replaces the gyro scale-uncertainty term (gyr_scale_std is then an error). None: off, the term.
-    # Leave-one-recording-out across the corpora chooses 0.01 (docs/tuning/ukf_bias_corpora_scale_state*.md);
-    # not the default (docs/results.md, Known limits)
-    gyr_scale_state_std: float | None = None
-    gyr_scale_rw_sqrt_s: float = 0.0  # random walk of the scale states, 1/sqrt(s)
-    # "diagonal": a scale error per axis; "symmetric": the gyro's correction I - E with E symmetric (its three scale
-    # errors and three axis couplings, the batch smoother's gyro-matrix fit's form), each entry with that std
-    gyr_scale_state_form: str = "diagonal"
     POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
-                                           "bias_learn_acc_m_s2", "gyr_scale_state_std")
-    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s",
-                                                 "gyr_scale_rw_sqrt_s")
-    CHOICES = {**UkfCommonParams.CHOICES, "gyr_scale_state_form": ("diagonal", "symmetric")}
-
-    def check(self):
-        if self.gyr_scale_std is not None and self.gyr_scale_state_std is not None:
-            raise InputError(f"{type(self).__name__}: gyr_scale_std ({self.gyr_scale_std}) is the scale-uncertainty "
-                             f"term, unused while the scale states are on (gyr_scale_state_std "
-                             f"{self.gyr_scale_state_std}); set gyr_scale_state_std = \"none\" to use it")
+                                           "bias_learn_acc_m_s2")
+    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s")
 
 
 # ------------------------------------------------------------------ kernel configuration: one named slot each
@@ -171,14 +151,14 @@ KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen"
                "sat_gain")
 BIAS_SLOTS = ("q_proc2", "b_proc2", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
               "sigma_scale", "unknown2", "kappa2", "end_timed", "maha2", "learn_gyr", "learn_acc", "heading_cap2",
-              "tau_acc", "spread_gate", "s_proc2", "sat_gain")
+              "tau_acc", "spread_gate", "sat_gain")
 (KR_Q_PROC2, KR_W_PROC2, KR_R_GYR, KR_R_ACC, KR_GATE, KR_G_REST, KR_EIGEN, KR_MEAN_ITER, KR_MEAN_TOL, KR_WANT_COV,
  KR_SIGMA_SCALE, KR_W_BEFORE, KR_UNKNOWN2, KR_KAPPA2, KR_HEADING_CAP2, KR_TAU_ACC, KR_END_TIMED, KR_SPREAD_GATE,
  KR_SAT_GAIN) = \
     range(len(KRAFT_SLOTS))
 (BI_Q_PROC2, BI_B_PROC2, BI_R_ACC, BI_GATE, BI_G_REST, BI_EIGEN, BI_MEAN_ITER, BI_MEAN_TOL, BI_WANT_COV, BI_SIGMA_SCALE,
  BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC,
- BI_SPREAD_GATE, BI_S_PROC2, BI_SAT_GAIN) = range(len(BIAS_SLOTS))
+ BI_SPREAD_GATE, BI_SAT_GAIN) = range(len(BIAS_SLOTS))
 
 
 def pack(slots: tuple, **values) -> np.ndarray:
@@ -559,11 +539,11 @@ def work_buffers(m, n=N_ERR):
 
 
 @jit_inline
-def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown_var, A, s_proc2=0.0):
+def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unknown_var, A):
     """A = P + Q dt. Q: attitude noise q_proc2 (rad^2/s), gyro-scale noise kappa2 w2 (w2 = |omega|^2) about
     world-horizontal axes, the tilt variance unknown_var (rad^2, ``unknown_step``) over a step without rate,
-    vector-state noise x_proc2 ((rad/s)^2/s) on x[0:3] and s_proc2 (1/s) on the gyro scale states x[3:] if P has
-    them. Yaw gets no scale or unknown-rate noise: nothing observes it."""
+    vector-state noise x_proc2 ((rad/s)^2/s) on x[0:3]. Yaw gets no scale or unknown-rate noise: nothing observes
+    it."""
     n = P.shape[0]
     for i in range(n):
         for j in range(n):
@@ -573,31 +553,19 @@ def process_covariance(P, q, dt, q_proc2, x_proc2, kappa2, w2, rate_known, unkno
     for i in range(3):
         A[i, i] += q_proc2 * dt
         A[3 + i, 3 + i] += x_proc2 * dt
-    for i in range(6, n):
-        A[i, i] += s_proc2 * dt
     if not rate_known:
         _add_horizontal_noise(A, q, unknown_var)
 
 
 @jit_inline
 def _rate(gyr, x, control, out):
-    """The rate (rad/s) a vector state x implies: control False, x is omega; else gyr - bias (x of 3), that times
-    (1 - e) per axis (x of 6: bias, the scale errors e), or (I - E) (gyr - bias) (x of 9: bias, then the symmetric
-    E's entries xx, yy, zz, xy, xz, yz)."""
+    """The rate (rad/s) a vector state x implies: control False, x is omega; else gyr - bias."""
     if not control:
         for i in range(3):
             out[i] = x[i]
         return
     for i in range(3):
         out[i] = gyr[i] - x[i]
-    if x.shape[0] == 6:
-        for i in range(3):
-            out[i] *= 1.0 - x[3 + i]
-    elif x.shape[0] == 9:
-        u0, u1, u2 = out[0], out[1], out[2]
-        out[0] = u0 - (x[3] * u0 + x[6] * u1 + x[7] * u2)
-        out[1] = u1 - (x[6] * u0 + x[4] * u1 + x[8] * u2)
-        out[2] = u2 - (x[7] * u0 + x[8] * u1 + x[5] * u2)
 
 
 @jit_inline
@@ -798,9 +766,7 @@ def ukf_kraft(t, gyr, acc, gv, av, q, w, P, tprev, cfg, out_q, out_w, out_cov):
 
 @jit
 def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
-    """UKF with gyro bias: state (q, b), gyro as control input, accelerometer measurement. b holds the bias (3,) or
-    the bias and the gyro's relative scale errors e (6,) (rate = (gyr - bias) * (1 - e) per axis; P then 9 x 9) or
-    the entries of a symmetric E (9,) (rate = (I - E) (gyr - bias); P then 12 x 12).
+    """UKF with gyro bias: state (q, b), gyro as control input, accelerometer measurement.
 
     cfg: the vector pack(BIAS_SLOTS, ...) builds (one named slot each); tw = [t_prev, gyr_prev (3),
     gyr_prev_valid, low-passed specific force (3, world frame), its mean squared deviation (m^2/s^4), its saturated
@@ -818,7 +784,6 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     scale = cfg[BI_SIGMA_SCALE]
     unknown2 = cfg[BI_UNKNOWN2]
     kappa2 = cfg[BI_KAPPA2]
-    sproc2 = cfg[BI_S_PROC2]  # the scale errors' random walk (1/s), when b carries them
     end = cfg[BI_END_TIMED] > 0.5  # a sample's rate covers the step that ends at it (else the step that starts at it)
     maha2 = cfg[BI_MAHA2]  # innovation gate (squared Mahalanobis distance); beyond it R grows in proportion; <= 0: off
     learn_gyr = cfg[BI_LEARN_GYR]  # the bias is corrected only while |gyr - b| < learn_gyr (rad/s) ...
@@ -835,7 +800,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
             valid = tw[4] > 0.5 and dt <= K.UNKNOWN_GAP_S
             w2 = (tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2
             unknown_var, dt_turn = (0.0, dt) if valid else unknown_step(q, acc[k], av[k], unknown2, dt)
-            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown_var, wk.A, sproc2)
+            process_covariance(P, q, dt, qproc2, bproc2, kappa2, w2, valid, unknown_var, wk.A)
             if not valid:  # rate unknown: rotate by nothing (sigma points still carry the bias)
                 tw[1] = b[0]
                 tw[2] = b[1]
@@ -863,7 +828,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
                 wb = math.sqrt((tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2)
                 na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
                 if not (wb < learn_gyr and abs(na - g_rest) < learn_acc):
-                    n_free = 3  # the bias (and scale) not observable enough here: keep them, correct the attitude only
+                    n_free = 3  # the bias not observable enough here: keep it, correct the attitude only
             if not kalman_update_partial(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg, n_free):
                 return k
             _correct(wk.qbar, wk.xbar, wk.dx, wk.dq, q, b)
@@ -981,48 +946,14 @@ class UkfBias(_UkfBase):
         return pack(BIAS_SLOTS, **self._common_slots(rate_hz, g), q_proc2=d * d,
                     b_proc2=p.bias_rw_rad_s2_sqrt_hz ** 2, end_timed=getattr(self, "_end_timed", True),
                     maha2=p.innovation_gate or 0.0, learn_gyr=p.bias_learn_gyr_rad_s or 0.0,
-                    learn_acc=p.bias_learn_acc_m_s2, s_proc2=p.gyr_scale_rw_sqrt_s ** 2)
-
-    @property
-    def n_err(self) -> int:
-        return N_ERR + self._n_scale()
-
-    def _n_scale(self) -> int:
-        """How many scale states (E's entries in velocity.SYM_ENTRIES' order, the diagonal's first): 0, 3 or 6."""
-        p = self.params
-        if p.gyr_scale_state_std is None:
-            return 0
-        return 6 if p.gyr_scale_state_form == "symmetric" else 3
-
-    def _kappa(self) -> float:
-        return 0.0 if self.params.gyr_scale_state_std is not None else super()._kappa()
+                    learn_acc=p.bias_learn_acc_m_s2)
 
     def _init_state(self, q0, b0):
         p = self.params
         diag = [p.init_att_std_rad ** 2] * 3 + [p.init_bias_std_rad_s ** 2] * 3
-        x = b0.copy()
-        if p.gyr_scale_state_std is not None:  # the state's vector: bias, then the scale errors (start at 0)
-            std = max(p.gyr_scale_state_std, self._input_kappa or 0.0)  # or the calibration's stated uncertainty
-            k = self._n_scale()
-            diag += [std ** 2] * k
-            x = np.concatenate([x, np.zeros(k)])
-        return {"q": q0.copy(), "b": x, "P": np.diag(diag),
+        return {"q": q0.copy(), "b": b0.copy(), "P": np.diag(diag),
                 "tw": np.array([np.nan, 0.0, 0.0, 0.0, 1.0, np.nan, np.nan, np.nan, np.nan, 0.0]),
                 "noise": self._noise(100.0, None, G)}
 
     def _step(self, t_s, gyr, acc, gyr_valid, acc_valid=None):
         return self._run_kernel(ukf_bias, "b", "tw", t_s, gyr, acc, gyr_valid, acc_valid)
-
-    def gyro_correction(self) -> np.ndarray | None:
-        """The gyro correction S (3x3, corrected = S @ (gyr - bias)) the scale states hold now; None when off."""
-        if not self._n_scale():
-            return None
-        from .velocity import sym_matrix  # E's entries, the diagonal first (its couplings zero in the per-axis form)
-        return np.eye(3) - sym_matrix(self.state["b"][3:])
-
-    def run(self, imu):
-        tr = super().run(imu)
-        S = self.gyro_correction()
-        if S is not None:  # the end of the recording's estimate, as the batch smoother reports its fit
-            tr.info["gyr_scale_state"] = S.tolist()
-        return tr

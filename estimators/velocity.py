@@ -42,7 +42,6 @@ from orientrack.data import quat
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
 from .base import held_over_step, scaled_gyro_density2, white_noise_density
-from .kernels import rate_matrix_response
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
@@ -110,10 +109,10 @@ class ImuFactors:
 
     def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray, acc_d: float | None = None):
         """The IMU factor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
-        density squared d2 per axis, the accelerometer density acc_d (None: the recording's); (its pim, its graph
-        slot)."""
+        density squared d2 per axis, the accelerometer density acc_d (None: the recording's); returns its pim."""
         pim = ga.preintegrate_imu(self.params(d2, acc_d), bias_hat, acc, gyr, dts)
-        return pim, g.imu(i, i + 1, seg, pim)
+        g.imu(i, i + 1, seg, pim)
+        return pim
 
 
 def nav_priors(g, p, q0, b0, at_rest: bool, bias_std: float) -> None:
@@ -146,34 +145,9 @@ def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool,
     return VelocityGraph(sm, imu, q0, b0, at_rest, gb).solve()
 
 
-def _profile_model(A, b, B: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(gradient, Hessian) in ds about 0 of half the squared residual A dx + B ds - b with dx minimising it (every
-    state re-optimised; A sparse, B dense (m, k)); None if A'A is exactly singular."""
-    import scipy.sparse.linalg as spl
-    At = A.T.tocsr()
-    AtB, Atb = At @ B, At @ b
-    try:
-        X = spl.splu((At @ A).tocsc()).solve(AtB)  # the states' response to each column of ds
-    except RuntimeError:  # SuperLU: the factor is exactly singular
-        return None
-    return X.T @ Atb - B.T @ b, B.T @ B - AtB.T @ X
-
-
-SYM_ENTRIES = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))  # a symmetric 3 x 3 matrix's entries, in order
-
-
-def sym_matrix(d: np.ndarray) -> np.ndarray:
-    """The symmetric 3 x 3 matrix of entries d (6,) in SYM_ENTRIES' order."""
-    D = np.zeros((3, 3))
-    for v, (r, k) in zip(d, SYM_ENTRIES):
-        D[r, k] = D[k, r] = v
-    return D
-
-
 class VelocityGraph:
-    """The velocity model's graph over one recording (run_velocity), which can be solved again with the gyro
-    rescaled: rescale() preintegrates the IMU factors anew (the densities and every other factor stay),
-    optimize() may start from an earlier solution, track() turns a solution into the per-sample track."""
+    """The velocity model's graph over one recording (run_velocity): optimize() solves it, track() turns a solution
+    into the per-sample track."""
 
     def __init__(self, sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb):
         p = self.p = sm.params
@@ -210,7 +184,6 @@ class VelocityGraph:
         if p.acc_instant_frac != 0.5:  # each specific force into the body frame of its interval's middle
             step = np.r_[np.diff(t), 0.0] * (p.acc_instant_frac - 0.5) * self.valid_h
             self.acc_h = quat.rotate(quat.exp((self.gyr_h - b0) * step[:, None]), self.acc_h)
-        self.intervals = []  # (graph slot, keyframe, bias segment, first sample, rates, dts, preintegration params)
         for i in range(nk - 1):
             a, b = int(k_idx[i]), int(k_idx[i + 1])
             dts = np.diff(t[a:b + 1])
@@ -219,75 +192,18 @@ class VelocityGraph:
                                   None if clip_h is None else clip_h[a:b], p.clipped_rate_rad_sqrt_s)
             seg = int(L.seg_of_interval[i])
             acc_i = interval_acc_density(acc_d, p.saturated_acc_m_s2, sat_h[a:b], dts)
-            _, slot = self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2, acc_i)
-            self.intervals.append((slot, i, seg, a, w, dts, self.imu_factors.params(d2, acc_i)))
+            self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2, acc_i)
             if p.rest_factors and rest[a:b + 1].all():
                 rest_nav_factors(g, p, i, float(t[b] - t[a]))
                 self.n_rest += 1
-        self.scale = np.ones(3)
-        self.b0 = np.asarray(b0, float)
-        self._stacked = None  # the intervals' rates, hold times and first samples, stacked (matrix_model)
         self.t_build = time.perf_counter() - self.t0
 
-    def scaled(self, w: np.ndarray) -> np.ndarray:
-        """Rates w (m, 3) at the current scale: times it per body axis (3,), or the matrix (3, 3) times each."""
-        return w * self.scale if self.scale.ndim == 1 else w @ self.scale.T
-
-    def rescale(self, scale: np.ndarray, factors: bool = True) -> None:
-        """The IMU factors preintegrated from the rates at scale: (3,) per body axis, or a (3, 3) matrix applied to
-        each rate (``factors`` False: only the rates track() integrates, for a solution found at that scale)."""
-        self.scale = np.asarray(scale, float)
-        if not factors:
-            return
-        for slot, i, seg, a, w, dts, params in self.intervals:
-            pim = ga.preintegrate_imu(params, self.bias_hat, self.acc_h[a:a + len(dts)], self.scaled(w), dts)
-            self.g.replace_imu(slot, i, i + 1, seg, pim)
-
-    def matrix_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
-        """(gradient (6,), Hessian (6, 6)) of the error of the graph without its gravity-direction factors in a change
-        dD of the gyro's symmetric correction (the rates times the current scale plus dD; entries xx, yy, zz, xy,
-        xz, yz) about dD = 0, every state re-optimised: as scale_model, each IMU factor's dependence on dD taken as a
-        change of its gyro bias, here the one that turns the interval's rotation as the rates' change does
-        (kernels.rate_matrix_response: exact for the rotation to first order, however the rate varies over the
-        interval). None if the linearized system is singular."""
-        lin, A, b, row0 = ga.linearized(self.g.graph, values)
-        if self._stacked is None:
-            self._stacked = (np.vstack([iv[4] for iv in self.intervals]),
-                             np.concatenate([iv[5] for iv in self.intervals]),
-                             np.cumsum([0] + [len(iv[5]) for iv in self.intervals]).astype(np.int64))
-        w, dts, starts = self._stacked
-        resp = np.empty((len(self.intervals), 3, 3, 3))
-        rate_matrix_response(self.scaled(w) - self.b0, w, dts, starts, resp)
-        bias_change = np.empty((len(self.intervals), 3, 6))  # per interval, column c: the bias change of entry c
-        for c, (r, k) in enumerate(SYM_ENTRIES):
-            bias_change[:, :, c] = -(resp[:, :, r, k] + resp[:, :, k, r]) if r != k else -resp[:, :, r, k]
-        B = np.zeros((A.shape[0], 6))
-        for j, (slot, *_rest) in enumerate(self.intervals):
-            B[row0[slot]:row0[slot + 1]] = ga.imu_gyro_bias_jacobian(lin, slot) @ bias_change[j]
-        keep = np.ones(A.shape[0], bool)
-        for slot in self.g.attitude_slots:
-            keep[row0[slot]:row0[slot + 1]] = False
-        return _profile_model(A[keep], b[keep], B[keep])
-
-    def scale_model(self, values) -> tuple[np.ndarray, np.ndarray] | None:
-        """(gradient (3,), Hessian (3, 3)) of the graph's final error in the gyro scale per body axis about the
-        current scale, every state re-optimised: the graph linearized at ``values`` (a solution), with each IMU
-        factor's dependence on the scale taken as a change of its gyro bias by minus the interval's mean rate (first
-        order; exact while the rate is steady over the interval). None if the linearized system is singular."""
-        lin, A, b, row0 = ga.linearized(self.g.graph, values)
-        B = np.zeros((A.shape[0], 3))
-        for slot, i, seg, a, w, dts, params in self.intervals:
-            B[row0[slot]:row0[slot + 1]] = -ga.imu_gyro_bias_jacobian(lin, slot) * (dts @ w / dts.sum())
-        return _profile_model(A, b, B)
-
-    def optimize(self, start=None):
-        """(solution values, iterations, final error), from ``start`` (a solution's values) or the initial values."""
-        if start is not None:
-            self.g.start_from(start)
+    def optimize(self):
+        """(solution values, iterations, final error), from the initial values."""
         return self.g.optimize(self.p.max_iter, self.p.rel_tol)
 
     def track(self, res, iters: int, err: float, run_s: float) -> Track:
-        """The per-sample track of solution ``res`` at the current scale."""
+        """The per-sample track of solution ``res``."""
         from .smoother import keyframe_outputs
         p, gb, g = self.p, self.gb, self.g
         L = gb.L
@@ -295,7 +211,7 @@ class VelocityGraph:
         key_q = ga.pose_rots_of(res, nk)
         acc_b, gyr_b = ga.imu_biases_of(res, L.n_seg)
         covs = ga.marginal_pose_rot_covs(g, res, nk) if p.output_cov else None
-        out, bias, cov = keyframe_outputs(self.t, self.scaled(self.gyr_h), self.valid_h, L, key_q, gyr_b, covs)
+        out, bias, cov = keyframe_outputs(self.t, self.gyr_h, self.valid_h, L, key_q, gyr_b, covs)
         vel = ga.velocities_of(res, nk)
         info = {"motion_model": "velocity", "keyframes": nk, "bias_segments": L.n_seg, "iterations": iters,
                 "final_error": err, "build_s": self.t_build, "run_s": run_s, "init_at_rest": self.at_rest,

@@ -9,7 +9,6 @@ import scipy.io
 
 from orientrack.benchmarks.cli import bench_main, score_main, track_main
 from orientrack.calibration import sim
-from orientrack.calibration.cli import calibrate_main
 from orientrack.data.io import BroadRoot, SiRoot, open_root, read_broad, read_track, write_track
 from orientrack.data.model import InputError, Track
 
@@ -138,7 +137,7 @@ def test_bench_on_broad_folder_writes_tables_and_truth(broad_sim, tmp_path, caps
     assert np.allclose(truth.t_s, rec.imu.t_s[rec.score_mask], atol=1e-9)
     assert bench_main(["--dataset", "1", "--data-root", str(broad_sim), "--calibration", "rig",
                        "--estimators", "gyro", "--out", str(tmp_path / "x")]) == 2
-    assert "--calibration rig on SI trials needs an SI gyro calibration" in capsys.readouterr().err
+    assert "SI recordings are read as they are" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
 
 
@@ -220,12 +219,11 @@ def test_bench_on_si_recordings_scores_them_against_their_truth_files(si_sim, br
                                                            stats["total_rmse_deg"]], atol=0.01)
         _, q_broad = _tum_quats(broad_ukf_run / "runs" / f"{n}-ukf" / "track.tum")
         assert np.abs(q_broad - q_est).max() < 1e-6
-    cal = tmp_path / "gyro.toml"
-    assert calibrate_main(["gyro", str(si_sim), "--out", str(cal)]) == 0
-    assert "2 SI recording(s)" in capsys.readouterr().out
+    capsys.readouterr()
     assert bench_main(["--datasets", "2", "--data-root", str(si_sim), "--calibration", "loo", "--estimators", "gyro",
-                       "--no-plots", "--out", str(tmp_path / "loo")]) == 0
-    assert "corrected by the mean fit of the other trials" in capsys.readouterr().out
+                       "--no-plots", "--out", str(tmp_path / "loo")]) == 2
+    assert "SI recordings are read as they are" in capsys.readouterr().err
+    assert not (tmp_path / "loo").exists()
 
 
 def _si_folder(tmp_path: Path, si_sim: Path) -> Path:
@@ -565,36 +563,6 @@ def test_decision_needs_every_corpus_and_its_median_group():
     assert decide(folds("a", [0.5, 0.9, 1.0], [1.0, 1.0, 1.0]) + folds("b", [0.9, 0.8, 1.1], [1.0, 1.0, 1.0]))["change"]
 
 
-def test_scale_observability_on_broad_trials(broad_sim, capsys):
-    """The scale diagnostic reads a BROAD folder: one row per trial with the heading drift, the truth-chosen z scale
-    among those asked for and the self-estimated passes; an unknown trial or a bad scale list is a one-line error."""
-    from orientrack.benchmarks import scale_observability
-    assert scale_observability.main(["--data-root", str(broad_sim), "--datasets", "1", "--passes", "2",
-                                     "--z-scales", "1,1.01"]) == 0
-    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| 1 |")]
-    assert len(rows) == 1 and rows[0].count("->") == 1
-    assert rows[0].split("|")[4].strip() in ("+0.00 %", "+1.00 %")
-    for bad, what in ((["--datasets", "7"], "--datasets"), (["--z-scales", "1,x"], "--z-scales"),
-                      (["--z-scales", "0"], "--z-scales"), (["--passes", "0"], "--passes")):
-        assert scale_observability.main(["--data-root", str(broad_sim), *bad]) == 2
-        err = capsys.readouterr().err
-        assert what in err and len(err.strip().splitlines()) == 1
-
-
-def test_heading_drift_fits_a_line_in_time_and_in_yaw():
-    """A heading error that grows 0.1 deg/s is a line in time (R^2 1); while the truth turns at a steady rate it is a
-    line in yaw too, and while the truth swings back and forth it is not."""
-    from orientrack.benchmarks.scale_observability import heading_drift
-    from orientrack.data import quat
-    t = np.linspace(0.0, 60.0, 3001)
-    h = np.radians(0.1) * t
-    for yaw, r2_yaw in ((0.5 * t, 1.0), (np.sin(t), None)):
-        q_gt = quat.exp(np.column_stack([np.zeros_like(t), np.zeros_like(t), yaw]))
-        slope, r2_t, r2_y = heading_drift({"heading": h, "t_s": t, "q_gt": q_gt})
-        assert abs(slope - 0.1) < 1e-9 and abs(r2_t - 1.0) < 1e-9
-        assert abs(r2_y - 1.0) < 1e-9 if r2_yaw else r2_y < 0.05
-
-
 def _motion_bias_recording(scale_err, b_rest, change, rate_hz=200.0, seed=3, coupling=(0.0, 0.0, 0.0)):
     """60 s: rest, 40 s of smooth three-axis turning, rest. The truth integrates the true rate exactly (each sample
     over the interval that ends at it); the gyro reads (I + M) times it, M with diagonal scale_err and the symmetric
@@ -669,7 +637,7 @@ def test_motion_bias_cli_on_broad_trials(broad_sim, sim_root, capsys):
     assert "vqf_offline, M and the change undone" in out and "**mean of 1**" in out
     row = next(line for line in out.splitlines() if line.startswith("| 1 | "))
     cells = [c.split(" / ") for c in row.strip("| ").split(" | ")[1:]]
-    assert len(cells) == 9 and all(0.0 <= float(x) < 20.0 for c in cells for x in c)
+    assert len(cells) == 6 and all(0.0 <= float(x) < 20.0 for c in cells for x in c)
     assert motion_bias.main(args) == 0  # 2 s windows: too few at rest in the simulated trial, said in its row
     assert "| 1 | n/a: 2 rest and 7 motion windows of 2 s" in capsys.readouterr().out
     for bad, msg in ((["--window-s", "0"], "--window-s"), (["--bias-rw", "x"], "--bias-rw"),

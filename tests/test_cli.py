@@ -307,17 +307,6 @@ def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys
     assert s["simulated"] and s["panorama"]["1"]["status"] == "ok"
 
 
-def test_scale_observability_smoke(sim_root, capsys):
-    """The scale diagnostic behind docs/results.md runs on simulated data and prints one row per dataset; a
-    bad dataset list is a one-line error, exit 2."""
-    from orientrack.benchmarks import scale_observability
-    assert scale_observability.main(["--data-root", str(sim_root), "--datasets", "1", "--passes", "2"]) == 0
-    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| 1 |")]
-    assert len(rows) == 1 and rows[0].count("->") == 1
-    assert scale_observability.main(["--data-root", str(sim_root), "--datasets", "x"]) == 2
-    assert "--datasets" in capsys.readouterr().err
-
-
 def test_clipping_benchmark_smoke(capsys):
     """The clipping benchmark behind docs/results.md runs on its simulated recording: a row as recorded and, per full
     scale, one as read, one repaired and (--live) one streamed; bad full scales are a one-line error, exit 2."""
@@ -398,18 +387,6 @@ def test_speed_smoke_with_parameter_variants(capsys):
     assert speed.main(["--estimators", "ukf[bogus=1]"]) == 2
     err = capsys.readouterr().err
     assert "bogus" in err and err.count("\n") == 1
-
-
-def test_smoother_matrix_profile_runs(tmp_path, monkeypatch):
-    """data/configs/smoother_matrix.toml: the smoother fits the gyro's matrix in two steps without the test, and
-    bench runs the profile on simulated data (three solves: the unscaled one and one per step)."""
-    cfg = REPO / "data" / "configs" / "smoother_matrix.toml"
-    p = estimators.make_params("smoother", estimators.load_config(str(cfg))["estimators"]["smoother"])
-    assert (p.gyr_scale_fit, p.gyr_scale_fit_alpha, p.gyr_scale_fit_steps) == ("matrix", None, 2)
-    monkeypatch.chdir(tmp_path)
-    assert bench_main(["--config", str(cfg), "--set", "bench.sim_datasets=1", "--no-plots", "--out", "run"]) == 0
-    info = json.loads((tmp_path / "run" / "runs" / "1-smoother" / "info.json").read_text())
-    assert info["scale_fit_solves"] == 3 and len(info["gyr_scale_fit"]) == 3, info
 
 
 def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):

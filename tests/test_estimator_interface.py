@@ -14,8 +14,6 @@ STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion", "
 # update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
 VELOCITY = {"motion_model": "velocity"}  # the fixed lag's velocity model (data/configs/fixed_lag_velocity.toml)
-SCALE_STATE = {"gyr_scale_state_std": 0.01}  # ukf_bias with the gyro's scale errors in its state
-SCALE_SYM = {**SCALE_STATE, "gyr_scale_state_form": "symmetric"}  # ... and its axis couplings
 
 
 @pytest.fixture(scope="module")
@@ -25,8 +23,7 @@ def imu(sim_root):
 
 @pytest.mark.parametrize("name, values",
                          [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"]),
-                                                            ("smoother_fixed_lag", VELOCITY),
-                                                            ("ukf_bias", SCALE_STATE), ("ukf_bias", SCALE_SYM)])
+                                                            ("smoother_fixed_lag", VELOCITY)])
 def test_streaming_equals_batch(name, values, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -46,8 +43,8 @@ def test_streaming_equals_batch(name, values, imu):
 
 
 @pytest.mark.parametrize("name, extra", [("gyro", {}), ("ukf", {}), ("ukf_bias", {}), ("smoother_fixed_lag", {}),
-                                         ("smoother_fixed_lag", VELOCITY), ("ukf_bias", SCALE_STATE),
-                                         ("ukf_bias", SCALE_SYM), ("madgwick", {}), ("mahony", {})])
+                                         ("smoother_fixed_lag", VELOCITY),
+                                         ("madgwick", {}), ("mahony", {})])
 def test_state_save_restore_mid_sequence(name, extra, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -108,10 +105,6 @@ def test_registry_errors():
     ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
     ("UkfParams", {"acc_noise_m_s2": 1e300}, r"acc_noise_m_s2: must be at most 1e\+100 in magnitude, got 1e\+300"),
     ("UkfBiasParams", {"mean_iter": 2.5}, r"mean_iter: must be an integer"),
-    ("UkfBiasParams", {"gyr_scale_state_form": "full"}, r"gyr_scale_state_form: must be one of diagonal, symmetric"),
-    ("UkfBiasParams", {"gyr_scale_std": 0.003, "gyr_scale_state_std": 0.01},
-     r"gyr_scale_std \(0.003\) is the scale-uncertainty term, unused while the scale states are on .* "
-     r"set gyr_scale_state_std = \"none\""),
     ("SmootherParams", {"robust": "l1"}, r"SmootherParams.robust: must be one of none, huber"),
     ("SmootherParams", {"rest_min_s": 0.2}, r"rest_min_s \(0.2\) must span at least 3 rest_block_s"),
     ("FixedLagParams", {"delay_s": 5.0}, r"delay_s \(5.0\) must not exceed lag_s"),

@@ -127,37 +127,3 @@ def test_imu_preintegration_is_exact_over_a_fast_turn():
     assert np.allclose(pim.deltaPij(), p, atol=1e-4)
 
 
-def test_linearized_graph_and_the_imu_factors_gyro_bias_jacobian():
-    """ga.linearized: half the squared right-hand side is the graph's error at the linearization point, A has a
-    column per tangent dimension and the factors' rows are contiguous; imu_gyro_bias_jacobian is the whitened
-    residual's derivative with respect to the gyro bias (central differences through a second, offset bias)."""
-    n, dt = 60, 0.01
-    rng = np.random.default_rng(1)
-    w = rng.normal(size=(n, 3))
-    acc = np.tile([0.0, 0.0, 9.81], (n, 1)) + rng.normal(size=(n, 3)) * 0.1
-    g = ga.NavGraph()
-    zero3 = np.zeros(3)
-    b0 = np.array([0.01, -0.02, 0.005])
-    g.prior_pose(0, np.array([1.0, 0, 0, 0]), zero3, np.full(3, 0.1), 1.0)
-    g.prior_velocity(0, zero3, 0.1)
-    g.prior_imu_bias(0, zero3, b0, 0.1, 0.01)
-    g.insert_imu_bias(0, zero3, b0)
-    for i in range(2):
-        g.insert_nav(i, quat.exp(np.array([0.1 * i, 0.0, 0.2])), np.array([0.0, 0.1 * i, 0.0]), np.full(3, 0.05))
-    pim = ga.preintegrate_imu(ga.imu_params(9.81, 0.01, 0.001), ga.imu_bias(zero3, b0), acc, w, np.full(n, dt))
-    slot = g.imu(0, 1, 0, pim)
-    lin, A, b, row0 = ga.linearized(g.graph, g.values)
-    assert A.shape == (row0[-1], 6 + 3 + 6 + 3 + 6) and len(row0) == g.graph.size() + 1
-    assert np.isclose(0.5 * b @ b, g.graph.error(g.values), rtol=1e-9)
-    J = ga.imu_gyro_bias_jacobian(lin, slot)
-    assert J.shape == (9, 3) and np.allclose(np.abs(A[row0[slot]:row0[slot + 1]].toarray()).sum(), np.abs(
-        lin.at(slot).jacobian()[0]).sum())
-    num = np.zeros((9, 3))
-    for k in range(3):
-        r = []
-        for h in (-1e-6, 1e-6):
-            v = ga.gtsam.Values(g.values)
-            v.update(ga.imu_bias_key(0), ga.imu_bias(zero3, b0 + h * np.eye(3)[k]))
-            r.append(g.graph.at(slot).whitenedError(v))
-        num[:, k] = (r[1] - r[0]) / 2e-6
-    assert np.allclose(J, num, rtol=1e-4, atol=1e-6)

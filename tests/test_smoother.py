@@ -80,7 +80,7 @@ def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
     gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
     imu, truth = _scaled_noisy_30s()
     # the gravity-direction model with its own bias random walk and no scale fit (the fixed lag has none)
-    batch_p = {"motion_model": "attitude", "key_dt_s": 0.1, "gyr_scale_fit": "none", "bias_rw_rad_s2_sqrt_hz": 1e-5}
+    batch_p = {"motion_model": "attitude", "key_dt_s": 0.1, "bias_rw_rad_s2_sqrt_hz": 1e-5}
     batch = estimators.make("smoother", batch_p).run(imu)
     like_batch = {"motion_model": "attitude", "acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
@@ -99,7 +99,7 @@ def test_fixed_lag_velocity_model_over_the_whole_recording_reaches_the_batch_opt
     batch smoother's weights, noisy data with scale errors and linear acceleration; the fixed lag finds the batch
     solution (constant heading offset aside)."""
     imu, truth = _scaled_noisy_30s()
-    batch = estimators.make("smoother", {"velocity_acc_sigma_scale": None, "gyr_scale_fit": "none"}).run(imu)
+    batch = estimators.make("smoother", {"velocity_acc_sigma_scale": None}).run(imu)
     sp = estimators.make_params("smoother")
     like_batch = {"motion_model": "velocity", "velocity_acc_sigma_scale": None, "init_yaw_std_rad": 1.0,
                   "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
@@ -526,175 +526,6 @@ def _z_scaled_recording(z_scale: float):
     return dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s * np.array([1.0, 1.0, z_scale])), truth
 
 
-def test_gyro_matrix_fit_recovers_scales_and_coupling():
-    """gyr_scale_fit = "matrix": a gyro reading (I + M) times the rate, M symmetric (scales +0.4, -0.2, +0.8 %, xz
-    coupling +0.3 %; noiseless, 60 s of turning and tilting with a still window every 10 s): the fit, measured on the
-    IMU factors alone, finds the correction (I + M)^-1 within 0.25 % per entry and cuts the track's error by 4x or
-    more, and a second Gauss-Newton step (one more solve) stays there; an exact gyro stays exactly uncorrected under
-    the likelihood-ratio test."""
-    spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=60.0,
-                               rest_windows=tuple((float(s), 2.0) for s in range(10, 60, 10)))
-    truth = sim.simulate(spec, seed=3)[4]
-    imu = imu_from_truth(truth)
-    M = np.array([[0.004, 0.0, 0.003], [0.0, -0.002, 0.0], [0.003, 0.0, 0.008]])
-    bad = dataclasses.replace(imu, gyr_rad_s=imu.gyr_rad_s @ (np.eye(3) + M).T)
-    kw = {"gyr_scale_fit": "matrix", "gyr_scale_fit_std": 0.02}
-    fitted = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None}).run(bad)
-    plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(bad)
-    S = np.asarray(fitted.info["gyr_scale_fit"])
-    assert S.shape == (3, 3) and np.abs(S - np.linalg.inv(np.eye(3) + M)).max() < 2.5e-3
-    assert fitted.info["scale_fit_solves"] == 2
-    two = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None, "gyr_scale_fit_steps": 2}).run(bad)
-    assert two.info["scale_fit_solves"] == 3
-    assert np.abs(np.asarray(two.info["gyr_scale_fit"]) - np.linalg.inv(np.eye(3) + M)).max() < 2.5e-3
-    err_fit = max_err_deg(fitted.quat_wxyz, _aligned_truth(fitted, truth))
-    assert err_fit < 0.25 * max_err_deg(plain.quat_wxyz, _aligned_truth(plain, truth))
-    exact = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": 0.02}).run(imu)
-    assert np.array_equal(np.asarray(exact.info["gyr_scale_fit"]), np.eye(3)) and exact.info["scale_fit_solves"] == 1
-    with pytest.raises(InputError, match="gyr_scale_fit = 'matrix' needs"):
-        estimators.make("smoother", {**kw, "motion_model": "attitude"})
-    with pytest.raises(InputError, match="gyr_scale_fit_steps: steps of gyr_scale_fit = 'matrix' only"):
-        estimators.make("smoother", {"gyr_scale_fit_steps": 2})
-
-
-def test_rate_matrix_response_turns_the_preintegrated_rotation_as_the_rates_do():
-    """The gyro-bias change that the matrix fit takes for a change E w of the rates (kernels.rate_matrix_response),
-    through the IMU factor's bias Jacobian: over 0.12 s turning at up to 10 rad/s it moves the factor's rotation
-    residual as preintegrating the changed rates does (finite differences, within 0.5 % for each of the six entries),
-    where the interval's mean rate (the steady-rate approximation) is off by more than 5 % on some; at a steady rate
-    the two are one."""
-    from orientrack.estimators import gtsam_adapter as ga
-    from orientrack.estimators.kernels import rate_matrix_response
-    from orientrack.estimators.velocity import SYM_ENTRIES
-    m, dt = 35, 1.0 / 286.0
-    t = np.arange(m) * dt
-    w = np.c_[10.0 * np.sin(7.0 * t + 0.3), 6.0 * np.cos(5.0 * t), 3.0 + 8.0 * t]
-    acc = np.c_[np.zeros(m), np.zeros(m), np.full(m, 9.81)] + np.random.default_rng(1).normal(size=(m, 3))
-    b0, dts = np.array([0.01, -0.02, 0.005]), np.full(m, dt)
-    params, bias = ga.imu_params(9.81, 0.01, np.full(3, 0.001)), ga.imu_bias(np.zeros(3), b0)
-    q1 = np.array([0.9, 0.1, 0.3, 0.2]) / np.linalg.norm([0.9, 0.1, 0.3, 0.2])
-
-    def rotation_residual(rates):  # whitened, of one IMU factor between two fixed keyframes
-        g = ga.NavGraph()
-        g.insert_nav(0, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3))
-        g.insert_nav(1, q1, np.array([0.1, 0.2, 0.0]), np.array([0.5, 0.1, 0.2]))
-        g.insert_imu_bias(0, np.zeros(3), b0)
-        g.imu(0, 1, 0, ga.preintegrate_imu(params, bias, acc, rates, dts))
-        lin, _, b, _ = ga.linearized(g.graph, g.values)
-        return -b[:3], lin
-
-    _, lin = rotation_residual(w)
-    J = ga.imu_gyro_bias_jacobian(lin, 0)[:3]
-    resp = np.empty((1, 3, 3, 3))
-    rate_matrix_response(w - b0, w, dts, np.array([0, m]), resp)
-    eps, err_transported, err_steady = 1e-6, [], []
-    for r, k in SYM_ENTRIES:
-        E = np.zeros((3, 3))
-        E[r, k] = E[k, r] = 1.0
-        fd = (rotation_residual(w @ (np.eye(3) + eps * E).T)[0]
-              - rotation_residual(w @ (np.eye(3) - eps * E).T)[0]) / (2.0 * eps)
-        transported = J @ -(resp[0, :, r, k] + (resp[0, :, k, r] if r != k else 0.0))
-        steady = J @ -(E @ w.mean(axis=0))
-        err_transported.append(np.linalg.norm(transported - fd) / np.linalg.norm(fd))
-        err_steady.append(np.linalg.norm(steady - fd) / np.linalg.norm(fd))
-    assert max(err_transported) < 0.005 and max(err_steady) > 0.05  # measured 0.16 % and 7.3 %
-    w_steady = np.tile([1.0, -2.0, 0.5], (m, 1))
-    rate_matrix_response(w_steady - b0, w_steady, dts, np.array([0, m]), resp)
-    assert np.allclose(resp[0], np.einsum("ir,l->irl", np.eye(3), w_steady[0]), atol=1e-12)
-
-
-@pytest.mark.parametrize("probes", ["model", "solve"])
-@pytest.mark.parametrize("true_scale", [0.99, 1.0])
-def test_gyro_scale_fit_recovers_the_body_z_scale(true_scale, probes):
-    """A gyro whose body-z channel reads true_scale times the rate (noiseless samples, 40 s of turning and tilting):
-    the smoother's own graph error, modelled or solved at each probe, finds the scale that undoes it, 1 / true_scale
-    within 0.1 %, and the track is then closer to the truth than without the fit; with no scale error the fit stays
-    at 1."""
-    imu, truth = _z_scaled_recording(true_scale)
-    fitted = estimators.make("smoother", {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02,
-                                          "gyr_scale_fit_probes": probes}).run(imu)
-    plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(imu)
-    s = np.asarray(fitted.info["gyr_scale_fit"])
-    assert abs(s[2] - 1.0 / true_scale) < 1e-3 and s[0] == s[1] == 1.0
-    # solved: the unscaled solve, two probes, the minimum; modelled: the unscaled solve and the chosen scale's
-    assert fitted.info["scale_fit_solves"] <= (4 if probes == "solve" else 2)
-    err_fit = max_err_deg(fitted.quat_wxyz, _aligned_truth(fitted, truth))
-    err_plain = max_err_deg(plain.quat_wxyz, _aligned_truth(plain, truth))
-    if true_scale != 1.0:
-        assert err_fit < 0.25 * err_plain
-    else:
-        assert err_fit < err_plain + 0.01
-
-
-def test_scale_model_predicts_the_solved_graph_error():
-    """VelocityGraph.scale_model: the quadratic in the gyro scale from the unscaled solution predicts the graph's
-    final error solved anew at scales up to 1 % off on one or two axes within 5 % of the error's change (body-z gyro
-    1 % low, as above; the model is first order in each interval's rate about its mean)."""
-    from orientrack.estimators.velocity import VelocityGraph
-    imu, _ = _z_scaled_recording(0.99)
-    sm = estimators.make("smoother")
-    vg = VelocityGraph(sm, imu, *sm._prepare(imu)[1:])
-    sol0 = vg.optimize()
-    grad, hess = vg.scale_model(sol0[0])
-    assert np.allclose(hess, hess.T, rtol=1e-9, atol=1e-6) and np.all(np.linalg.eigvalsh(hess) > 0)
-    for sc in ([1.0, 1.0, 1.005], [1.0, 1.0, 1.01], [1.0, 1.0, 0.995], [1.005, 1.0, 1.01], [1.0, 0.995, 1.01]):
-        sc = np.array(sc)
-        vg.rescale(sc)
-        solved = vg.optimize(sol0[0])[2]
-        d = sc - 1.0
-        modelled = sol0[2] + grad @ d + 0.5 * d @ hess @ d
-        assert abs(modelled - solved) < 0.05 * abs(solved - sol0[2]), (sc, modelled, solved)
-
-
-def test_scale_fit_solves_its_probes_where_the_linearized_system_is_singular(monkeypatch):
-    """A recording whose linearized graph cannot be factorised (here: SuperLU made to refuse it) gets the fit with its
-    probes solved, the same as gyr_scale_fit_probes = "solve", and its info says so."""
-    import scipy.sparse.linalg as spl
-    imu, _ = _z_scaled_recording(0.99)
-    kw = {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}
-    solved = estimators.make("smoother", {**kw, "gyr_scale_fit_probes": "solve"}).run(imu)
-    modelled = estimators.make("smoother", kw).run(imu)
-    assert modelled.info["scale_fit_probes_modelled"] and not solved.info["scale_fit_probes_modelled"]
-
-    def singular(*args, **kwargs):
-        raise RuntimeError("Factor is exactly singular")
-    monkeypatch.setattr(spl, "splu", singular)
-    fallback = estimators.make("smoother", kw).run(imu)
-    assert not fallback.info["scale_fit_probes_modelled"]
-    assert fallback.info["gyr_scale_fit"] == solved.info["gyr_scale_fit"]
-    assert np.array_equal(fallback.quat_wxyz, solved.quat_wxyz)
-
-
-def test_gyro_scale_fit_moves_an_axis_only_past_the_likelihood_ratio_test():
-    """gyr_scale_fit_alpha: an axis's fitted scale is kept only if it lowers the graph's error (half the chi-square)
-    by more than half the chi-square(1) quantile at 1 - alpha. With the level set so that the quantile just exceeds
-    the gain the fit finds (body-z gyro 1 % low, as above), the scale stays 1 and the track is the unfitted one; at
-    a level whose quantile is below it the fit is the ungated one."""
-    from scipy.stats import chi2
-    imu, _ = _z_scaled_recording(0.99)
-    kw = {"gyr_scale_fit": "z", "gyr_scale_fit_std": 0.02}
-    free = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": None}).run(imu)
-    gain = free.info["scale_fit_probes"][0][1] - free.info["final_error"]
-    assert gain > 1.0 and free.info["gyr_scale_fit"][2] > 1.005
-    strict = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": float(chi2.sf(2.0 * gain, 1)) / 10}).run(imu)
-    plain = estimators.make("smoother", {"gyr_scale_fit": "none"}).run(imu)
-    assert strict.info["gyr_scale_fit"] == [1.0, 1.0, 1.0]
-    assert np.array_equal(strict.quat_wxyz, plain.quat_wxyz)
-    loose = estimators.make("smoother", {**kw, "gyr_scale_fit_alpha": float(chi2.sf(2.0 * gain, 1)) * 10}).run(imu)
-    assert loose.info["gyr_scale_fit"] == free.info["gyr_scale_fit"]
-    assert np.array_equal(loose.quat_wxyz, free.quat_wxyz)
-    for bad in (0.0, 1.0, -0.1):
-        with pytest.raises(InputError, match="gyr_scale_fit_alpha"):
-            estimators.make_params("smoother", {"gyr_scale_fit_alpha": bad})
-
-
-def test_gyro_scale_fit_names_body_axes():
-    for bad in ("", "w", "zz", "x,y"):
-        with pytest.raises(InputError, match="gyr_scale_fit"):
-            estimators.make_params("smoother", {"gyr_scale_fit": bad})
-    assert estimators.make_params("smoother", {"gyr_scale_fit": "xz"}).gyr_scale_fit == "xz"
-
-
 def test_keyframe_layout_is_denser_where_the_gyro_has_no_rate():
     from orientrack.estimators.smoother import keyframe_layout
     t = np.arange(1001) / 100.0
@@ -752,7 +583,7 @@ def test_a_remainder_under_half_a_keyframe_spacing_joins_the_last_interval(exact
     imu = imu_from_truth(exact_truth)
     k = int(round(0.4 * imu.rate_hz))
     cut = imu.select(np.arange(len(imu)) < (len(imu) // k - 1) * k + 2)
-    tr = estimators.make("smoother", {"output_cov": True, "gyr_scale_fit": "none"}).run(cut)
+    tr = estimators.make("smoother", {"output_cov": True}).run(cut)
     assert tr.cov_rad2.shape == (len(cut), 3, 3) and np.all(np.linalg.eigvalsh(tr.cov_rad2) > 0)
 
 

@@ -191,7 +191,7 @@ def test_velocity_model_takes_the_specific_force_where_its_sample_is():
     imu, truth, step_rad = _spin_about_horizontal_axis()
     tilt = {}
     for frac in (0.0, 0.5, 1.0):
-        tr = estimators.make("smoother", {"gyr_scale_fit": "none", "acc_instant_frac": frac}).run(imu)
+        tr = estimators.make("smoother", {"acc_instant_frac": frac}).run(imu)
         e = quat.log(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))  # world frame
         spin = (truth.t_s > 6.0) & (truth.t_s < 14.0)
         tilt[frac] = float(np.degrees(np.mean(e[spin, 0])))  # about world x, the turn's axis
@@ -228,18 +228,11 @@ def test_an_si_csv_states_a_start_timed_sensor(fast_rotation, tmp_path, capsys):
     wrong = score(estimators.make("ukf").run(read_imu_csv(unstated)), truth)[0]
     assert score(got, truth)[0].total_rmse_deg < 0.5 * wrong.total_rmse_deg
 
-    class Refitter:  # what the stream hands a causal refitter: its timing, then every sample
-        sample_timing = None
-
-        def push(self, t_s, gyr_rad_s, acc_m_s2):
-            return list(gyr_rad_s)
-
-    sent, rows, causal = [], [], Refitter()
+    sent, rows = [], []
     replay.replay(back, sent.append, speed=1e9)
     assert sent[0].startswith("# sample_timing = start\nt_s,")
-    live.stream(estimators.make("ukf"), "".join(sent).splitlines(), rows.append, causal=causal)
+    live.stream(estimators.make("ukf"), "".join(sent).splitlines(), rows.append)
     q = np.loadtxt(rows[1:], delimiter=",")[:, 1:]
-    assert causal.sample_timing == "start"
     assert np.allclose(np.abs(np.sum(q * want.quat_wxyz, axis=1)), 1.0, atol=1e-9)
 
 

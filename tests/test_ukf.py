@@ -7,9 +7,7 @@ import pytest
 from orientrack import estimators
 from conftest import SHORT, imu_from_truth, max_err_deg
 from orientrack.data import quat
-from orientrack.benchmarks.metrics import errors, rms_deg
-from orientrack.calibration import si_gyro, sim
-from orientrack.data.io import read_broad
+from orientrack.calibration import sim
 from orientrack.data.model import ImuSeq
 from orientrack.estimators import ukf as U
 
@@ -240,61 +238,6 @@ def test_bias_learning_gate_holds_the_bias_while_turning():
     k = np.flatnonzero(fast[1:] & fast[:-1]) + 1  # steps from one fast sample to the next
     assert np.abs(gated[k] - gated[k - 1]).max() < 1e-12
     assert np.abs(free[k] - free[k - 1]).max() > 1e-6
-
-
-def test_gyro_scale_state_learns_the_scale_and_spares_an_exact_gyro(tmp_path):
-    """ukf_bias with the gyro's scale errors in its state (gyr_scale_state_std): on a simulated BROAD-format trial in
-    fast rotation (up to 8 rad/s, 1 m/s^2 RMS of linear acceleration) it learns a gyro that reads 2 % high on x and
-    1.5 % low on z (each axis within 0.004 of 1 - 1/m, from its prior's 0), and on the same trial with an exact gyro it
-    stays near plain integration, where the default's scale-uncertainty term lets the linear acceleration into the
-    tilt (Known limits in docs/results.md)."""
-    m = np.array([1.02, 1.0, 0.985])
-    skewed = si_gyro.read_si(sim.generate_broad(tmp_path / "skewed", 2, gyr_matrix=np.diag(m)) /
-                             "02_sim_fast_rotation.mat")
-    est = estimators.make("ukf_bias", {"gyr_scale_state_std": 0.01})
-    est.run(skewed)
-    assert np.abs(est.state["b"][3:] - (1.0 - 1.0 / m)).max() < 0.004
-    path = sim.generate_broad(tmp_path / "exact", 2) / "02_sim_fast_rotation.mat"
-    truth = read_broad(path).truth
-    imu = si_gyro.read_si(path)
-
-    def total(name, values=None):
-        tr = estimators.make(name, values).run(imu)
-        return rms_deg(errors(quat.slerp(tr.t_s, tr.quat_wxyz, truth.t_s), truth.quat_wxyz)["total"])
-    scale_state, default, gyro = total("ukf_bias", {"gyr_scale_state_std": 0.01}), total("ukf_bias"), total("gyro")
-    assert scale_state < 0.35 * default and scale_state < 1.5 * gyro, (scale_state, default, gyro)
-
-
-def test_gyro_scale_state_prior_widens_to_the_calibrations_stated_uncertainty():
-    """The scale states start at the larger of gyr_scale_state_std and the scale uncertainty the input's calibration
-    states (the datasheet seed states 10 %); the bias's prior is untouched."""
-    spec = dataclasses.replace(SHORT.clean(), duration_s=5.0)
-    imu = imu_from_truth(sim.simulate(spec, seed=3)[4])
-    for stated, want in ((None, 0.01), (0.0, 0.01), (0.005, 0.01), (0.1, 0.1)):
-        est = estimators.make("ukf_bias", {"gyr_scale_state_std": 0.01})
-        est.initialise(dataclasses.replace(imu, gyr_scale_std=stated))
-        d = np.diag(est.state["P"])
-        assert d.shape == (9,) and np.allclose(d[6:], want ** 2) and np.allclose(d[3:6], 0.01 ** 2), (stated, d)
-
-
-def test_symmetric_gyro_correction_state_learns_the_axis_couplings(tmp_path):
-    """gyr_scale_state_form = "symmetric": on the fast-rotation trial with a gyro that reads m (scales 1.02 / 1 /
-    0.985, couplings 0.006 between x and y and -0.005 between y and z), the state's correction S (the track's info)
-    has each coupling within 0.003 of m^-1's, where the per-axis form has none (0.006 off), and the track is closer
-    to the truth than the per-axis form's (measured 2.01 against 2.86 deg; the scale-uncertainty term 4.05)."""
-    m = np.array([[1.02, 0.006, 0.0], [0.006, 1.0, -0.005], [0.0, -0.005, 0.985]])
-    path = sim.generate_broad(tmp_path / "coupled", 2, gyr_matrix=m) / "02_sim_fast_rotation.mat"
-    imu, truth = si_gyro.read_si(path), read_broad(path).truth
-    off = ~np.eye(3, dtype=bool)
-    out = {}
-    for form in ("diagonal", "symmetric"):
-        tr = estimators.make("ukf_bias", {"gyr_scale_state_std": 0.01, "gyr_scale_state_form": form}).run(imu)
-        S = np.array(tr.info["gyr_scale_state"])
-        assert S.shape == (3, 3) and np.allclose(S, S.T)
-        out[form] = (np.abs(S - np.linalg.inv(m))[off].max(),
-                     rms_deg(errors(quat.slerp(tr.t_s, tr.quat_wxyz, truth.t_s), truth.quat_wxyz)["total"]))
-    assert out["symmetric"][0] < 0.003 < out["diagonal"][0], out
-    assert out["symmetric"][1] < 0.85 * out["diagonal"][1], out
 
 
 def test_relevel_turns_the_specific_force_up_about_a_horizontal_axis():
