@@ -41,9 +41,8 @@ from orientrack.data import quat
 from orientrack.data.model import G, ImuSeq, InputError, Track
 from . import kernels as K
 from .base import Estimator, held_over_step, initial_window, known_steps, resolve_scale_std, rest_statistics
-from .smoother import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std,
-                       blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
-                       trailing_acc)
+from .graph import (SMOOTHER_GYR_FLOOR, GraphParams, acc_sigmas, bias_links, bias_prior_std, blend_between_keys,
+                    interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks, trailing_acc)
 from .velocity import (ImuFactors, acc_density, imu_bias_link, interval_acc_density, interval_gyro, keyframe_priors,
                        nav_priors, rest_nav_factors)
 

@@ -42,6 +42,7 @@ from orientrack.data import quat
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
 from .base import held_over_step, scaled_gyro_density2, white_noise_density
+from .graph import GraphBuilder, keyframe_outputs
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
@@ -139,19 +140,19 @@ def rest_nav_factors(g, p, i: int, span_s: float) -> None:
     g.prior_velocity(i + 1, np.zeros(3), p.rest_vel_std_m_s)
 
 
-def run_velocity(sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb) -> Track:
-    """The batch smoother with the velocity model. ``sm`` is the Smoother (its params), ``gb`` its graph builder
-    (layout, initial values, densities, rest mask: shared with the gravity-direction model)."""
-    return VelocityGraph(sm, imu, q0, b0, at_rest, gb).solve()
+def run_velocity(p, name: str, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb: GraphBuilder) -> Track:
+    """The batch smoother (params ``p``, its track named ``name``) with the velocity model; ``gb`` holds the
+    recording's layout, initial values, densities and rest mask (shared with the gravity-direction model)."""
+    return VelocityGraph(p, name, imu, q0, b0, at_rest, gb).solve()
 
 
 class VelocityGraph:
     """The velocity model's graph over one recording (run_velocity): optimize() solves it, track() turns a solution
     into the per-sample track."""
 
-    def __init__(self, sm, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb):
-        p = self.p = sm.params
-        self.name, self.gb, self.at_rest = sm.name, gb, at_rest
+    def __init__(self, p, name: str, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb: GraphBuilder):
+        self.p = p
+        self.name, self.gb, self.at_rest = name, gb, at_rest
         self.t0 = time.perf_counter()
         t, gyr, acc = imu.t_s, imu.gyr_rad_s, imu.acc_m_s2
         valid = gb.valid
@@ -204,7 +205,6 @@ class VelocityGraph:
 
     def track(self, res, iters: int, err: float, run_s: float) -> Track:
         """The per-sample track of solution ``res``."""
-        from .smoother import keyframe_outputs
         p, gb, g = self.p, self.gb, self.g
         L = gb.L
         nk = len(L.key_idx)

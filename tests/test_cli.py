@@ -393,7 +393,7 @@ def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):
     """data/configs/fixed_lag_velocity.toml: bench runs it on simulated data and the fixed lag runs the velocity
     model with the shared bias random walk and rate-gap walk (GraphParams') and its own keyframe spacing (0.2 s), the
     values it was tuned with."""
-    from orientrack.estimators.smoother import GraphParams
+    from orientrack.estimators.graph import GraphParams
     cfg = REPO / "data" / "configs" / "fixed_lag_velocity.toml"
     p = estimators.make_params("smoother_fixed_lag", estimators.load_config(str(cfg))["estimators"]["smoother_fixed_lag"])
     shared = GraphParams()

@@ -166,7 +166,8 @@ def _noisy(truth, gyr_bias=None, seed=0, gyr_density=0.001, acc_density=0.005):
 def test_rest_mask_finds_the_still_windows_and_nothing_in_motion(rate):
     """Rate independent (block means): the simulated rest windows are found at 50 and 1000 Hz, no sample turning
     faster than 0.05 rad/s is called still, and a frozen-gyro stretch is never still."""
-    from orientrack.estimators.smoother import SmootherParams, rest_mask
+    from orientrack.estimators.graph import rest_mask
+    from orientrack.estimators.smoother import SmootherParams
     spec = dataclasses.replace(SHORT.clean(), rate_hz=rate, duration_s=30.0, rest_windows=((12.0, 4.0),))
     truth = sim.simulate(spec, seed=4)[4]
     imu = _noisy(truth)
@@ -282,7 +283,8 @@ def test_fixed_lag_spread_is_the_low_passed_squared_deviation():
 def test_fixed_lag_finds_the_batch_rest_intervals_causally():
     """The fixed lag applies the batch smoother's rest test to running sums of its newest blocks: the still time it
     gives zero-rotation factors to matches the batch smoother's within one keyframe interval per rest window."""
-    from orientrack.estimators.smoother import SmootherParams, rest_mask
+    from orientrack.estimators.graph import rest_mask
+    from orientrack.estimators.smoother import SmootherParams
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((12.0, 4.0), (22.0, 5.0)))
     imu = _noisy(sim.simulate(spec, seed=9)[4])
     m = rest_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, np.ones(len(imu), bool), imu.gyr_rad_s[:100].mean(axis=0),
@@ -527,7 +529,7 @@ def _z_scaled_recording(z_scale: float):
 
 
 def test_keyframe_layout_is_denser_where_the_gyro_has_no_rate():
-    from orientrack.estimators.smoother import keyframe_layout
+    from orientrack.estimators.graph import keyframe_layout
     t = np.arange(1001) / 100.0
     unknown = (t >= 4.0) & (t < 5.5)
     reg = keyframe_layout(t, 0.4, 2.0)
@@ -548,7 +550,7 @@ def test_keyframe_layout_has_no_interval_under_half_its_spacing():
     """Random runs without gyro rate (lengths 1-60 samples, gaps 1-200): every keyframe interval is at least half
     the dense spacing, one over unknown rates at most 1.5 of it and any other at most 1.5 regular spacings; the
     first and last samples are keyframes, and a run shorter than the dense spacing gets no keyframes of its own."""
-    from orientrack.estimators.smoother import keyframe_layout
+    from orientrack.estimators.graph import keyframe_layout
     rng = np.random.default_rng(4)
     t = np.arange(3001) / 100.0
     for _ in range(40):
@@ -575,7 +577,7 @@ def test_keyframe_layout_has_no_interval_under_half_its_spacing():
 def test_a_remainder_under_half_a_keyframe_spacing_joins_the_last_interval(exact_truth):
     """A recording that ends a sample or two after a regular keyframe: the last interval takes the remainder (one
     over a single sample made gtsam's marginals find the system indeterminate), and the covariance is there."""
-    from orientrack.estimators.smoother import keyframe_layout
+    from orientrack.estimators.graph import keyframe_layout
     t = np.arange(1002) / 100.0
     assert np.array_equal(keyframe_layout(t, 0.4, 2.0).key_idx, np.r_[np.arange(0, 1000, 40), 1001])
     t2 = np.arange(1021) / 100.0  # a remainder of half a spacing is an interval of its own
