@@ -10,7 +10,7 @@ from orientrack.data.model import InputError
 REGISTRY = {
     "gyro": ("orientrack.estimators.gyro", "GyroIntegrator"),
     "ukf": ("orientrack.estimators.ukf", "Ukf"),
-    "ukf_bias": ("orientrack.estimators.ukf", "UkfBias"),
+    "ukf_bias": ("orientrack.estimators.ukf_bias", "UkfBias"),
     "smoother": ("orientrack.estimators.smoother", "Smoother"),
     "smoother_fixed_lag": ("orientrack.estimators.fixed_lag", "FixedLagSmoother"),
     "vqf": ("orientrack.estimators.peers", "Vqf"),

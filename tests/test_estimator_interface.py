@@ -112,8 +112,8 @@ def test_registry_errors():
 ])
 def test_params_are_checked_where_they_are_made(cls, values, msg):
     """Every params dataclass checks its own values (types, ranges, modes), made directly or from a config."""
-    from orientrack.estimators import fixed_lag, smoother, ukf
-    Cls = {"UkfParams": ukf.UkfParams, "UkfBiasParams": ukf.UkfBiasParams, "SmootherParams": smoother.SmootherParams,
+    from orientrack.estimators import fixed_lag, smoother, ukf, ukf_bias
+    Cls = {"UkfParams": ukf.UkfParams, "UkfBiasParams": ukf_bias.UkfBiasParams, "SmootherParams": smoother.SmootherParams,
            "FixedLagParams": fixed_lag.FixedLagParams}[cls]
     with pytest.raises(InputError, match=msg):
         Cls(**values)

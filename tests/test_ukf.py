@@ -9,7 +9,7 @@ from conftest import SHORT, imu_from_truth, max_err_deg
 from orientrack.data import quat
 from orientrack.calibration import sim
 from orientrack.data.model import ImuSeq
-from orientrack.estimators import ukf as U
+from orientrack.estimators import unscented as U
 
 
 def _aligned_truth(track, truth):
@@ -179,12 +179,12 @@ def test_real_data_seed_ukfs_within_one_degree_of_offline_vqf(shared_root, n):
 def test_kernel_configuration_is_packed_by_name():
     """Each kernel slot is named once: packing with a slot missing or an unknown one is an error, and the vector
     follows the kernel's order."""
-    from orientrack.estimators import ukf as U
-    values = {k: i for i, k in enumerate(U.BIAS_SLOTS)}
-    assert list(U.pack(U.BIAS_SLOTS, **values)) == list(range(len(U.BIAS_SLOTS)))
-    assert U.BI_TAU_ACC == U.BIAS_SLOTS.index("tau_acc") and U.KR_TAU_ACC == U.KRAFT_SLOTS.index("tau_acc")
+    from orientrack.estimators import ukf as U, ukf_bias as UB
+    values = {k: i for i, k in enumerate(UB.BIAS_SLOTS)}
+    assert list(U.pack(UB.BIAS_SLOTS, **values)) == list(range(len(UB.BIAS_SLOTS)))
+    assert UB.BI_TAU_ACC == UB.BIAS_SLOTS.index("tau_acc") and U.KR_TAU_ACC == U.KRAFT_SLOTS.index("tau_acc")
     with pytest.raises(ValueError, match="missing"):
-        U.pack(U.BIAS_SLOTS, **{k: 0 for k in U.BIAS_SLOTS[1:]})
+        U.pack(UB.BIAS_SLOTS, **{k: 0 for k in UB.BIAS_SLOTS[1:]})
     with pytest.raises(ValueError, match="unknown"):
         U.pack(U.KRAFT_SLOTS, **{k: 0 for k in U.KRAFT_SLOTS}, typo=1)
 
