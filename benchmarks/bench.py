@@ -11,7 +11,9 @@ from importlib import metadata
 from pathlib import Path
 
 from orientrack import estimators
-from orientrack.data.io import SI_ROOT_KINDS, DataRoot, atomic_dir, open_root, write_track
+from orientrack.data.imu_csv import write_track
+from orientrack.data.io import atomic_dir
+from orientrack.data.roots import DataRoot, SI_ROOT_KINDS, open_root
 from orientrack.data.model import InputError
 from . import report
 from orientrack.data.config import parse_datasets, to_toml

@@ -102,7 +102,7 @@ def _estimator_from_args(a):
 
 def _track_live(a) -> int:
     """track --live: SI CSV rows from a file or stdin through update(), CSV orientation rows to stdout."""
-    from orientrack.data.io import BEYOND_LIMITS
+    from orientrack.data.checks import BEYOND_LIMITS
     from . import live
     if a.out != "-":
         raise InputError("--live writes to standard output: pass --out - (a file would be half-written if the "
@@ -140,7 +140,8 @@ def track_main(argv=None):
     from orientrack.calibration import pipeline, select
     from orientrack.calibration.faults import SPIKE_CONTEXT
     from orientrack.calibration.pipeline import read_si
-    from orientrack.data.io import mat_kind, read_imu_raw, write_track
+    from orientrack.data.imu_csv import write_track
+    from orientrack.data.mat import mat_kind, read_imu_raw
 
     ap = Parser(prog="track", description="Estimate the orientation track of one IMU recording.")
     ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat, a BROAD trial NN_name.mat or an SI CSV ('-' with "
@@ -192,7 +193,7 @@ def track_main(argv=None):
         raise InputError(f"{a.plot}: --plot must end in .png")
     gt = None
     if a.truth:
-        from orientrack.data.io import read_track
+        from orientrack.data.imu_csv import read_track
         gt = read_track(a.truth, strict_unit=True)
     est = _estimator_from_args(a)
     p = Path(a.imu_file)
@@ -259,7 +260,8 @@ def _score_line(res: dict) -> str:
 @guarded
 def score_main(argv=None):
     """score TRACK --truth TRUTH: the bench's scoring of any track against any truth (TUM or t_s,qw,qx,qy,qz CSV)."""
-    from orientrack.data.io import read_track, write_text
+    from orientrack.data.imu_csv import read_track
+    from orientrack.data.io import write_text
     from .metrics import score_tracks
     from .report import dumps_json
 

@@ -37,7 +37,8 @@ def recordings(data_root, datasets: list[int]):
     if data_root is None:
         imu, truth = sim.violent_si(lin_acc_m_s2=15.0, acc_decimals=3)
         return [("simulated fast translation", imu, truth, None, 2.0)]
-    from orientrack.data.io import open_root, read_broad
+    from orientrack.data.mat import read_broad
+    from orientrack.data.roots import open_root
     root = open_root(data_root)
     if getattr(root, "kind", "") != "broad":
         raise InputError(f"{data_root}: --data-root must be a BROAD folder (its trials' optical truth scores them)")
@@ -73,7 +74,7 @@ def streamed(name: str, values: dict, imu):
     """The track ``track --live`` writes for imu (its SI CSV rows streamed through the estimator), or None for a
     batch estimator."""
     from orientrack.benchmarks import live
-    from orientrack.data.io import imu_csv_text
+    from orientrack.data.imu_csv import imu_csv_text
     from orientrack.data.model import Track
     est = estimators.make(name, values)
     if not est.streaming:

@@ -8,7 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from orientrack import estimators
-from orientrack.data.io import DataRoot, read_broad, read_imu_csv, read_imu_raw, read_track, read_vicon, vicon_track
+from orientrack.data.imu_csv import read_imu_csv, read_track
+from orientrack.data.mat import read_broad, read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, InputError, Track
 from .metrics import Scores, score, truth_convention_hint
 
@@ -69,7 +71,7 @@ def load_broad(root, n: int, repair: bool = True) -> Dataset:
 
 
 def load_si(root, n: int, repair: bool = True) -> Dataset:
-    """Recording n of a folder of SI recordings (data.io.SiRoot): its samples (gaps bridged and rest found when
+    """Recording n of a folder of SI recordings (data.roots.SiRoot): its samples (gaps bridged and rest found when
     ``repair``) and its truth file, if it has one (in the recording's clock; scored from skip_s on)."""
     from orientrack.calibration import pipeline
     path = root.trial_path(n)

@@ -29,7 +29,8 @@ from orientrack.calibration import fit as cfit
 from orientrack.calibration import model as cm
 from orientrack.calibration import pipeline
 from orientrack.calibration import sim
-from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import ImuSeq, RawImu, Track
 
 OFFSET = 440.0  # counts added to raw accelerometer x: it saturates when x points down
@@ -124,7 +125,7 @@ def _si_table(ests: list, seed: int) -> None:
         long = np.ones(n, bool)
         for t0 in (10.0, 20.0):  # longer than pipeline.UNKNOWN_GAP_S: the rotation over each is unknown
             long[(s.t_s >= t0) & (s.t_s < t0 + 3.0)] = False
-        nan = np.ones(n, bool)  # a NaN row is skipped on reading (data.io.read_imu_csv)
+        nan = np.ones(n, bool)  # a NaN row is skipped on reading (data.imu_csv.read_imu_csv)
         nan[rng.choice(np.flatnonzero(keep & (s.t_s > 3.0)), int(0.01 * n), replace=False)] = False
         ok = np.isfinite(s.truth_quat_wxyz).all(axis=1) & s.movement
         truth = Track(t_s=s.t_s[ok], quat_wxyz=s.truth_quat_wxyz[ok])

@@ -1,4 +1,4 @@
-"""Whether the reader tells a gyro in deg/s from one in rad/s by the accelerometer (data.io.deg_s_note).
+"""Whether the reader tells a gyro in deg/s from one in rad/s by the accelerometer (data.checks.deg_s_note).
 
     python -m orientrack.benchmarks.gyro_units [--data-root ../shared/data]
 
@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from orientrack.calibration import pipeline, sim
-from orientrack.data import io as dio
+from orientrack.data import checks
+from orientrack.data.mat import read_broad, read_imu_raw
 from orientrack.data.cli import Parser, guarded
 from orientrack.data.model import ImuSeq, InputError
 
@@ -39,9 +40,9 @@ def recordings(data_root) -> list[tuple[str, ImuSeq]]:
         if not any((root / "broad").glob("*.mat")) and not any((root / "ese650" / "imu").glob("imuRaw*.mat")):
             raise InputError(f"--data-root {data_root}: no broad/*.mat nor ese650/imu/imuRaw*.mat in it")
         for p in sorted((root / "broad").glob("*.mat")):
-            out.append((f"BROAD {p.stem[:2]}", dio.read_broad(p).imu))
+            out.append((f"BROAD {p.stem[:2]}", read_broad(p).imu))
         for p in sorted((root / "ese650" / "imu").glob("imuRaw*.mat"), key=lambda q: int(q.stem[6:])):
-            out.append((f"ESE650 {p.stem[6:]}", pipeline.calibrate_raw(dio.read_imu_raw(p))))
+            out.append((f"ESE650 {p.stem[6:]}", pipeline.calibrate_raw(read_imu_raw(p))))
     return out
 
 
@@ -55,8 +56,8 @@ def wrong_maps():
 
 def stats(t_s, gyr, acc) -> tuple[bool, tuple | None]:
     """(noted, (deg/s miss / rad/s miss, deg/s miss / tilt change) or None where too little tilts to tell)."""
-    m = dio.gyro_unit_misses(t_s, gyr, acc)
-    return bool(dio.deg_s_note(t_s, gyr, acc)), None if m is None else (m["deg/s"] / m["rad/s"], m["deg/s"] / m["tilt"])
+    m = checks.gyro_unit_misses(t_s, gyr, acc)
+    return bool(checks.deg_s_note(t_s, gyr, acc)), None if m is None else (m["deg/s"] / m["rad/s"], m["deg/s"] / m["tilt"])
 
 
 @guarded(prog="gyro_units")
@@ -67,8 +68,8 @@ def main(argv=None) -> int:
     recs = recordings(a.data_root)
     args = " ".join(argv if argv is not None else sys.argv[1:])
     print(f"Command: `python -m orientrack.benchmarks.gyro_units{' ' + args if args else ''}`\n")
-    print(f"{len(recs)} recordings; rule: deg/s's miss under {dio.UNIT_RATIO:g} x rad/s's and under "
-          f"{dio.UNIT_EXPLAINED:g} x the tilt change\n")
+    print(f"{len(recs)} recordings; rule: deg/s's miss under {checks.UNIT_RATIO:g} x rad/s's and under "
+          f"{checks.UNIT_EXPLAINED:g} x the tilt change\n")
     print("| rates | cases | noted | can tell | deg/s miss / rad/s miss (min, max) | deg/s miss / tilt change (min, max) |")
     print("|---|---|---|---|---|---|")
     cases = (("rad/s", [lambda g: g]), ("deg/s", [np.degrees]), ("rad/s, a wrong channel map or sign", list(wrong_maps())))

@@ -4,11 +4,11 @@ The first ``init_s`` seconds are buffered to initialise the estimator (tilt, gyr
 rest window, exactly as ``run`` does), then every sample goes through ``update`` and its orientation is
 written at once. With ``smoother_fixed_lag``'s ``output="lagged"`` each sample's row is written once it is
 final instead (between delay_s and delay_s + 2 key_dt_s later), the last ones at the end of the stream.
-Rows with NaN/inf values, or isolated rows beyond ``data.io.beyond_limits``' (corrupt), are skipped and counted;
+Rows with NaN/inf values, or isolated rows beyond ``data.checks.beyond_limits``' (corrupt), are skipped and counted;
 anything else malformed stops the stream with an InputError naming the line, as do more rows beyond the limits in a
-row (``data.io.corrupt_samples``), stamps that are not seconds and a specific force that is not m/s^2
-(``data.io.check_si_units``, on the initial window). Comment lines before the header are read as an SI CSV file's
-are (``data.io.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
+row (``data.checks.corrupt_samples``), stamps that are not seconds and a specific force that is not m/s^2
+(``data.checks.check_si_units``, on the initial window). Comment lines before the header are read as an SI CSV file's
+are (``data.imu_csv.imu_csv_preamble``: ``# sample_timing = start`` for a sensor whose samples start their interval).
 Gaps are not bridged (that needs the samples after them); over a step longer than ``data.model.UNKNOWN_GAP_S``
 the project's estimators know no rate, as over a recording's long gap (the peers hold the rate over it). A channel
 clipped at its full scale is found as the samples arrive (``calibration.faults.ClipWatch``, once its level has held
@@ -24,8 +24,9 @@ from typing import Callable, Iterable
 
 import numpy as np
 
-from orientrack.data.io import (IMU_CSV_HEADER, MAX_CORRUPT_RUN, TRACK_CSV_HEADER, beyond_limits, check_si_units,
-                                imu_csv_preamble, units_error)
+from orientrack.data.checks import MAX_CORRUPT_RUN, beyond_limits, check_si_units, units_error
+from orientrack.data.imu_csv import imu_csv_preamble
+from orientrack.data.io import IMU_CSV_HEADER, TRACK_CSV_HEADER
 from orientrack.calibration.faults import ACC_CLIP_FLOOR_M_S2, GYR_CLIP_FLOOR_RAD_S, ClipWatch, SpikeWatch
 from orientrack.data.model import ImuSeq, InputError
 

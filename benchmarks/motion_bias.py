@@ -33,7 +33,7 @@ from orientrack import estimators
 from orientrack.data import quat
 from orientrack.data.cli import guarded
 from orientrack.data.config import parse_datasets
-from orientrack.data.io import open_root
+from orientrack.data.roots import open_root
 from orientrack.data.model import ImuSeq, InputError, Track
 from orientrack.estimators.base import held_over_step
 from orientrack.estimators.kernels import dead_reckon

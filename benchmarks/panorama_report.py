@@ -25,7 +25,9 @@ from orientrack.data.cli import guarded
 from orientrack.data.config import parse_datasets
 from orientrack.calibration import pipeline as cpipe
 from orientrack.calibration import select
-from orientrack.data.io import DataRoot, read_imu_raw, write_text
+from orientrack.data.io import write_text
+from orientrack.data.mat import read_imu_raw
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError
 from orientrack.panorama import quality
 from orientrack.panorama.build import Result, build

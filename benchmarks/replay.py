@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from orientrack.data.cli import guarded
-from orientrack.data.io import imu_csv_text
+from orientrack.data.imu_csv import imu_csv_text
 from orientrack.data.model import ImuSeq, InputError
 
 
@@ -42,7 +42,8 @@ def replay(imu: ImuSeq, write, speed: float = 1.0, clock=time.perf_counter, slee
 
 @guarded
 def replay_main(argv=None):
-    from orientrack.data.io import mat_kind, read_broad, read_imu_csv
+    from orientrack.data.imu_csv import read_imu_csv
+    from orientrack.data.mat import mat_kind, read_broad
     ap = argparse.ArgumentParser(prog="replay", description=__doc__.split("\n\n")[0])
     ap.add_argument("recording", help="an SI recording: a BROAD trial .mat or an SI .csv")
     ap.add_argument("--speed", type=float, default=1.0, help="times faster than the recording's clock (default 1)")

@@ -21,7 +21,7 @@ import sys
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.io import DataRoot
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError, Track, intervals
 from orientrack.data.cli import guarded
 from orientrack.data.config import parse_datasets

@@ -24,7 +24,7 @@ import numpy as np
 
 from orientrack.data import quat
 from orientrack.data.cli import guarded
-from orientrack.data.io import read_track
+from orientrack.data.imu_csv import read_track
 from orientrack.data.model import InputError, Track
 from .metrics import errors, rms_deg
 

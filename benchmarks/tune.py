@@ -25,7 +25,9 @@ from orientrack import estimators
 from orientrack.calibration import fit as cfit
 from orientrack.calibration.clock import estimate_offset
 from orientrack.calibration.pipeline import calibrate_raw
-from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track, write_text
+from orientrack.data.io import write_text
+from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
 from orientrack.data.config import toml_value

@@ -31,7 +31,7 @@ from collections import Counter
 import numpy as np
 
 from orientrack import estimators
-from orientrack.data.io import SI_ROOT_KINDS, open_root
+from orientrack.data.roots import SI_ROOT_KINDS, open_root
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
 from .evaluate import load_dataset

@@ -4,7 +4,8 @@ from __future__ import annotations
 import sys
 
 from orientrack.data.cli import Parser, guarded
-from orientrack.data.io import DataRoot, write_text
+from orientrack.data.io import write_text
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError
 
 

@@ -19,7 +19,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import TRUTH_MAX_GAP_S, InputError, in_truth
 from . import model
 from .clock import estimate_offset

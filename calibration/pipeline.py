@@ -226,7 +226,8 @@ def repair_si(imu: ImuSeq, clipping: bool = True, spikes: bool = True) -> ImuSeq
 
 def read_si(path) -> ImuSeq:
     """An SI recording as the estimators see it (gaps bridged, rest found): a BROAD trial .mat or an SI CSV."""
-    from orientrack.data.io import mat_kind, read_broad, read_imu_csv
+    from orientrack.data.imu_csv import read_imu_csv
+    from orientrack.data.mat import mat_kind, read_broad
     p = Path(path)
     if p.suffix == ".mat":
         if mat_kind(p) != "broad":

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from orientrack.data.io import DataRoot
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError
 from . import model
 

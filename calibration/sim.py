@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.io import atomic_path, write_imu_raw, write_text, write_vicon
+from orientrack.data.io import atomic_path, write_text
+from orientrack.data.mat import write_imu_raw, write_vicon
 
 T0_UNIX = 1.42e9
 
@@ -307,8 +308,8 @@ def write_broad(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fract
 
 def write_si(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, gyr_matrix=None) -> SimTruth:
     """An SI CSV recording of ``simulate_si``'s samples at ``path`` (``NN_name.csv``) and its truth beside it
-    (``NN_name.truth.csv``: the rows with truth, t_s,qw,qx,qy,qz), as data.io.SiRoot reads a user's folder."""
-    from orientrack.data.io import write_imu_csv, write_track
+    (``NN_name.truth.csv``: the rows with truth, t_s,qw,qx,qy,qz), as data.roots.SiRoot reads a user's folder."""
+    from orientrack.data.imu_csv import write_imu_csv, write_track
     from orientrack.data.model import ImuSeq, Track
     s = simulate_si(spec, seed, gyr_matrix=gyr_matrix)
     path = Path(path)
@@ -342,6 +343,6 @@ def generate_broad(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD
 
 def generate_si(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SPEC) -> Path:
     """A folder of simulated SI recordings NN_sim_*.csv, each with its NN_sim_*.truth.csv, and a trials.json:
-    the same trials as generate_broad's, as a user's own recordings (data.io.SiRoot)."""
+    the same trials as generate_broad's, as a user's own recordings (data.roots.SiRoot)."""
     return _generate_trials(root, n_trials, seed, spec, lambda p, s, sd: write_si(p, s, seed=sd), ".csv")
 

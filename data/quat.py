@@ -10,6 +10,9 @@ import numpy as np
 EZ = np.array([0.0, 0.0, 1.0])
 
 
+UNIT_TOL = 1e-3  # |norm - 1| allowed for a quaternion read from a file
+
+
 def normalize(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
     return q / np.linalg.norm(q, axis=-1, keepdims=True)

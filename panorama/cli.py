@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from orientrack.data.cli import Parser, guarded
-from orientrack.data.io import DataRoot
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError
 
 

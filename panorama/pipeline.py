@@ -7,7 +7,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from orientrack.data.io import DataRoot, atomic_dir, read_cam, read_imu_raw, read_track, read_vicon, vicon_track, write_cam
+from orientrack.data.imu_csv import read_track
+from orientrack.data.io import atomic_dir
+from orientrack.data.mat import read_cam, read_imu_raw, read_vicon, vicon_track, write_cam
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError, Track
 from . import quality
 from .build import Result, build

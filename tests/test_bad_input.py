@@ -21,7 +21,9 @@ from orientrack.benchmarks.cli import bench_main, track_main
 from orientrack.calibration import model as cm
 from orientrack.calibration.cli import calibrate_main
 from conftest import CASES
-from orientrack.data.io import IMU_CSV_HEADER, read_cam, read_imu_csv, read_imu_raw, read_track, read_vicon
+from orientrack.data.imu_csv import read_imu_csv, read_track
+from orientrack.data.io import IMU_CSV_HEADER
+from orientrack.data.mat import read_cam, read_imu_raw, read_vicon
 from orientrack.data.model import InputError
 from orientrack.panorama.cli import panorama_main
 

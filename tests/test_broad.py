@@ -9,7 +9,9 @@ import scipy.io
 
 from orientrack.benchmarks.cli import bench_main, score_main, track_main
 from orientrack.calibration import sim
-from orientrack.data.io import BroadRoot, SiRoot, open_root, read_broad, read_track, write_track
+from orientrack.data.imu_csv import read_track, write_track
+from orientrack.data.mat import read_broad
+from orientrack.data.roots import BroadRoot, SiRoot, open_root
 from orientrack.data.model import InputError, Track
 
 BROAD = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "broad"
@@ -467,7 +469,7 @@ def test_a_real_broad_trial_as_si_recordings_scores_as_bench_on_broad(tmp_path, 
     rec = read_broad(root.trial_path(6))
     d = tmp_path / "mine"
     d.mkdir()
-    from orientrack.data.io import write_imu_csv
+    from orientrack.data.imu_csv import write_imu_csv
     write_imu_csv(d / "06_mine.csv", rec.imu)
     keep = np.isin(rec.truth.t_s, rec.imu.t_s[rec.score_mask])
     write_track(d / "06_mine.truth.csv", Track(t_s=rec.truth.t_s[keep], quat_wxyz=rec.truth.quat_wxyz[keep]))

@@ -12,7 +12,8 @@ from orientrack.calibration.clock import estimate_offset
 from conftest import SHORT
 from orientrack.calibration import sim
 from orientrack.data import quat
-from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,8 @@ from orientrack.calibration import model as cm
 from orientrack.calibration import pipeline
 from orientrack.calibration.clock import vicon_rate_rad_s
 from orientrack.data import quat
-from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 
 
 def _pooled(shared_root, datasets=range(1, 10)):

@@ -12,7 +12,8 @@ import pytest
 from orientrack import estimators
 from orientrack.data import config
 from orientrack.benchmarks.cli import bench_main, track_main
-from orientrack.data.io import DataRoot, read_imu_csv, read_track, write_imu_csv
+from orientrack.data.imu_csv import read_imu_csv, read_track, write_imu_csv
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -129,7 +130,8 @@ def test_track_scores_and_plots_against_a_truth_file(tmp_path, capsys):
     --plot that is not .png and --live with either are refused in one line with nothing written."""
     from orientrack.benchmarks.cli import score_main
     from orientrack.calibration import sim
-    from orientrack.data.io import read_broad, write_track
+    from orientrack.data.imu_csv import write_track
+    from orientrack.data.mat import read_broad
     root = sim.generate_broad(tmp_path / "b", 1, seed=4, spec=dataclasses.replace(sim.BROAD_SPEC, duration_s=12.0))
     rec = read_broad(sorted(Path(root).glob("*.mat"))[0])
     write_imu_csv(tmp_path / "i.csv", rec.imu)
@@ -163,7 +165,8 @@ def test_track_estimates_the_truth_clock_where_asked(tmp_path, capsys):
     """track --truth-clock estimate: a truth 20 ms late scores as the truth in the recording's clock does (within
     0.02 deg; as given it costs more than a degree), the offset is printed; asked without --truth it is refused."""
     from orientrack.calibration import sim
-    from orientrack.data.io import read_broad, write_track
+    from orientrack.data.imu_csv import write_track
+    from orientrack.data.mat import read_broad
     root = sim.generate_broad(tmp_path / "b", 2, seed=4, spec=dataclasses.replace(sim.BROAD_SPEC, duration_s=20.0))
     rec = read_broad(sorted(Path(root).glob("*.mat"))[1])
     write_imu_csv(tmp_path / "i.csv", rec.imu)
@@ -202,7 +205,7 @@ def test_track_live_streams_what_run_gives(sim_root, tmp_path, name, sets):
     initialise on the first second), the stream consumed line by line (the fixed lag's filtered output)."""
     from orientrack import estimators
     from orientrack.calibration import model as cm, pipeline
-    from orientrack.data.io import read_imu_raw
+    from orientrack.data.mat import read_imu_raw
     imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
     imu = imu.select(imu.t_s < imu.t_s[0] + 12.0)
     write_imu_csv(tmp_path / "i.csv", imu)
@@ -234,7 +237,7 @@ def test_track_live_lagged_fixed_lag_writes_every_row_once(sim_root, tmp_path):
     the rows of update() + lagged_rows() (the last ones at the end of the stream)."""
     from orientrack import estimators
     from orientrack.calibration import model as cm, pipeline
-    from orientrack.data.io import read_imu_raw
+    from orientrack.data.mat import read_imu_raw
     imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
     imu = imu.select(imu.t_s < imu.t_s[0] + 8.0)
     write_imu_csv(tmp_path / "i.csv", imu)
@@ -412,7 +415,7 @@ def test_replay_writes_each_row_when_it_is_due(sim_root, tmp_path, capsys):
     first (over the speed) on the clock it is given; a recording that is not SI is refused in one line."""
     from orientrack.benchmarks.replay import replay, replay_main
     from orientrack.calibration import model as cm, pipeline
-    from orientrack.data.io import read_imu_raw
+    from orientrack.data.mat import read_imu_raw
     imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
     imu = imu.select(imu.t_s < imu.t_s[0] + 2.0)
     write_imu_csv(tmp_path / "i.csv", imu)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from orientrack import estimators
-from orientrack.data.io import DataRoot, read_imu_raw
+from orientrack.data.mat import read_imu_raw
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import ImuSeq, InputError
 from orientrack.calibration import model as cm, pipeline
 

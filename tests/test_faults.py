@@ -11,7 +11,8 @@ from orientrack.benchmarks.metrics import score
 from orientrack.calibration import faults as F, model as cm, pipeline
 from conftest import SHORT
 from orientrack.calibration import sim
-from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import ImuSeq, Track
 from orientrack.estimators.base import end_timed
 
@@ -140,7 +141,7 @@ def test_a_live_stream_knows_a_long_gap_has_no_rate(timing):
     before each gap held over it, ukf scored 10.6 deg inclination against 1.49, the fixed lag 7.1 against 1.31;
     unrepaired end-timed, gyro 72 deg and the fixed lag 107)."""
     from orientrack.benchmarks import live
-    from orientrack.data.io import imu_csv_text
+    from orientrack.data.imu_csv import imu_csv_text
     imu, truth = _two_dropouts(timing)
     for name in ("gyro", "ukf", "ukf_bias", "smoother_fixed_lag"):
         rows = []
@@ -287,7 +288,7 @@ def test_a_live_stream_with_despike_tracks_the_repaired_recording():
     its CSV holds the replaced values to), and counts them; without despike the glitches stay (1.51 deg total clean,
     2.33 kept)."""
     from orientrack.benchmarks import live
-    from orientrack.data.io import imu_csv_text
+    from orientrack.data.imu_csv import imu_csv_text
     imu, truth = sim.violent_si()
     acc, gyr = imu.acc_m_s2.copy(), imu.gyr_rad_s.copy()
     k_acc, k_gyr = np.searchsorted(imu.t_s, imu.t_s[0] + np.array([15.0, 25.0]))
@@ -313,7 +314,7 @@ def test_track_live_despike_counts_the_spikes_and_is_refused_without_live(tmp_pa
     """track --live --despike says how many rates and specific forces it put on their neighbours' line; --despike
     without --live is a one-line error, exit 2 (a whole recording's spikes are always replaced)."""
     from orientrack.benchmarks.cli import track_main
-    from orientrack.data.io import write_imu_csv
+    from orientrack.data.imu_csv import write_imu_csv
     imu, _ = sim.violent_si()
     acc = imu.acc_m_s2.copy()
     acc[3000] += [0.0, 0.0, 1500.0]
@@ -389,7 +390,7 @@ def test_track_says_an_si_csv_is_clipped(clipped_translation, tmp_path, capsys):
     """track on an SI CSV whose accelerometer is clipped names the sensor, the samples and the levels on its line;
     track --live counts the samples it found clipped."""
     from orientrack.benchmarks.cli import track_main
-    from orientrack.data.io import write_imu_csv
+    from orientrack.data.imu_csv import write_imu_csv
     _, clipped, _ = clipped_translation
     write_imu_csv(tmp_path / "c.csv", clipped)
     assert track_main([str(tmp_path / "c.csv"), "--estimator", "gyro", "--out", str(tmp_path / "c.tum")]) == 0
@@ -405,7 +406,7 @@ def test_a_live_stream_flags_a_clipped_specific_force_once_its_level_is_known(cl
     that many per level are missed. Flagged invalid (not reconstructed: that needs the samples after it), the
     clipped specific force costs the fixed lag less than as read (1.91 against 2.85 total; unclipped 2.50)."""
     from orientrack.benchmarks import live
-    from orientrack.data.io import imu_csv_text
+    from orientrack.data.imu_csv import imu_csv_text
     _, clipped, truth = clipped_translation
     mask, found = F.clipped_mask(clipped.acc_m_s2, F.ACC_CLIP_FLOOR_M_S2)
     watch = F.ClipWatch(F.ACC_CLIP_FLOOR_M_S2)

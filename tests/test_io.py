@@ -5,8 +5,10 @@ import scipy.io
 
 from orientrack.benchmarks.metrics import score
 from orientrack.data import quat
-from orientrack.data.io import (IMU_CSV_HEADER, DataRoot, read_cam, read_imu_csv, read_imu_raw, read_track, read_vicon,
-                               truth_glitches, vicon_track, write_cam, write_imu_csv, write_track)
+from orientrack.data.imu_csv import read_imu_csv, read_track, write_imu_csv, write_track
+from orientrack.data.io import IMU_CSV_HEADER
+from orientrack.data.mat import read_cam, read_imu_raw, read_vicon, truth_glitches, vicon_track, write_cam
+from orientrack.data.roots import DataRoot
 from orientrack.data.model import ImuSeq, InputError, Track, Vicon
 
 

@@ -383,7 +383,8 @@ def test_output_covariance_from_marginals(exact_truth, name, output):
 def test_real_data_ukf_and_smoother_agree_and_beat_gyro(shared_root, n):
     from orientrack.calibration import model as cm, pipeline, select
     from orientrack.calibration.clock import estimate_offset
-    from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+    from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+    from orientrack.data.roots import DataRoot
     root = DataRoot(shared_root)
     calib = cm.RigCalibration.from_toml(select.RIG_FILE)
     imu = pipeline.calibrate_raw(read_imu_raw(root.imu_path(n)), calib)

@@ -208,7 +208,7 @@ def test_an_si_csv_states_a_start_timed_sensor(fast_rotation, tmp_path, capsys):
     stream and replay read it so, and the file without that line is read (as documented) as end-timed."""
     from orientrack.benchmarks import live, replay
     from orientrack.benchmarks.cli import track_main
-    from orientrack.data.io import read_imu_csv, read_track, write_imu_csv, write_track
+    from orientrack.data.imu_csv import read_imu_csv, read_track, write_imu_csv, write_track
     start = _as(fast_rotation, "start")
     truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
     f, t = tmp_path / "start.csv", tmp_path / "truth.csv"
@@ -243,7 +243,8 @@ def test_an_si_csv_states_a_start_timed_sensor(fast_rotation, tmp_path, capsys):
 ])
 def test_an_si_csv_comment_line_that_is_wrong_is_an_error(tmp_path, preamble, message, live_message):
     from orientrack.benchmarks import live
-    from orientrack.data.io import IMU_CSV_HEADER, read_imu_csv
+    from orientrack.data.imu_csv import read_imu_csv
+    from orientrack.data.io import IMU_CSV_HEADER
     body = "" if "the end" in preamble else IMU_CSV_HEADER + "\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n"
     f = tmp_path / "r.csv"
     f.write_text(preamble + body)

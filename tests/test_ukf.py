@@ -166,7 +166,8 @@ def test_real_data_seed_ukfs_within_one_degree_of_offline_vqf(shared_root, n):
         pytest.skip("vqf not installed")
     from orientrack.benchmarks.metrics import score
     from orientrack.calibration import model as cm, pipeline
-    from orientrack.data.io import DataRoot, read_imu_raw, read_vicon, vicon_track
+    from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
+    from orientrack.data.roots import DataRoot
     root = DataRoot(shared_root)
     imu = pipeline.calibrate_raw(read_imu_raw(root.imu_path(n)), cm.SEED)
     gt, _ = vicon_track(read_vicon(root.vicon_path(n)))
