@@ -28,7 +28,7 @@ def resolve_root(cfg: dict) -> tuple[DataRoot, bool]:
     b = cfg["bench"]
     if b["data_root"]:
         return open_root(b["data_root"], b["cam_dir"] or None), False
-    from orientrack.calibration import sim
+    from orientrack.benchmarks import sim
     root = SIM_CACHE / f"seed{b['sim_seed']}-n{b['sim_datasets']}"
     sim.generate(root, n_datasets=b["sim_datasets"], seed=b["sim_seed"])
     dr = DataRoot(root)

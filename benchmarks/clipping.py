@@ -24,8 +24,9 @@ import numpy as np
 from orientrack import estimators
 from orientrack.benchmarks.evaluate import evaluate
 from orientrack.benchmarks.metrics import score
-from orientrack.benchmarks.speed import parse_entry, split_entries
-from orientrack.calibration import pipeline, sim
+from orientrack.estimators import parse_entry, split_entries
+from orientrack.calibration import pipeline
+from orientrack.benchmarks import sim
 from orientrack.data.cli import Parser, guarded
 from orientrack.data.model import G, InputError
 

@@ -28,43 +28,14 @@ from orientrack.benchmarks.metrics import score
 from orientrack.calibration import fit as cfit
 from orientrack.calibration import model as cm
 from orientrack.calibration import pipeline
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot
-from orientrack.data.model import ImuSeq, RawImu, Track
+from orientrack.data.model import ImuSeq, Track
 
-OFFSET = 440.0  # counts added to raw accelerometer x: it saturates when x points down
 SPIKES = 10  # one-sample glitches per sensor in the SI recordings' spike rows ...
 SPIKE_GYR_RAD_S = (20.0, 200.0)  # ... each this large (uniform in the range), in a random direction
 SPIKE_ACC_M_S2 = (200.0, 2000.0)
-
-
-def _bursts(rng, n: int, longest: int) -> np.ndarray:
-    """A keep mask with 5 % of n samples dropped in bursts of longest / 6 to longest samples, none in the first
-    tenth."""
-    keep = np.ones(n, bool)
-    dropped = 0
-    while dropped < 0.05 * n:
-        k = rng.integers(int(0.1 * n), n - longest - 10)
-        L = rng.integers(longest // 6, longest + 1)
-        dropped += keep[k:k + L].sum()
-        keep[k:k + L] = False
-    return keep
-
-
-def corrupt(raw: RawImu, drop: bool, nans: bool, sat: bool, seed: int = 0) -> RawImu:
-    rng = np.random.default_rng(seed)
-    n = raw.vals.shape[1]
-    keep = _bursts(rng, n, 30)
-    t_rel = raw.t_s - raw.t_s[0]
-    nan = rng.choice(np.flatnonzero(keep & (t_rel > 3.0)), int(0.01 * n), replace=False)
-    v = raw.vals.copy()
-    if sat:
-        v[0] = np.clip(v[0] + OFFSET, 0, 1023)
-    if nans:
-        v[:, nan] = np.nan
-    m = keep if drop else np.ones(n, bool)
-    return RawImu(t_s=raw.t_s[m], vals=v[:, m], name=raw.name)
 
 
 def main(argv=None) -> int:
@@ -90,9 +61,9 @@ def main(argv=None) -> int:
             c = base
             if flags[2] and base is not cm.SEED:  # the fitted offsets move with the injected offset
                 off = list(base.acc_offset_counts)
-                off[0] += OFFSET
+                off[0] += sim.SATURATING_OFFSET_COUNTS
                 c = dataclasses.replace(base, acc_offset_counts=tuple(off))
-            imu = pipeline.calibrate_raw(corrupt(raw, *flags), c)
+            imu = pipeline.calibrate_raw(sim.corrupt_raw(raw, *flags), c)
             cells = []
             for e in ests:
                 s = score(estimators.make(e).run(imu), gt, clock_offset_s=spec.vicon_clock_offset_s)[0]
@@ -121,7 +92,7 @@ def _si_table(ests: list, seed: int) -> None:
         s = sim.simulate_si(sim.BROAD_SPEC, seed=seed + k)
         rng = np.random.default_rng(seed + k)
         n = len(s.t_s)
-        keep = _bursts(rng, n, int(0.3 * sim.BROAD_SPEC.rate_hz))
+        keep = sim.dropped_bursts(rng, n, int(0.3 * sim.BROAD_SPEC.rate_hz))
         long = np.ones(n, bool)
         for t0 in (10.0, 20.0):  # longer than pipeline.UNKNOWN_GAP_S: the rotation over each is unknown
             long[(s.t_s >= t0) & (s.t_s < t0 + 3.0)] = False

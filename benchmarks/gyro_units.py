@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from orientrack.calibration import pipeline, sim
+from orientrack.calibration import pipeline
+from orientrack.benchmarks import sim
 from orientrack.data import checks
 from orientrack.data.mat import read_broad, read_imu_raw
 from orientrack.data.cli import Parser, guarded

@@ -33,7 +33,7 @@ from orientrack.panorama import quality
 from orientrack.panorama.build import Result, build
 from orientrack.panorama.pipeline import load_frames, render_dataset, vicon_in_imu_clock
 from orientrack.panorama.render import read_texture
-from .speed import parse_entry, split_entries
+from orientrack.estimators import parse_entry, split_entries
 
 
 def _texture_result(tex: np.ndarray) -> Result:

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.model import Track
 from orientrack.panorama.build import build
 from orientrack.panorama.render import camera_stamps, procedural_texture, render_frames

@@ -21,39 +21,13 @@ import time
 import numpy as np
 
 from orientrack import estimators
-from orientrack.calibration import sim
-from orientrack.data.model import ImuSeq, InputError
+from orientrack.benchmarks import sim
+from orientrack.data.model import ImuSeq
 from orientrack.data.cli import guarded
 
 
-def make_seq(duration_s: float, rate_hz: float, seed: int = 0) -> ImuSeq:
-    spec = sim.SimSpec(duration_s=duration_s, rate_hz=rate_hz, rest_windows=())
-    truth = sim.simulate(spec.clean(), seed=seed)[4]
-    rng = np.random.default_rng(seed)
-    n = len(truth.t_s)
-    return ImuSeq(t_s=truth.t_s, sample_timing="start", gyr_rad_s=truth.gyr_rad_s + rng.normal(size=(n, 3)) * 0.0012 * np.sqrt(rate_hz),
-                  acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.004 * np.sqrt(rate_hz), name="speed")
-
-
-def parse_entry(entry: str) -> tuple[str, dict]:
-    """'name' or 'name[key=value;key=value]' (values as TOML, else strings) -> (name, parameter values)."""
-    from orientrack.data.config import toml_value
-    name, _, rest = entry.partition("[")
-    values = {}
-    if rest:
-        if not rest.endswith("]"):
-            raise InputError(f"--estimators: {entry!r} must end with ']'")
-        for kv in filter(None, rest[:-1].split(";")):
-            k, eq, v = kv.partition("=")
-            if not eq:
-                raise InputError(f"--estimators: {entry!r}: expected key=value, got {kv!r}")
-            values[k.strip()] = toml_value(v.strip())
-    estimators.make_params(name, values, f"--estimators {entry}")  # unknown names and keys fail here
-    return name, values
-
-
 def time_one(entry: str, imu: ImuSeq, repeat: int) -> float:
-    name, values = parse_entry(entry)
+    name, values = estimators.parse_entry(entry)
     est_cls = estimators.estimator_class(name)
     p = estimators.make_params(name, values)
     est_cls(p).run(imu.select(np.arange(len(imu)) < 500))  # warm-up
@@ -65,21 +39,6 @@ def time_one(entry: str, imu: ImuSeq, repeat: int) -> float:
     return len(imu) / best
 
 
-def split_entries(spec: str) -> list[str]:
-    """Comma-separated entries; commas inside [...] belong to the entry."""
-    out, depth, cur = [], 0, ""
-    for ch in spec:
-        depth += ch == "["
-        depth -= ch == "]"
-        if ch == "," and depth == 0:
-            out.append(cur)
-            cur = ""
-        else:
-            cur += ch
-    out.append(cur)
-    return [e.strip() for e in out if e.strip()]
-
-
 def _rss_kib() -> float:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1024
@@ -89,7 +48,7 @@ def _memory_child(name: str, seq_file: str) -> None:
     import threading
     d = np.load(seq_file)
     imu = ImuSeq(t_s=d["t_s"], gyr_rad_s=d["gyr_rad_s"], acc_m_s2=d["acc_m_s2"])
-    name, values = parse_entry(name)
+    name, values = estimators.parse_entry(name)
     est = estimators.estimator_class(name)
     est(estimators.make_params(name, values)).run(imu.select(np.arange(len(imu)) < 500))  # imports and kernels
     base = _rss_kib()
@@ -134,8 +93,8 @@ def main(argv=None) -> int:
     if a.memory_child:
         _memory_child(a.memory_child, a.seq_file)
         return 0
-    names = [n for n in split_entries(a.estimators) if parse_entry(n)[0] in estimators.available()]
-    imu = make_seq(a.duration_s, a.rate_hz)
+    names = [n for n in estimators.split_entries(a.estimators) if estimators.parse_entry(n)[0] in estimators.available()]
+    imu = sim.steady_si(a.duration_s, a.rate_hz)
     import tempfile
     seq_file = os.path.join(tempfile.mkdtemp(prefix="speed-"), "seq.npz")
     np.savez(seq_file, t_s=imu.t_s, gyr_rad_s=imu.gyr_rad_s, acc_m_s2=imu.acc_m_s2)

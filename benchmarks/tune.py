@@ -28,21 +28,10 @@ from orientrack.calibration.pipeline import calibrate_raw
 from orientrack.data.io import write_text
 from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot
-from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
-from orientrack.data.config import toml_value
+from orientrack.data.config import parse_grid
 from .executor import executor
 from .metrics import score
-
-
-def parse_grid(items: list[str]) -> dict:
-    grid = {}
-    for it in items:
-        k, eq, vals = it.partition("=")
-        if not eq:
-            raise InputError(f"--grid {it}: expected NAME=v1,v2,...")
-        grid[k] = [toml_value(v) for v in vals.split(",")]  # 2 -> int, 0.5 -> float, true -> bool, none -> "none"
-    return grid
 
 
 def _fold(root_path: str, est: str, grid: dict, train: list[int], k: int, skip_s: float, fixed: dict,

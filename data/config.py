@@ -227,3 +227,13 @@ def to_toml(cfg: dict) -> str:
         lines += ["", f"[estimators.{name}]"] + [f"{k} = {fmt(v)}" for k, v in params.items()]
     lines += ["", "[panorama]"] + [f"{k} = {fmt(v)}" for k, v in cfg["panorama"].items()]
     return "\n".join(lines) + "\n"
+
+
+def parse_grid(items: list[str]) -> dict:
+    grid = {}
+    for it in items:
+        k, eq, vals = it.partition("=")
+        if not eq:
+            raise InputError(f"--grid {it}: expected NAME=v1,v2,...")
+        grid[k] = [toml_value(v) for v in vals.split(",")]  # 2 -> int, 0.5 -> float, true -> bool, none -> "none"
+    return grid

@@ -74,3 +74,35 @@ def load_config(path: str | None, overrides: dict | None = None) -> dict:
     each estimator's params."""
     from orientrack.data import config
     return config.load(path, overrides, make_params)
+
+
+def parse_entry(entry: str) -> tuple[str, dict]:
+    """'name' or 'name[key=value;key=value]' (values as TOML, else strings) -> (name, parameter values)."""
+    from orientrack.data.config import toml_value
+    name, _, rest = entry.partition("[")
+    values = {}
+    if rest:
+        if not rest.endswith("]"):
+            raise InputError(f"--estimators: {entry!r} must end with ']'")
+        for kv in filter(None, rest[:-1].split(";")):
+            k, eq, v = kv.partition("=")
+            if not eq:
+                raise InputError(f"--estimators: {entry!r}: expected key=value, got {kv!r}")
+            values[k.strip()] = toml_value(v.strip())
+    make_params(name, values, f"--estimators {entry}")  # unknown names and keys fail here
+    return name, values
+
+
+def split_entries(spec: str) -> list[str]:
+    """Comma-separated entries; commas inside [...] belong to the entry."""
+    out, depth, cur = [], 0, ""
+    for ch in spec:
+        depth += ch == "["
+        depth -= ch == "]"
+        if ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    out.append(cur)
+    return [e.strip() for e in out if e.strip()]

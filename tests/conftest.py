@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ese650"
 SHORT = sim.SimSpec(duration_s=20.0, rest_windows=((12.0, 1.5),))

@@ -8,7 +8,7 @@ import pytest
 import scipy.io
 
 from orientrack.benchmarks.cli import bench_main, score_main, track_main
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.imu_csv import read_track, write_track
 from orientrack.data.mat import read_broad
 from orientrack.data.roots import BroadRoot, SiRoot, open_root

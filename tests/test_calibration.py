@@ -10,7 +10,7 @@ from orientrack.calibration import model as cm
 from orientrack.calibration import pipeline, select
 from orientrack.calibration.clock import estimate_offset
 from conftest import SHORT
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data import quat
 from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot

@@ -129,7 +129,7 @@ def test_track_scores_and_plots_against_a_truth_file(tmp_path, capsys):
     outputs that exist are not overwritten without --force, and a truth that does not overlap the recording, a
     --plot that is not .png and --live with either are refused in one line with nothing written."""
     from orientrack.benchmarks.cli import score_main
-    from orientrack.calibration import sim
+    from orientrack.benchmarks import sim
     from orientrack.data.imu_csv import write_track
     from orientrack.data.mat import read_broad
     root = sim.generate_broad(tmp_path / "b", 1, seed=4, spec=dataclasses.replace(sim.BROAD_SPEC, duration_s=12.0))
@@ -164,7 +164,7 @@ def test_track_scores_and_plots_against_a_truth_file(tmp_path, capsys):
 def test_track_estimates_the_truth_clock_where_asked(tmp_path, capsys):
     """track --truth-clock estimate: a truth 20 ms late scores as the truth in the recording's clock does (within
     0.02 deg; as given it costs more than a degree), the offset is printed; asked without --truth it is refused."""
-    from orientrack.calibration import sim
+    from orientrack.benchmarks import sim
     from orientrack.data.imu_csv import write_track
     from orientrack.data.mat import read_broad
     root = sim.generate_broad(tmp_path / "b", 2, seed=4, spec=dataclasses.replace(sim.BROAD_SPEC, duration_s=20.0))
@@ -343,7 +343,7 @@ def test_spells_diagnostic_smoke(tmp_path, capsys):
     import dataclasses
     from orientrack.benchmarks import spells
     from conftest import SHORT
-    from orientrack.calibration import sim
+    from orientrack.benchmarks import sim
     root = sim.generate(tmp_path / "sim", n_datasets=2, seed=3,
                         spec=dataclasses.replace(SHORT, gyro_freeze=((8.0, 1.0),)))
     assert spells.main(["--data-root", str(root), "--datasets", "1", "--windows", "0.05,0.2"]) == 0
@@ -380,8 +380,8 @@ def test_speed_smoke_with_parameter_variants(capsys):
     """benchmarks.speed times one estimator in two settings side by side ('name[key=value;...]', values as TOML or
     plain strings); an unknown parameter is a one-line error, exit 2."""
     from orientrack.benchmarks import speed
-    assert speed.split_entries('gyro,a[x=1,2;y="b"],c') == ["gyro", 'a[x=1,2;y="b"]', "c"]
-    assert speed.parse_entry('smoother_fixed_lag[output=filtered;delay_s=0.5]') == (
+    assert estimators.split_entries('gyro,a[x=1,2;y="b"],c') == ["gyro", 'a[x=1,2;y="b"]', "c"]
+    assert estimators.parse_entry('smoother_fixed_lag[output=filtered;delay_s=0.5]') == (
         "smoother_fixed_lag", {"output": "filtered", "delay_s": 0.5})
     assert speed.main(["--duration-s", "3", "--repeat", "1", "--no-memory",
                        "--estimators", 'gyro,ukf,ukf[acc_gate_m_s2=1.6]']) == 0

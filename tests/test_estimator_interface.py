@@ -128,7 +128,7 @@ def test_optional_params_take_none_from_a_config():
     with pytest.raises(InputError, match="acc_noise_m_s2: must be a number, got None"):
         estimators.make_params("ukf_bias", {"acc_noise_m_s2": None})
     # a tuning grid's values take the same forms (an int for an int field, true, none)
-    from orientrack.benchmarks.tune import parse_grid
+    from orientrack.data.config import parse_grid
     g = parse_grid(["mean_iter=10,20", "acc_gate_m_s2=none,1.6", "plain=true"])
     assert g == {"mean_iter": [10, 20], "acc_gate_m_s2": ["none", 1.6], "plain": [True]}
     p = estimators.make_params("ukf", {k: v[0] for k, v in g.items()})

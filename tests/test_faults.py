@@ -6,11 +6,10 @@ import pytest
 import scipy.io
 
 from orientrack import estimators
-from orientrack.benchmarks.faults_report import corrupt
 from orientrack.benchmarks.metrics import score
 from orientrack.calibration import faults as F, model as cm, pipeline
 from conftest import SHORT
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot
 from orientrack.data.model import ImuSeq, Track
@@ -25,7 +24,7 @@ def clean_and_faulty(tmp_path_factory):
     dr = DataRoot(root)
     raw = read_imu_raw(dr.imu_path(1))
     # 5 % dropped in 50-300 ms bursts, 1 % NaN samples, accelerometer x saturating when it points down
-    bad = corrupt(raw, drop=True, nans=True, sat=True, seed=0)
+    bad = sim.corrupt_raw(raw, drop=True, nans=True, sat=True, seed=0)
     p = root / "faulty.mat"
     scipy.io.savemat(p, {"vals": bad.vals, "ts": bad.t_s[None]})  # through the .mat reader, NaNs and all
     gt, _ = vicon_track(read_vicon(dr.vicon_path(1)))

@@ -96,9 +96,9 @@ def test_fixed_lag_factor_slots_stay_bounded(model):
     """Marginalised factors free their slots in iSAM2: after 60 s (1200 keyframes) its factor list holds about
     one lag's factors (3 s), not every factor ever added."""
     from orientrack import estimators
-    from orientrack.benchmarks.speed import make_seq
+    from orientrack.benchmarks import sim
     est = estimators.make("smoother_fixed_lag", {"motion_model": model})
-    est.run(make_seq(60.0, 100.0))
+    est.run(sim.steady_si(60.0, 100.0))
     factors = est._engine.fl.smoother.getFactors()
     assert est._engine.nk > 1000 and factors.size() < 2 * factors.nrFactors() < 1000, (factors.size(), factors.nrFactors())
 

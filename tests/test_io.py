@@ -105,7 +105,7 @@ def test_slow_rates_in_deg_s_are_told_by_the_accelerometer(tmp_path):
     read with a fault that asks whether they are deg/s. The same recording in rad/s, and with its x and y rates
     swapped (a wrong channel map, not a unit: read as deg/s the rates explain none of the tilt changes), has none."""
     import dataclasses
-    from orientrack.calibration import sim
+    from orientrack.benchmarks import sim
     s = sim.simulate_si(dataclasses.replace(sim.BROAD_SPEC, max_rate_rad_s=0.5, lin_acc_m_s2=0.3))
     for name, gyr in (("rad", s.gyr_rad_s), ("deg", np.degrees(s.gyr_rad_s)), ("swapped", s.gyr_rad_s[:, [1, 0, 2]])):
         write_imu_csv(tmp_path / f"{name}.csv", ImuSeq(t_s=s.t_s, gyr_rad_s=gyr, acc_m_s2=s.acc_m_s2))

@@ -7,7 +7,7 @@ import pytest
 
 from conftest import SHORT
 from orientrack.data import quat
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.model import Track
 from orientrack.panorama import quality
 from orientrack.panorama.build import Result, build, camera_heading

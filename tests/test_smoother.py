@@ -8,7 +8,7 @@ from orientrack import estimators
 from orientrack.benchmarks.metrics import score
 from conftest import SHORT, imu_from_truth, max_err_deg
 from orientrack.data import quat
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.model import ImuSeq, InputError, Track
 from test_ukf import _aligned_truth
 

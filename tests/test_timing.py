@@ -9,7 +9,7 @@ import pytest
 from orientrack import estimators
 from orientrack.benchmarks.metrics import score
 from orientrack.data import quat
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.model import ImuSeq, InputError, Track
 
 FAST = dataclasses.replace(sim.SimSpec().clean(), duration_s=12.0, rate_hz=285.714, rest_start_s=2.0,

@@ -7,7 +7,7 @@ import pytest
 from orientrack import estimators
 from conftest import SHORT, imu_from_truth, max_err_deg
 from orientrack.data import quat
-from orientrack.calibration import sim
+from orientrack.benchmarks import sim
 from orientrack.data.model import ImuSeq
 from orientrack.estimators import unscented as U
 

@@ -17,6 +17,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.io import atomic_path, write_text
 from orientrack.data.mat import write_imu_raw, write_vicon
+from orientrack.data.model import ImuSeq, RawImu
 
 T0_UNIX = 1.42e9
 
@@ -121,7 +122,7 @@ def _small_rotation_matrix(rng, size_rad: float) -> np.ndarray:
 
 def simulate(spec: SimSpec = SimSpec(), seed: int = 0):
     """Return (raw_vals (6, N) float counts, t_imu (N,), vicon_R (M,3,3), vicon_ts (M,), truth)."""
-    from .model import RigCalibration, raw_from_si
+    from orientrack.calibration.model import RigCalibration, raw_from_si
 
     rng = np.random.default_rng(seed)
     n = int(spec.duration_s * spec.rate_hz) + 1
@@ -146,7 +147,7 @@ def simulate(spec: SimSpec = SimSpec(), seed: int = 0):
     a_w *= spec.lin_acc_m_s2 / max(rms, 1e-9)
     if spec.sustained_acc_m_s2 > 0:
         a_w += _sustained(rng, t_rel, spec) * env[:, None]
-    from .model import G
+    from orientrack.data.model import G
     f_b = quat.rotate(quat.conj(q), a_w + np.array([0.0, 0.0, G]))
     # gyro bias random walk (rad/s), starts at zero relative to the rest offset
     db = rng.normal(size=(n, 3)) * spec.gyr_bias_rw_rad_s_sqrt_s * np.sqrt(np.r_[0, np.diff(t_rel)])[:, None]
@@ -346,3 +347,47 @@ def generate_si(root, n_trials: int = 2, seed: int = 0, spec: SimSpec = BROAD_SP
     the same trials as generate_broad's, as a user's own recordings (data.roots.SiRoot)."""
     return _generate_trials(root, n_trials, seed, spec, lambda p, s, sd: write_si(p, s, seed=sd), ".csv")
 
+
+SATURATING_OFFSET_COUNTS = 440.0  # counts added to raw accelerometer x: it saturates when x points down
+
+
+def dropped_bursts(rng, n: int, longest: int) -> np.ndarray:
+    """A keep mask with 5 % of n samples dropped in bursts of longest / 6 to longest samples, none in the first
+    tenth."""
+    keep = np.ones(n, bool)
+    dropped = 0
+    while dropped < 0.05 * n:
+        k = rng.integers(int(0.1 * n), n - longest - 10)
+        L = rng.integers(longest // 6, longest + 1)
+        dropped += keep[k:k + L].sum()
+        keep[k:k + L] = False
+    return keep
+
+
+def corrupt_raw(raw, drop: bool, nans: bool, sat: bool, seed: int = 0) -> RawImu:
+    """The raw recording with faults: 5 % of its samples dropped in bursts (``drop``), 1 % NaN (``nans``), its
+    accelerometer x saturated by SATURATING_OFFSET_COUNTS (``sat``)."""
+    rng = np.random.default_rng(seed)
+    n = raw.vals.shape[1]
+    keep = dropped_bursts(rng, n, 30)
+    t_rel = raw.t_s - raw.t_s[0]
+    nan = rng.choice(np.flatnonzero(keep & (t_rel > 3.0)), int(0.01 * n), replace=False)
+    v = raw.vals.copy()
+    if sat:
+        v[0] = np.clip(v[0] + SATURATING_OFFSET_COUNTS, 0, 1023)
+    if nans:
+        v[:, nan] = np.nan
+    m = keep if drop else np.ones(n, bool)
+    return RawImu(t_s=raw.t_s[m], vals=v[:, m], name=raw.name)
+
+
+def steady_si(duration_s: float, rate_hz: float, seed: int = 0) -> ImuSeq:
+    """A simulated SI sequence of the clean trajectory (no rest windows) with white gyro and accelerometer noise
+    (0.0012 rad/s/sqrt(Hz), 0.004 m/s^2/sqrt(Hz)), for speed and memory measurements."""
+    spec = SimSpec(duration_s=duration_s, rate_hz=rate_hz, rest_windows=())
+    truth = simulate(spec.clean(), seed=seed)[4]
+    rng = np.random.default_rng(seed)
+    n = len(truth.t_s)
+    return ImuSeq(t_s=truth.t_s, sample_timing="start",
+                  gyr_rad_s=truth.gyr_rad_s + rng.normal(size=(n, 3)) * 0.0012 * np.sqrt(rate_hz),
+                  acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.004 * np.sqrt(rate_hz), name="speed")
