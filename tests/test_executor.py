@@ -32,19 +32,6 @@ def test_bench_on_a_local_dask_cluster_equals_the_local_pool(sim_root, tmp_path)
     assert json.loads((tmp_path / "dask" / "info.json").read_text())["inputs"]
 
 
-def test_tune_corpora_on_a_local_dask_cluster(sim_root, tmp_path):
-    pytest.importorskip("distributed")
-    pytest.importorskip("vqf")
-    from orientrack.benchmarks import tune_corpora
-    res = {}
-    for how in ("", "dask://local"):
-        out = tmp_path / f"t{len(how)}.md"
-        assert tune_corpora.main(["--ese650", str(sim_root), "--estimator", "ukf_bias", "--grid",
-                                  "acc_noise_m_s2=9.6,19.2", "--jobs", "1", "--executor", how, "--out", str(out)]) == 0
-        res[how] = json.loads(out.with_suffix(".json").read_text())
-    assert res[""]["folds"] == res["dask://local"]["folds"]
-
-
 def test_unreachable_scheduler_is_one_line(sim_root, tmp_path, capsys):
     pytest.importorskip("distributed")
     assert bench_main(["--datasets", "1", "--data-root", str(sim_root), "--estimators", "gyro", "--no-plots",

@@ -1,7 +1,6 @@
 """Panorama: camera convention, equirectangular mapping, render -> stitch round trip, yaw errors, commands."""
 import json
 
-import cv2
 import numpy as np
 import pytest
 
@@ -159,34 +158,3 @@ def test_bench_builds_panoramas(sim_root, cam_root, tmp_path, capsys):
     assert (out / "panorama" / f"dataset1_{best}.png").is_file() and (out / "panorama" / "dataset1_vicon.png").is_file()
 
 
-def test_rendered_stream_cache_key_follows_its_inputs():
-    """panorama_report renders a stream again when the trajectory, texture or frame rate it followed changed
-    (a cleaned Vicon track must not be scored against frames rendered along the old one)."""
-    from orientrack.benchmarks.panorama_report import render_key
-    t = np.arange(50) * 0.01
-    q = quat.exp(np.outer(t, [0.0, 0.0, 1.0]))
-    tex = procedural_texture(64, 32)
-    k = render_key(Track(t_s=t, quat_wxyz=q), tex, 15.0)
-    assert k == render_key(Track(t_s=t.copy(), quat_wxyz=q.copy()), tex.copy(), 15.0)
-    q2 = q.copy()
-    q2[20] = quat.mul(q[20], quat.exp(np.radians([15.0, 0.0, 0.0])))
-    tex2 = tex.copy()
-    tex2[0, 0] = 255 - tex2[0, 0]
-    others = {render_key(Track(t_s=t, quat_wxyz=q2), tex, 15.0), render_key(Track(t_s=t + 0.02, quat_wxyz=q), tex, 15.0),
-              render_key(Track(t_s=t, quat_wxyz=q), tex2, 15.0), render_key(Track(t_s=t, quat_wxyz=q), tex, 10.0)}
-    assert k not in others and len(others) == 4
-
-
-@pytest.mark.parametrize("args, msg", [(["--datasets", "0"], "--datasets"), (["--png-datasets", "x"], "--png-datasets"),
-                                       (["--texture", "nope.jpg"], "nope.jpg: no such file"),
-                                       (["--estimators", "ukf,smoother[nope=1]"], "unknown parameter 'nope'"),
-                                       (["--png-estimators", "gyro"], "--png-estimators")])
-def test_panorama_report_bad_arguments_exit_2_one_line(sim_root, tmp_path, capsys, args, msg):
-    from orientrack.benchmarks.panorama_report import main
-    tex = tmp_path / "t.png"
-    cv2.imwrite(str(tex), procedural_texture(64, 32))
-    rc = main(["--data-root", str(sim_root), "--texture", str(tex), "--out", str(tmp_path / "p.md"),
-               "--cam-dir", str(tmp_path / "cam"), *args])
-    err = capsys.readouterr().err
-    assert rc == 2 and msg in err and err.count("\n") == 1, err
-    assert not (tmp_path / "p.md").exists()

@@ -1,6 +1,6 @@
 """What a sensor's full scale costs: recordings clipped at a full scale, read as they are and repaired.
 
-    python -m orientrack.benchmarks.clipping [--data-root ../shared/data/broad --datasets 15,18,25,28,30]
+    python -m orientrack.benchmarks.studies.clipping [--data-root ../shared/data/broad --datasets 15,18,25,28,30]
         [--acc-full-scale-g 2,4] [--gyr-full-scale-dps 500] [--estimators gyro,ukf,smoother]
 
 Each recording is scored as recorded, then with every accelerometer channel clipped at +/- each full scale (in g)
@@ -98,7 +98,7 @@ def _numbers(text: str, flag: str) -> list[float]:
 
 @guarded(prog="clipping")
 def main(argv=None) -> int:
-    ap = Parser(prog="python -m orientrack.benchmarks.clipping")
+    ap = Parser(prog="python -m orientrack.benchmarks.studies.clipping")
     ap.add_argument("--data-root", help="a BROAD folder (default: the simulated recording)")
     ap.add_argument("--datasets", default="15,18,25,28,30", help="BROAD trial numbers")
     ap.add_argument("--acc-full-scale-g", default="2,4")
@@ -117,7 +117,7 @@ def main(argv=None) -> int:
     parsed = [parse_entry(e) for e in ests]
     recs = recordings(a.data_root, datasets)
     args = " ".join(argv if argv is not None else sys.argv[1:])
-    print(f"Command: `python -m orientrack.benchmarks.clipping{' ' + args if args else ''}`\n")
+    print(f"Command: `python -m orientrack.benchmarks.studies.clipping{' ' + args if args else ''}`\n")
     print("| recording | full scale | samples clipped | input | " + " | ".join(ests) + " |")
     print("|---|---|---|---|" + "---|" * len(ests))
     for label, imu, truth, mask, skip_s in recs:

@@ -19,7 +19,7 @@ its gyro as recorded, with M undone about the rest error, and with the bias chan
 (where the movement mask says the rig moves); a bound on what a gyro calibration could give, not a method (M and
 the change are fitted to the trial's own truth).
 
-    python -m orientrack.benchmarks.motion_bias --data-root ../shared/data/broad [--datasets 1,4,32] [--bound]
+    python -m orientrack.benchmarks.studies.motion_bias --data-root ../shared/data/broad [--datasets 1,4,32] [--bound]
 """
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ from orientrack.data.roots import open_root
 from orientrack.data.model import ImuSeq, InputError, Track
 from orientrack.estimators.base import held_over_step
 from orientrack.estimators.kernels import dead_reckon
-from .evaluate import evaluate, load_broad
+from ..evaluate import evaluate, load_broad
 
 MIN_WINDOWS = 3  # windows of each kind a trial needs for its figures
 # the estimators --bound scores, and the gyros it scores them on
@@ -182,7 +182,7 @@ def _deg(v) -> str:
 
 @guarded(prog="motion_bias")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.motion_bias", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.motion_bias", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-root", required=True, help="a folder of BROAD trials")
     ap.add_argument("--datasets", default=None, help="trial numbers, e.g. 1-12 or 1,4,32 (default: every one)")

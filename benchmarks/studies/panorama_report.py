@@ -1,6 +1,6 @@
 """Panorama quality on rendered ESE650 camera streams: Vicon vs the texture, estimators vs Vicon.
 
-    python -m orientrack.benchmarks.panorama_report --data-root ../shared/data/ese650 --texture ../shared/data/textures/lab_pano_a.jpg \\
+    python -m orientrack.benchmarks.studies.panorama_report --data-root ../shared/data/ese650 --texture ../shared/data/textures/lab_pano_a.jpg \\
         --datasets 1-9 --estimators ukf,smoother --out docs/panorama.md --png-dir docs/img
 
 For every dataset: render cam/camN.mat from the texture along Vicon (into --cam-dir; rendered again whenever the
@@ -53,7 +53,7 @@ def render_key(gt, tex: np.ndarray, fps: float) -> str:
 
 @guarded(prog="panorama_report")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.panorama_report")
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.panorama_report")
     ap.add_argument("--data-root", required=True)
     ap.add_argument("--texture", required=True)
     ap.add_argument("--datasets", default="1-9")
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
                         cv2.cvtColor(cv2.resize(ref.image, (W // 2, H // 2)), cv2.COLOR_RGB2BGR))
         print(f"dataset {n}: {len(frames)} frames; Vicon vs texture RMSE {rmse:.1f}, misalignment {med:.3f} deg "
               f"(residual clock offset {off * 1e3:.1f} ms)", flush=True)
-    cmd = "python -m orientrack.benchmarks.panorama_report " + " ".join(argv if argv is not None else sys.argv[1:])
+    cmd = "python -m orientrack.benchmarks.studies.panorama_report " + " ".join(argv if argv is not None else sys.argv[1:])
     lines = [f"Command: `{cmd}`", "",
              f"Texture `{Path(a.texture).name}` ({W}x{H}); camera 320x240, 60x45 deg, {a.fps:g} frames/s along Vicon.",
              "", "Round trip (panorama from Vicon, centred like the texture, against the texture over their common "

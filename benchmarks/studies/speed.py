@@ -1,6 +1,6 @@
 """Throughput (IMU samples per second, single thread) and peak memory of the estimators, ratios in one run.
 
-    python -m orientrack.benchmarks.speed [--duration-s 600] [--rate-hz 300] [--repeat 3] [--out docs/speed.md]
+    python -m orientrack.benchmarks.studies.speed [--duration-s 600] [--rate-hz 300] [--repeat 3] [--out docs/speed.md]
         [--estimators gyro,ukf,"smoother_fixed_lag[output=filtered]"]
 
 A simulated SI sequence is generated once; every estimator runs on it ``repeat`` times after a warm-up
@@ -72,7 +72,7 @@ def _memory_child(name: str, seq_file: str) -> None:
 
 def memory_mib(name: str, seq_file: str) -> tuple[float, float]:
     """(peak RSS, peak RSS minus the baseline after loading the data and warming up) in MiB."""
-    out = subprocess.run([sys.executable, "-m", "orientrack.benchmarks.speed", "--memory-child", name, "--seq-file", seq_file],
+    out = subprocess.run([sys.executable, "-m", "orientrack.benchmarks.studies.speed", "--memory-child", name, "--seq-file", seq_file],
                          capture_output=True, text=True, check=True)
     d = json.loads(out.stdout.strip().splitlines()[-1])
     return d["peak_kib"] / 1024, (d["peak_kib"] - d["baseline_kib"]) / 1024
@@ -80,7 +80,7 @@ def memory_mib(name: str, seq_file: str) -> tuple[float, float]:
 
 @guarded(prog="speed")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.speed")
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.speed")
     ap.add_argument("--duration-s", type=float, default=600.0)
     ap.add_argument("--rate-hz", type=float, default=300.0)
     ap.add_argument("--repeat", type=int, default=3)
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         print(f"{n}: {sps:,.0f} samples/s" + ("" if mem[0] is None else f", peak RSS {mem[0]:.0f} MiB "
                                                  f"(+{mem[1]:.0f} MiB over baseline)"), flush=True)
     ref = {r[0]: r[1] for r in rows}
-    lines = [f"Command: `python -m orientrack.benchmarks.speed {' '.join(argv if argv is not None else sys.argv[1:])}`",
+    lines = [f"Command: `python -m orientrack.benchmarks.studies.speed {' '.join(argv if argv is not None else sys.argv[1:])}`",
              f"Machine: {platform.machine()}, {os.cpu_count()} cores, {platform.platform()}, Python "
              f"{platform.python_version()}; sequence: {len(imu)} samples ({a.duration_s:.0f} s at {a.rate_hz:.0f} Hz), "
              f"best of {a.repeat}, single thread.", "",

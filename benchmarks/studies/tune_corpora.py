@@ -16,7 +16,7 @@ missing), the folds' held-out choices change the default only if, on each corpus
 mean and the median of the held-out group costs, and the median of the per-group differences is below zero. The
 suggested point is the one most folds chose (ties: the lowest cost over everything).
 
-    python -m orientrack.benchmarks.tune_corpora --ese650 ../shared/data/ese650 --broad ../shared/data/broad \\
+    python -m orientrack.benchmarks.studies.tune_corpora --ese650 ../shared/data/ese650 --broad ../shared/data/broad \\
         --estimator smoother --grid acc_noise_scale=10,30,100 --out smoother_acc_noise.md
 """
 from __future__ import annotations
@@ -34,9 +34,9 @@ from orientrack import estimators
 from orientrack.data.roots import SI_ROOT_KINDS, open_root
 from orientrack.data.model import InputError
 from orientrack.data.cli import guarded
-from .evaluate import load_dataset
-from .executor import executor
-from .metrics import score
+from ..evaluate import load_dataset
+from ..executor import executor
+from ..metrics import score
 from .tune import parse_grid, write_report
 
 REFERENCE = "vqf_offline"
@@ -222,7 +222,7 @@ def report_md(res: dict, command: str) -> str:
 
 @guarded(prog="tune_corpora")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.tune_corpora")
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.tune_corpora")
     ap.add_argument("--ese650", help="ESE650 data root (datasets with Vicon, leave-one-out calibration)")
     ap.add_argument("--broad", help="folder of BROAD trials")
     ap.add_argument("--si", help="folder of SI recordings with truth files (NN_name.csv, NN_name.truth.csv)")
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
     fixed = {k: v[0] for k, v in parse_grid(a.fixed).items()}
     res = tune(a.ese650, a.broad, a.estimator, grid, fixed, a.jobs, executor_spec=a.executor, si=a.si,
                baseline={k: v[0] for k, v in parse_grid(a.baseline).items()})
-    md = report_md(res, "python -m orientrack.benchmarks.tune_corpora " +
+    md = report_md(res, "python -m orientrack.benchmarks.studies.tune_corpora " +
                    " ".join(argv if argv is not None else sys.argv[1:]))
     write_report(md, res, a.out)
     return 0

@@ -11,7 +11,7 @@ A second table splits each inclination RMSE into its slow part (the world-horizo
 ``--slow-s`` seconds about each stamp) and its fast part (the rest), mean over datasets: an error that every
 estimator shares in its fast part is the truth's (its timing, its marker noise), not what fusion can remove.
 
-    python -m orientrack.benchmarks.truth_lag results/RUN [--estimators smoother,vqf_offline] [--shifts -1,0,0.5,1]
+    python -m orientrack.benchmarks.studies.truth_lag results/RUN [--estimators smoother,vqf_offline] [--shifts -1,0,0.5,1]
         [--slow-s 2]
 """
 from __future__ import annotations
@@ -26,7 +26,7 @@ from orientrack.data import quat
 from orientrack.data.cli import guarded
 from orientrack.data.imu_csv import read_track
 from orientrack.data.model import InputError, Track
-from .metrics import errors, rms_deg
+from ..metrics import errors, rms_deg
 
 
 def _paired_errors(track: Track, truth: Track, shift: float) -> tuple[np.ndarray, np.ndarray, dict]:
@@ -88,7 +88,7 @@ def _runs(run: Path, names: list[str] | None) -> dict[str, dict[int, Path]]:
 
 @guarded(prog="truth_lag")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.truth_lag", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.truth_lag", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("run", help="a bench result folder")
     ap.add_argument("--estimators", default=None, help="comma-separated (default: every one in the folder)")

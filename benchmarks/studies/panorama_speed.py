@@ -1,6 +1,6 @@
 """Panorama building speed: frames per second into a W x H equirectangular panorama (single thread).
 
-    python -m orientrack.benchmarks.panorama_speed [--frames 600] [--width 1920] [--height 960] [--repeat 3]
+    python -m orientrack.benchmarks.studies.panorama_speed [--frames 600] [--width 1920] [--height 960] [--repeat 3]
 
 Frames are rendered once from the procedural texture along a simulated trajectory (320x240, 60x45 deg);
 the timed part is the whole build (orientation lookup, footprints, remaps, feathered accumulation).
@@ -22,7 +22,7 @@ from orientrack.panorama.render import camera_stamps, procedural_texture, render
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.panorama_speed")
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.panorama_speed")
     ap.add_argument("--frames", type=int, default=600)
     ap.add_argument("--width", type=int, default=1920)
     ap.add_argument("--height", type=int, default=960)
@@ -40,7 +40,7 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         res = build(frames, t_cam, track, a.width, a.height)
         best = min(best, time.perf_counter() - t0)
-    print(f"Command: `python -m orientrack.benchmarks.panorama_speed {' '.join(argv if argv is not None else sys.argv[1:])}`")
+    print(f"Command: `python -m orientrack.benchmarks.studies.panorama_speed {' '.join(argv if argv is not None else sys.argv[1:])}`")
     print(f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     print(f"{len(frames)} frames 320x240 into {a.width}x{a.height}: {len(frames) / best:.0f} frames/s "
           f"(best of {a.repeat}: {best:.2f} s), coverage {res.coverage.mean():.2f}")

@@ -1,6 +1,6 @@
 """Fault tolerance on simulated recordings: clean vs dropped bursts + NaN samples + a saturated axis.
 
-    python -m orientrack.benchmarks.faults_report [--estimators smoother,ukf] [--seed 31]
+    python -m orientrack.benchmarks.studies.faults_report [--estimators smoother,ukf] [--seed 31]
 
 Three simulated 40 s recordings are generated; recording 1 is corrupted as in tests/test_faults.py (5 % of
 samples dropped in bursts of 50-300 ms, 1 % NaN samples, accelerometer x offset so that it saturates), and
@@ -39,7 +39,7 @@ SPIKE_ACC_M_S2 = (200.0, 2000.0)
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.faults_report")
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.faults_report")
     ap.add_argument("--estimators", default="smoother,ukf")
     ap.add_argument("--seed", type=int, default=31)
     a = ap.parse_args(argv)
@@ -51,7 +51,7 @@ def main(argv=None) -> int:
     raw = read_imu_raw(dr.imu_path(1))
     gt, _ = vicon_track(read_vicon(dr.vicon_path(1)))
     fitted = cfit.fit(dr, [2, 3])
-    print(f"Command: `python -m orientrack.benchmarks.faults_report {' '.join(argv if argv is not None else sys.argv[1:])}`\n")
+    print(f"Command: `python -m orientrack.benchmarks.studies.faults_report {' '.join(argv if argv is not None else sys.argv[1:])}`\n")
     print("| calibration | faults | saturated samples | " + " | ".join(f"{e} incl / total" for e in ests) + " |")
     print("|---|---|---|" + "---|" * len(ests))
     cases = [("none", (0, 0, 0)), ("dropped bursts", (1, 0, 0)), ("NaN samples", (0, 1, 0)),

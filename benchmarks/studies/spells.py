@@ -11,7 +11,7 @@ method). Also: which share of each output's inclination mean square over the who
 spells and the second after, and each output's heading step across each spell (the yaw turned while the gyro read
 nothing, which no 6-axis estimate observes).
 
-    python -m orientrack.benchmarks.spells --data-root ../shared/data/ese650 --datasets 1-9
+    python -m orientrack.benchmarks.studies.spells --data-root ../shared/data/ese650 --datasets 1-9
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from orientrack.data.roots import DataRoot
 from orientrack.data.model import InputError, Track, intervals
 from orientrack.data.cli import guarded
 from orientrack.data.config import parse_datasets
-from .evaluate import evaluate, load_dataset
-from .metrics import score
+from ..evaluate import evaluate, load_dataset
+from ..metrics import score
 
 AFTER_S = 1.0
 
@@ -57,7 +57,7 @@ def _ms(x: np.ndarray, m: np.ndarray) -> float:
 
 @guarded(prog="spells")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.spells", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.spells", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-root", required=True)
     ap.add_argument("--datasets", default="1-9")

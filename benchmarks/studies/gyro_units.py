@@ -1,6 +1,6 @@
 """Whether the reader tells a gyro in deg/s from one in rad/s by the accelerometer (data.checks.deg_s_note).
 
-    python -m orientrack.benchmarks.gyro_units [--data-root ../shared/data]
+    python -m orientrack.benchmarks.studies.gyro_units [--data-root ../shared/data]
 
 Each recording is checked as it is (rad/s), with its rates in deg/s, and with each of the 47 wrong channel maps or
 signs of its rates (a permutation of x, y, z and a sign per channel, other than the right one) in rad/s: the note
@@ -63,12 +63,12 @@ def stats(t_s, gyr, acc) -> tuple[bool, tuple | None]:
 
 @guarded(prog="gyro_units")
 def main(argv=None) -> int:
-    ap = Parser(prog="python -m orientrack.benchmarks.gyro_units")
+    ap = Parser(prog="python -m orientrack.benchmarks.studies.gyro_units")
     ap.add_argument("--data-root", help="a folder with broad/ and ese650/imu/ (default: the simulated recordings)")
     a = ap.parse_args(argv)
     recs = recordings(a.data_root)
     args = " ".join(argv if argv is not None else sys.argv[1:])
-    print(f"Command: `python -m orientrack.benchmarks.gyro_units{' ' + args if args else ''}`\n")
+    print(f"Command: `python -m orientrack.benchmarks.studies.gyro_units{' ' + args if args else ''}`\n")
     print(f"{len(recs)} recordings; rule: deg/s's miss under {checks.UNIT_RATIO:g} x rad/s's and under "
           f"{checks.UNIT_EXPLAINED:g} x the tilt change\n")
     print("| rates | cases | noted | can tell | deg/s miss / rad/s miss (min, max) | deg/s miss / tilt change (min, max) |")

@@ -7,7 +7,7 @@ For every held-out dataset k of the training recordings (ESE650 1-9):
 The held-out scores are the honest estimate of what tuning buys. The suggested defaults are the grid
 point chosen by the most folds (ties: lowest mean training cost); the report says how many folds chose it.
 
-    python -m orientrack.benchmarks.tune --data-root ../shared/data/ese650 --estimator ukf_bias \\
+    python -m orientrack.benchmarks.studies.tune --data-root ../shared/data/ese650 --estimator ukf_bias \\
         --grid acc_noise_m_s2=0.3,0.6,1.2 --grid bias_rw_rad_s2_sqrt_hz=1e-5,1e-4,4e-4 --out docs/tuning/ukf_bias.md
 """
 from __future__ import annotations
@@ -30,8 +30,8 @@ from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot
 from orientrack.data.cli import guarded
 from orientrack.data.config import parse_grid
-from .executor import executor
-from .metrics import score
+from ..executor import executor
+from ..metrics import score
 
 
 def _fold(root_path: str, est: str, grid: dict, train: list[int], k: int, skip_s: float, fixed: dict,
@@ -101,7 +101,7 @@ def report_md(res: dict, command: str) -> str:
 
 @guarded(prog="tune")
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.tune")
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.tune")
     ap.add_argument("--data-root", required=True)
     ap.add_argument("--estimator", required=True)
     ap.add_argument("--grid", action="append", default=[], required=True)
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     fixed = {k: v[0] for k, v in parse_grid(a.fixed).items()}
     res = tune(root, a.estimator, grid, parse_datasets(a.datasets), jobs=a.jobs, fixed=fixed,
                calibration=a.calibration, executor_spec=a.executor)
-    md = report_md(res, "python -m orientrack.benchmarks.tune " + " ".join(argv if argv is not None else sys.argv[1:]))
+    md = report_md(res, "python -m orientrack.benchmarks.studies.tune " + " ".join(argv if argv is not None else sys.argv[1:]))
     write_report(md, res, a.out)
     return 0
 
