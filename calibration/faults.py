@@ -67,10 +67,12 @@ def _window_samples(t_s: np.ndarray, win_s: float) -> int:
     return max(5, int(round(win_s * rate)))
 
 
-def rest_mask(t_s: np.ndarray, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, win_s: float = 0.5,
+def quiet_mask(t_s: np.ndarray, gyr_rad_s: np.ndarray, acc_m_s2: np.ndarray, win_s: float = 0.5,
               gyr_std_rad_s: float = 0.02, acc_std_m_s2: float = 0.08, min_s: float = 0.5,
               exclude: np.ndarray | None = None) -> np.ndarray:
-    """(N,) True on samples inside rest intervals at least ``min_s`` long."""
+    """(N,) True on samples inside quiet intervals at least ``min_s`` long: the rolling std (over win_s) of every gyro
+    axis under gyr_std_rad_s and of every specific-force axis under acc_std_m_s2 (``ImuSeq.rest``: where the gyro
+    bias is re-measured and frozen samples are bridged)."""
     n = len(t_s)
     w = _window_samples(t_s, win_s)
     if n <= w:

@@ -66,7 +66,7 @@ def _samples(root: DataRoot, n: int, base: model.RigCalibration):
     up_b = quat.rotate(quat.conj(q), [0.0, 0.0, 1.0])
     acc_raw = raw.vals[list(base.acc_rows)][:, m].T
     # gyro: windows of 5 truth frames without dropouts
-    rest = model.rest_window(raw, base.rest_s)
+    rest = model.initial_rest_samples(raw, base.rest_s)
     g_raw = raw.vals[list(base.gyr_rows)].T - raw.vals[list(base.gyr_rows)][:, rest].mean(axis=1)
     span = 5
     starts = np.arange(0, len(tg) - span, span)

@@ -123,7 +123,9 @@ def saturation_flags(raw: RawImu) -> np.ndarray:
     return ((raw.vals <= 0) | (raw.vals >= ADC_MAX)).any(axis=0)
 
 
-def rest_window(raw: RawImu, rest_s: float) -> np.ndarray:
+def initial_rest_samples(raw: RawImu, rest_s: float) -> np.ndarray:
+    """(N,) True on the samples of the first rest_s seconds, where a raw recording is taken to be at rest (its
+    offsets and gravity level are measured there; ``check_rest`` refuses a window that moved)."""
     m = raw.t_s <= raw.t_s[0] + rest_s
     if m.sum() < 10:
         raise InputError(f"{raw.name}: the first {rest_s} s hold {int(m.sum())} samples, too few for a rest window")
@@ -150,7 +152,7 @@ def apply(raw: RawImu, calib: RigCalibration = RigCalibration()) -> ImuSeq:
     need_rest = calib.acc_offset_counts is None or (calib.gyr_offset_counts is None or calib.gyr_bias_from_rest)
     m = None
     if need_rest:
-        m = rest_window(raw, calib.rest_s)
+        m = initial_rest_samples(raw, calib.rest_s)
         check_rest(raw, m, calib)
     acc_s = np.asarray(calib.acc_signs)[:, None]
     gyr_s = np.asarray(calib.gyr_signs)[:, None]

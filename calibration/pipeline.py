@@ -62,7 +62,7 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
     gyr = imu.gyr_rad_s.copy()
     valid = ~sat_rows[list(calib.gyr_rows)].any(axis=0)
     g_counts = raw.vals[list(calib.gyr_rows)].T
-    level = g_counts[model.rest_window(raw, calib.rest_s)].mean(axis=0)
+    level = g_counts[model.initial_rest_samples(raw, calib.rest_s)].mean(axis=0)
     frozen = F.frozen_gyro_mask(raw.t_s, g_counts, level)
     if frozen.any():
         spans = F.intervals(frozen, raw.t_s - raw.t_s[0])
@@ -74,7 +74,7 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
     gyr, valid, gap_note = bridge_gaps(raw.t_s, gyr, valid, imu.sample_timing)
     found += gap_note
     gyr[~valid] = 0.0
-    rest = F.rest_mask(raw.t_s, gyr, acc, exclude=~valid)
+    rest = F.quiet_mask(raw.t_s, gyr, acc, exclude=~valid)
     if refresh_bias and rest.any():
         spans = F.intervals(rest, raw.t_s)
         tc = np.array([(a + b) / 2 for a, b in spans])
@@ -219,7 +219,7 @@ def repair_si(imu: ImuSeq, clipping: bool = True, spikes: bool = True) -> ImuSeq
     valid = imu.gyr_valid_or_all()
     gyr, valid, gap_notes = bridge_gaps(imu.t_s, gyr, valid, imu.sample_timing)
     gyr = np.where(valid[:, None], gyr, 0.0)
-    rest = F.rest_mask(imu.t_s, gyr, acc, exclude=~valid)
+    rest = F.quiet_mask(imu.t_s, gyr, acc, exclude=~valid)
     return replace(imu, gyr_rad_s=gyr, acc_m_s2=acc, saturated=sat, gyr_valid=valid, rest=rest,
                    gyr_clipped=gyr_clipped, faults=tuple(imu.faults) + tuple(notes) + tuple(gap_notes))
 

@@ -123,7 +123,7 @@ def white_noise_density(x: np.ndarray, rate_hz: float, floor: float) -> float | 
     return max(float(x.std(axis=0).mean() / math.sqrt(rate_hz)), floor)
 
 
-def rest_statistics(imu: ImuSeq, init_s: float):
+def initial_statistics(imu: ImuSeq, init_s: float):
     """(gyro white-noise density rad/s/sqrt(Hz) or None, specific-force magnitude m/s^2) of the initial window.
 
     Both come from the data only when the window is at rest (and, for the density, holds 20+ samples);

@@ -36,7 +36,7 @@ from typing import NamedTuple
 import numpy as np
 
 from orientrack.data.model import G, ImuSeq, InputError, Track
-from .base import Estimator, initial_window, resolve_scale_std, rest_statistics
+from .base import Estimator, initial_window, resolve_scale_std, initial_statistics
 from .fixed_lag_engine import Engine, InputLog
 from .graph import GraphParams, bias_prior_std
 from .velocity import acc_density
@@ -157,7 +157,7 @@ class FixedLagSmoother(Estimator):
     def initialise(self, imu: ImuSeq) -> dict:
         p = self.params
         q0, b0, at_rest = initial_window(imu, p.init_s)
-        dens, g = rest_statistics(imu, p.init_s)
+        dens, g = initial_statistics(imu, p.init_s)
         self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_prior_std(p, imu, dens),
                                       imu.sample_timing == "end", acc_density(p, imu, at_rest, g), at_rest)
         info = {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),

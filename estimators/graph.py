@@ -14,7 +14,7 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
   and a sigma inflated by how far |acc| is from the rest magnitude and by how much the specific force moves
   inside the window (linear acceleration, shaking); windows with saturated samples get no factor;
 - a prior that fixes the tilt from the rest window and anchors yaw only weakly;
-- a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``rest_mask``: gyro and specific
+- a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``still_window_mask``: gyro and specific
   force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
@@ -33,7 +33,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, InputError, runs
 from . import kernels as K
-from .base import Params, resolve_scale_std, rest_statistics, scaled_gyro_density2
+from .base import Params, resolve_scale_std, initial_statistics, scaled_gyro_density2
 
 jit = K.jit
 
@@ -380,7 +380,7 @@ def rest_block_index(t, p: GraphParams, t_origin: float):
     return np.floor((np.asarray(t, float) - t_origin) / p.rest_block_s + 1e-9).astype(np.int64)
 
 
-def rest_mask(t, gyr, acc, valid, b0, p: GraphParams, t_origin: float) -> np.ndarray:
+def still_window_mask(t, gyr, acc, valid, b0, p: GraphParams, t_origin: float) -> np.ndarray:
     """Samples inside a still window (``rest_blocks``), blocks counted from t_origin."""
     n = len(t)
     if n == 0:
@@ -456,7 +456,7 @@ class GraphBuilder:
         self.gyr = imu.gyr_rad_s
         self.valid = imu.gyr_valid_or_all()
         self.sat = imu.saturated if imu.saturated is not None else np.zeros(len(imu), bool)
-        dens, self.g_rest = rest_statistics(imu, p.init_s)
+        dens, self.g_rest = initial_statistics(imu, p.init_s)
         self.bias_prior_std = bias_prior_std(p, imu, dens)
         self.gyr_density = (dens * p.gyr_noise_scale) if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         # floor: a near-noiseless gyro makes the AHRS factors so stiff against the weak yaw prior that iSAM2
@@ -479,7 +479,7 @@ class GraphBuilder:
         self.acc_sigma, self.acc_norm = acc_sigmas(p, self.mean_acc, self.spread, self.g_rest)
         self.acc_sigma = self.acc_sigma * self.widen
         self.half = half
-        self.rest = (rest_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
+        self.rest = (still_window_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
                      else np.zeros(len(imu), bool))
 
     def priors(self, g) -> None:

@@ -28,7 +28,7 @@ import numpy as np
 
 from orientrack.data.model import G
 from . import kernels as K
-from .base import Estimator, Params, resolve_scale_std, rest_statistics
+from .base import Estimator, Params, resolve_scale_std, initial_statistics
 from .unscented import (N_ERR, NumericalError, cap_heading_variance, correct_state, gravity_measurement, kalman_update,
                         measurement_moments, pack, process_covariance, unknown_step, unscented_predict, work_buffers,
                         world_cov)
@@ -255,7 +255,7 @@ class UkfBase(Estimator):
         self._input_kappa = imu.gyr_scale_std
         self._end_timed = imu.sample_timing == "end"
         info = super().initialise(imu)
-        dens, g = rest_statistics(imu, self.params.init_s)
+        dens, g = initial_statistics(imu, self.params.init_s)
         self.state["noise"] = self._noise(imu.rate_hz, dens, g)
         info["gyr_noise_rad_s_sqrt_hz"] = dens if dens is not None else self.params.gyr_noise_rad_s_sqrt_hz
         info["g_rest_m_s2"] = g

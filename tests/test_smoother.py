@@ -163,10 +163,10 @@ def _noisy(truth, gyr_bias=None, seed=0, gyr_density=0.001, acc_density=0.005):
 
 
 @pytest.mark.parametrize("rate", [50.0, 1000.0])
-def test_rest_mask_finds_the_still_windows_and_nothing_in_motion(rate):
+def test_still_window_mask_finds_the_still_windows_and_nothing_in_motion(rate):
     """Rate independent (block means): the simulated rest windows are found at 50 and 1000 Hz, no sample turning
     faster than 0.05 rad/s is called still, and a frozen-gyro stretch is never still."""
-    from orientrack.estimators.graph import rest_mask
+    from orientrack.estimators.graph import still_window_mask
     from orientrack.estimators.smoother import SmootherParams
     spec = dataclasses.replace(SHORT.clean(), rate_hz=rate, duration_s=30.0, rest_windows=((12.0, 4.0),))
     truth = sim.simulate(spec, seed=4)[4]
@@ -174,7 +174,7 @@ def test_rest_mask_finds_the_still_windows_and_nothing_in_motion(rate):
     valid = np.ones(len(imu), bool)
     t_rel = imu.t_s - imu.t_s[0]
     valid[(t_rel > 22.0) & (t_rel < 25.0)] = False
-    m = rest_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, valid, np.zeros(3), SmootherParams(), imu.t_s[0])
+    m = still_window_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, valid, np.zeros(3), SmootherParams(), imu.t_s[0])
     for a, b in truth.rest_windows:
         inner = (imu.t_s > a + 0.2) & (imu.t_s < b - 0.2)
         assert m[inner].mean() > 0.9, (a - imu.t_s[0], m[inner].mean())
@@ -283,11 +283,11 @@ def test_fixed_lag_spread_is_the_low_passed_squared_deviation():
 def test_fixed_lag_finds_the_batch_rest_intervals_causally():
     """The fixed lag applies the batch smoother's rest test to running sums of its newest blocks: the still time it
     gives zero-rotation factors to matches the batch smoother's within one keyframe interval per rest window."""
-    from orientrack.estimators.graph import rest_mask
+    from orientrack.estimators.graph import still_window_mask
     from orientrack.estimators.smoother import SmootherParams
     spec = dataclasses.replace(SHORT.clean(), duration_s=32.0, rest_windows=((12.0, 4.0), (22.0, 5.0)))
     imu = _noisy(sim.simulate(spec, seed=9)[4])
-    m = rest_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, np.ones(len(imu), bool), imu.gyr_rad_s[:100].mean(axis=0),
+    m = still_window_mask(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, np.ones(len(imu), bool), imu.gyr_rad_s[:100].mean(axis=0),
                   SmootherParams(), imu.t_s[0])
     still_s = float(np.sum(np.diff(imu.t_s)[m[:-1] & m[1:]]))
     fl = estimators.make("smoother_fixed_lag")
