@@ -166,6 +166,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     """Run the benchmark described by ``cfg``; write results atomically to ``out_dir``; return the summary."""
     b = cfg["bench"]
     root, simulated = resolve_root(cfg)
+    if b["calibration"] == "auto":  # the simulated rig's calibration learned from its truth, as a user's would be
+        with_truth = [n for n in root.datasets() if root.has_vicon(n)] if simulated else []
+        b["calibration"] = "loo" if len(with_truth) >= 2 else "seed"
     all_ds = root.datasets()
     want = parse_datasets(b["datasets"])
     datasets = all_ds if want is None else want
@@ -226,7 +229,10 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg after constant heading offset removal, "
                  f"first {b['skip_s']} s skipped; kS/s = thousand IMU samples per second")
     else:
-        title = (f"orientrack bench: {'simulated' if simulated else root.root} datasets {datasets}, "
+        what = ("simulated datasets (a raw-count rig whose scales, offsets and axes are off its datasheet, a "
+                "drifting gyro bias, rotation up to 2.5 rad/s with linear acceleration)" if simulated
+                else f"{root.root} datasets")
+        title = (f"orientrack bench: {what} {datasets}, "
                  f"{cal_note[b['calibration']]}{'' if b['repair'] else ', faults NOT repaired'}; RMSE deg after "
                  f"constant heading offset removal, first {b['skip_s']} s skipped; kS/s = thousand IMU samples per "
                  f"second")

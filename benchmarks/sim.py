@@ -320,6 +320,21 @@ def write_si(path, spec: SimSpec = BROAD_SPEC, seed: int = 0, gyr_matrix=None) -
     return s.truth
 
 
+# the example recording that ships with the package (data/examples): a hand-turned 6-axis IMU at 100 Hz
+EXAMPLE_SPEC = SimSpec(duration_s=30.0, rate_hz=100.0, stamp_jitter_s=0.0, rest_start_s=3.0,
+                       rest_windows=((16.0, 2.0),), max_rate_rad_s=3.0, lin_acc_m_s2=1.0, vicon_nan_fraction=0.0)
+EXAMPLE_NAME = "hand_turned"
+
+
+def write_example(folder, seed: int = 3) -> Path:
+    """The example recording into folder: ``hand_turned.csv`` (an SI CSV, EXAMPLE_SPEC's motion with a drifting
+    gyro bias, white noise and linear acceleration) and ``hand_turned.truth.csv`` (its orientation, sensor to world).
+    Returns the recording's path."""
+    path = Path(folder) / f"{EXAMPLE_NAME}.csv"
+    write_si(path, EXAMPLE_SPEC, seed=seed)
+    return path
+
+
 def _generate_trials(root, n_trials: int, seed: int, spec: SimSpec, write, suffix: str) -> Path:
     """n_trials simulated recordings NN_sim_*<suffix> under root, each written by ``write(path, spec, seed)``,
     with a trials.json (groups: slow / fast rotation)."""

@@ -14,9 +14,9 @@ DEFAULTS = {
         "cam_dir": "",  # camera folder when it is not <data_root>/cam
         "datasets": "all",  # "all", "1-9", "1,3,5" or a list of ints
         "estimators": [],  # empty: every estimator available in this installation
-        # a raw rig's calibration: seed (datasheet) | rig (rig_file) | loo (fitted on the other datasets' truth).
-        # SI recordings are read as they are: seed
-        "calibration": "seed",
+        # a raw rig's calibration: seed (datasheet) | rig (rig_file) | loo (fitted on the other datasets' truth) |
+        # auto (loo for the simulated rig of 2+ datasets, else seed). SI recordings are read as they are: seed
+        "calibration": "auto",
         "rig_file": "",  # with calibration rig: the rig calibration TOML (empty: calibration/rigs/ese650.toml)
         "repair": True,  # handle frozen gyro, gaps, NaN samples and saturation (calibration/pipeline.py)
         "refresh_bias": False,  # re-measure the gyro bias in every detected rest interval (interpolated between)
@@ -173,8 +173,8 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                     merged = {**cfg["estimators"].get(name, {}), **params}
                     make_params(name, merged, f"{where} [estimators.{name}]")
                     cfg["estimators"][name] = merged
-    if cfg["bench"]["calibration"] not in ("seed", "rig", "loo"):
-        raise InputError(f"calibration must be seed, rig or loo, got {cfg['bench']['calibration']!r}")
+    if cfg["bench"]["calibration"] not in ("auto", "seed", "rig", "loo"):
+        raise InputError(f"calibration must be auto, seed, rig or loo, got {cfg['bench']['calibration']!r}")
     for section, key, *bounds in _RANGES:
         if not _in_range(cfg[section][key], *bounds):
             raise InputError(f"[{section}] {key} must be {_range_text(*bounds)}, got {cfg[section][key]!r}")

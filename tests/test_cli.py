@@ -49,7 +49,7 @@ def test_dataset_without_truth_is_listed(sim_root, tmp_path, capsys):
 @pytest.mark.parametrize("cfgfile", sorted((REPO / "data" / "configs").glob("*.toml")), ids=lambda p: p.name)
 def test_shipped_config_files_load(cfgfile):
     cfg = estimators.load_config(str(cfgfile))
-    assert cfg["bench"]["calibration"] in ("seed", "rig", "loo")
+    assert cfg["bench"]["calibration"] in ("auto", "seed", "rig", "loo")
 
 
 def test_config_unknown_keys_are_named(tmp_path):
@@ -297,6 +297,19 @@ def test_track_live_reads_a_byte_order_mark_and_skips_a_corrupt_row():
     assert len(r.stdout.splitlines()) == 200 and "0.500000000," not in r.stdout
 
 
+def test_main_job_separates_the_estimators(tmp_path, monkeypatch, capsys):
+    """The README's main job as it stands: the simulated rig calibrated leave-one-dataset-out from its own truth,
+    where the smoother, the UKF and gyro integration score apart (each at most 0.8 times the next)."""
+    monkeypatch.chdir(tmp_path)
+    assert bench_main(["--all-datasets", "--estimators", "gyro,ukf,smoother", "--no-plots",
+                       "--out", str(tmp_path / "run")]) == 0
+    assert "leave-one-dataset-out calibration" in capsys.readouterr().out
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    mean = {e: np.mean([r["results"][e]["scores"]["total_rmse_deg"] for r in s["rows"] if r["has_gt"]])
+            for e in ("gyro", "ukf", "smoother")}
+    assert mean["smoother"] < 0.8 * mean["ukf"] and mean["ukf"] < 0.8 * mean["gyro"], mean
+
+
 def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys):
     """The README's main job (no data root: the simulator), here with one dataset and its rendered camera."""
     monkeypatch.chdir(tmp_path)
@@ -304,7 +317,7 @@ def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys
                      "--panorama", "--out", str(tmp_path / "run")])
     assert rc == 0, capsys.readouterr().err
     out = capsys.readouterr().out
-    assert "simulated datasets [1]" in out and "panoramas" in out
+    assert "simulated datasets (a raw-count rig" in out and "[1], seed (datasheet)" in out and "panoramas" in out
     assert (tmp_path / "results" / ".sim" / "seed0-n1" / "cam" / "cam1.mat").is_file()
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["simulated"] and s["panorama"]["1"]["status"] == "ok"
