@@ -73,8 +73,7 @@ class RigCalibration:
     # relative accelerometer scale uncertainty (0: none stated); the seed states its datasheet tolerance
     acc_scale_std: float = 0.0
     # which interval a sample's rate covers (ImuSeq.sample_timing): the ESE650 rig's ADC samples hold over the step
-    # after their stamp, "start" (smoother velocity model, leave-one-out on ESE650 1-9: total 2.03 deg with "start",
-    # 2.17 with "end"; docs/results.md)
+    # after their stamp, "start"
     sample_timing: str = "start"
     source: dict = field(default_factory=dict, compare=False)
 

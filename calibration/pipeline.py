@@ -15,7 +15,7 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
   stay on theirs) of the rate or the specific force: replaced by the line through its neighbours (``despike``);
 - SI recordings: a channel clipped at its full scale (calibration.faults.clipped_mask). A clipped specific force is
   reconstructed (``declip``) and flagged saturated, so that the estimators also widen or skip it; a clipped rate
-  is noted, kept (the rotation over it is underestimated; marking it unknown scores worse: docs/results.md) and
+  is noted, kept (the rotation over it is underestimated) and
   flagged (``ImuSeq.gyr_clipped``: the smoother's velocity model widens the rotation about a clipped axis).
 """
 from __future__ import annotations

@@ -90,7 +90,7 @@ def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, 
 
 def resolve_scale_std(param: float | None, stated: float | None, default: float) -> float:
     """Relative gyro scale uncertainty: the parameter if given, else what the calibration states (if > 0),
-    else the estimator's default (leave-one-out tuned with the fitted rig calibration, docs/tuning/README.md)."""
+    else the estimator's default (its class's default_gyr_scale_std)."""
     if param is not None:
         return float(param)
     if stated is not None and stated > 0:

@@ -44,63 +44,37 @@ from .velocity import acc_density
 
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(GraphParams):
-    """The filtered estimate corrects more often and with less weight per correction than the batch one. Its own
-    leave-one-dataset-out choices on ESE650: key_dt_s (docs/tuning/smoother_fixed_lag_key_dt.md), the tilt freed
-    where the gyro carries no rate (smoother_fixed_lag_unknown_rate.md), the gate (smoother_fixed_lag_noise_gate.md),
-    the delay of the lagged output (smoother_fixed_lag_lagged.md). The accelerometer's low-pass (tau_acc_s) with
-    acc_sigma_rad, the random walk, gyr_noise_scale and the gyro scale uncertainty (the class default):
-    leave-one-recording-out across ESE650 and BROAD (docs/tuning/smoother_fixed_lag_corpora*.md; the second grid's
-    cost prefers acc_sigma_rad 0.3, 0.991 vs 1.029 at a scale uncertainty of 0.02, but with it the fixed lag
-    falls below the gyro-only floor on simulated violent motion, 2.10 vs 2.04 deg, tests/test_timing.py, so 1.0,
-    the first grid's choice; at a scale uncertainty of 0.05 every fold chooses 1.0 among 0.5 / 1 / 2,
-    smoother_fixed_lag_corpora_acc_sigma.md; these grids widened all three axes by the scale term, the per-axis
-    model widens each axis by its own rate; with the spread gate: smoother_fixed_lag_corpora_spread.md). The motion model: the gravity-direction one scores 0.927 across the
-    corpora (smoother_fixed_lag_corpora_scale_axis.md) against 1.014 for the velocity model with the batch smoother's random walks at 0.2 s
-    keyframes (data/configs/fixed_lag_velocity.toml; docs/tuning/smoother_fixed_lag_velocity_scale_axis.md,
-    smoother_fixed_lag_velocity_key_dt.md)."""
+    """The fixed-lag smoother: GraphParams with its own defaults (it corrects more often and with less weight per
+    correction than the batch smoother), the iSAM2 window, its outputs and the specific-force low-pass."""
     motion_model: str = "attitude"
-    # the velocity model without gravity-direction factors: BROAD's mean inclination 1.10 deg against 1.45 with 0.3
-    # (the other defaults here), and 4.67 with 0.3 and the batch's acc_sigma_rad, gate and robust_k
     velocity_acc_sigma_scale: float | None = None
     acc_sigma_rad: float = 1.0
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
-    acc_gate_m_s2: float = 1.6  # docs/tuning/smoother_fixed_lag_noise_gate.md (folds split; the batch one's 0.8 not taken)
+    acc_gate_m_s2: float = 1.6
     robust_k: float = 2.0
     key_dt_s: float = 0.05
-    # without the future the tilt in a frozen-gyro spell can only come from the accelerometer: free it
-    unknown_rate_rad_sqrt_s: float = 5.0
-    # the world yaw is arbitrary (the initial heading defines it): fix that gauge. Left weak, as in the batch
-    # smoother, iSAM2's one linearised step per keyframe lets the whole window turn in yaw whenever the
-    # accelerometer pulls the tilt: 2.3 deg of yaw error in 15 s on simulated data with an exact gyro
+    unknown_rate_rad_sqrt_s: float = 5.0  # without the future, a frozen-gyro spell's tilt comes from the accelerometer
+    # fixes the world yaw's gauge: weaker, iSAM2's one linearised step per keyframe lets the whole window turn in
+    # yaw whenever the accelerometer pulls the tilt
     init_yaw_std_rad: float = 1e-3
-    lag_s: float = 3.0  # fixed-lag window, s
-    relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this (gtsam's default 0.1)
-    relin_skip: int = 1  # ... checked every relin_skip-th update (gtsam's default 10)
-    # ... checked only down the Bayes tree from the cliques the new factors touch, stopping at a clique none of whose
-    # variables exceeds the threshold (gtsam's enablePartialRelinearizationCheck); off: every variable is checked.
-    # On: 1.3-1.5 x faster at BROAD 2.80 against 2.79 (docs/tuning/smoother_fixed_lag_corpora_relin_partial.md, whose
-    # cost prefers off by 0.002): on, for the speed target (docs/results.md)
+    lag_s: float = 3.0  # the fixed-lag window, s
+    relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this, rad
+    relin_skip: int = 1  # ... checked every relin_skip-th update
+    # ... checked only down the Bayes tree from the cliques the new factors touch (gtsam's
+    # enablePartialRelinearizationCheck); off: every variable is checked
     relin_partial: bool = True
-    # "lagged" (rows delay_s to delay_s + 2 key_dt_s late) or "filtered" (each sample's estimate from the samples up
-    # to it: no latency). Both measured in docs/results.md (benchmarks/spells.py: where the gyro has no rate, the
-    # filtered estimate has only the accelerometer); the delay trades latency for accuracy, 0.1 s is two keyframes
+    # "lagged" (each row delay_s to delay_s + 2 key_dt_s after its sample) or "filtered" (each sample's estimate from
+    # the samples up to it: no latency)
     output: str = "lagged"
     delay_s: float | None = 0.1  # delay of the lagged output, s (<= lag_s); None: the whole lag_s
-    # each keyframe's gravity direction is the specific force low-passed with this time constant (s) in the
-    # estimated world frame (linear acceleration averages out, gravity does not); None: the mean since the last keyframe
+    # each keyframe's gravity direction is the specific force low-passed with this time constant in the estimated
+    # world frame, s (linear acceleration averages out, gravity does not); None: the mean since the last keyframe
     tau_acc_s: float | None = 1.0
     # each keyframe's gravity-direction sigma times sqrt(1 + d2 / this^2), d2 the low-passed specific force's mean
-    # squared deviation from its low-pass (m^2/s^4; violent motion weighs the direction down, as ukf's gate of
-    # the same name); None: off. Leave-one-recording-out across ESE650 and BROAD with acc_sigma_rad
-    # (docs/tuning/smoother_fixed_lag_corpora_spread.md): 11 with acc_sigma_rad 1 costs 0.946 against 0.966 without
-    # the gate; the folds choose 6 with acc_sigma_rad 0.7 (0.928), whose heading on exact gyro data turns 0.51 deg
-    # in 15 s at 1000 Hz (tests/test_smoother.py holds it within 0.3; 0.30 at acc_sigma_rad 1): a choice under that
+    # squared deviation from its low-pass (m^2/s^4), m/s^2; None: off
     acc_spread_gate_m_s2: float | None = 11.0
-    # each keyframe's gravity-direction sigma times 1 + this * s, s the share of saturated samples (a clipped
-    # specific force, reconstructed or not) in the low-pass (their indicator low-passed with tau_acc_s): what they
-    # read is off by an unknown amount, and the low-pass carries it for seconds; None: off. Chosen among 10, 30, 100
-    # and 300 on clipped BROAD trials and a simulated recording (docs/results.md, Clipped channels); nothing changes
-    # where no sample is saturated
+    # each keyframe's gravity-direction sigma times 1 + this * s, s the share of saturated samples in the low-pass;
+    # None: off
     saturated_sigma_gain: float | None = 100.0
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
     POSITIVE = GraphParams.POSITIVE + ("lag_s", "relin_threshold_rad", "relin_skip", "tau_acc_s",
@@ -131,9 +105,7 @@ class FixedLagSmoother(Estimator):
     name = "smoother_fixed_lag"
     Params = FixedLagParams
     streaming = True
-    # per gyro axis; leave-one-recording-out across ESE650 and BROAD, 29 of 29 folds among 0.05 / 0.07 / 0.087 / 0.1
-    # (docs/tuning/smoother_fixed_lag_corpora_scale_axis.md); 0.12 and 0.15 score BROAD 3.10 and 3.83
-    default_gyr_scale_std = 0.087
+    default_gyr_scale_std = 0.087  # relative gyro scale uncertainty (per axis) when neither params nor calibration say
     _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
     def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True,

@@ -37,68 +37,57 @@ from .base import Params, resolve_scale_std, initial_statistics, scaled_gyro_den
 
 jit = K.jit
 
-# rad/s/sqrt(Hz): ESE650's gyro once scaled is about twice this; BROAD's (about 1e-4 at rest, 2e-4 scaled) is below
-# it, so the floor sets BROAD's density (the batch smoother's BROAD mean moves by 0.01 deg from 1e-3 to 2e-4)
+# rad/s/sqrt(Hz): the lowest gyro density the smoothers' factors take (a near-noiseless gyro makes the gyro factors so
+# stiff against the weak yaw prior that iSAM2 and gtsam.Marginals find the system indeterminate)
 SMOOTHER_GYR_FLOOR = 1e-3
 
 
 @dataclasses.dataclass(frozen=True)
 class GraphParams(Params):
     """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors,
-    and the velocity motion model. acc_sigma, acc_gate and robust_k (the gravity-direction factors):
-    leave-one-dataset-out on ESE650; the velocity model's weights: leave-one-recording-out across ESE650 and BROAD
-    with the batch smoother (docs/tuning/README.md); the rest a priori unless a subclass says otherwise."""
-    init_s: float = 1.0  # rest window at the start: tilt prior, bias prior, gyro noise, s
-    key_dt_s: float = 0.4  # keyframe spacing, s (with velocity_acc_sigma_scale: docs/tuning/smoother_corpora_key_dt.md)
-    bias_dt_s: float = 2.0  # gyro-bias segment length, s
-    gyr_noise_rad_s_sqrt_hz: float = 0.0012  # used when no rest window is found
-    gyr_noise_scale: float = 10.0  # multiplies the rest-window density (scale-factor error in motion)
-    bias_rw_rad_s2_sqrt_hz: float = 0.00001  # gyro bias random walk between segments
-    bias_prior_std_rad_s: float = 0.01  # the bias prior when the initial window is not at rest (or not from_rest)
-    bias_prior_from_rest: bool = True  # at rest: the standard error of the window's mean rate instead
-    acc_sigma_rad: float = 0.1  # gravity-direction sigma of one keyframe factor when at rest, rad
-    acc_gate_m_s2: float = 0.8  # sigma *= sqrt(1 + (d / gate)^2 + (spread / gate)^2)
+    and the velocity motion model. Each field: meaning, unit; its default is the value here unless the estimator's
+    params class sets its own. The reports behind the defaults: benchmarks/studies/reports/README.md."""
+    init_s: float = 1.0  # the initial window (tilt, bias and gyro noise from it when it is at rest), s
+    key_dt_s: float = 0.4  # keyframe spacing, s
+    bias_dt_s: float = 2.0  # length of one gyro-bias segment (a constant bias per segment), s
+    gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density when the initial window is not at rest
+    gyr_noise_scale: float = 10.0  # the gyro density measured at rest times this (scale-factor error in motion)
+    bias_rw_rad_s2_sqrt_hz: float = 0.00001  # gyro-bias random walk between segments, rad/s^2/sqrt(Hz)
+    bias_prior_std_rad_s: float = 0.01  # prior std of the first bias when the initial window is not at rest, rad/s
+    bias_prior_from_rest: bool = True  # at rest: the prior std is the standard error of the window's mean rate
+    acc_sigma_rad: float = 0.1  # sigma of one keyframe's gravity-direction factor when |a| = g and steady, rad
+    acc_gate_m_s2: float = 0.8  # that sigma times sqrt(1 + (d / gate)^2 + (spread / gate)^2), d = |a| - g, m/s^2
     robust: str = "cauchy"  # robust loss of the gravity-direction factors: none | huber | cauchy | gm
     robust_k: float = 4.0  # the loss's threshold, in sigmas
-    init_tilt_std_rad: float = 0.05  # prior on the initial tilt, rad
-    init_yaw_std_rad: float = 1.0  # prior on the initial heading (the world yaw's gauge), rad
-    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over a keyframe interval without gyro rate
-    # the velocity model's rotation random walk about a body axis while its rate is clipped (ImuSeq.gyr_clipped;
-    # chosen on clipped BROAD trials: docs/results.md, Clipped channels)
-    clipped_rate_rad_sqrt_s: float = 0.1
-    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else tuned
-    # what a scale uncertainty widens (base.scaled_gyro_density2): "each" axis by its own rate, or "all" axes by the
-    # whole rate
-    gyr_scale_axes: str = "each"
-    # rest: where the gyro and the specific force stay still for rest_min_s, the rig does not turn: those
-    # keyframe intervals get a zero-rotation factor. Thresholds a priori (VQF-like), on rest_block_s block means
-    # so that they do not depend on the sample rate
+    init_tilt_std_rad: float = 0.05  # prior std of the initial tilt, rad
+    init_yaw_std_rad: float = 1.0  # prior std of the initial heading (the world yaw's gauge), rad
+    unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over time without gyro rate, rad/sqrt(s)
+    clipped_rate_rad_sqrt_s: float = 0.1  # random walk about a body axis while its rate is clipped, rad/sqrt(s)
+    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else the class's
+    gyr_scale_axes: str = "each"  # what the scale uncertainty widens: "each" axis by its own rate, "all" by |omega|
+    # still windows: where the gyro's and the specific force's rest_block_s block means stay within rest_gyr_dev_rad_s
+    # and rest_acc_dev_m_s2 of their mean for rest_min_s, and the mean rate within rest_gyr_mean_rad_s of the initial
+    # bias, the keyframe intervals get a zero-rotation factor (rest_factors)
     rest_factors: bool = True
-    rest_min_s: float = 1.5
-    rest_block_s: float = 0.1
-    rest_gyr_dev_rad_s: float = 0.02  # block means of the gyro within this of the window's mean
-    rest_gyr_mean_rad_s: float = 0.01  # the window's mean rate within this of the initial bias
-    rest_acc_dev_m_s2: float = 0.2  # block means of the specific force within this of the window's mean
-    rest_rate_std_rad_s: float = 1e-3  # rotation rate left at rest (vibration): the zero-rotation sigma per second
-    output_cov: bool = False  # output the world-frame attitude covariance, rad^2
-    # motion model: "velocity" (keyframe velocity and position, preintegrated IMU factors: estimators/velocity.py)
-    # or "attitude" (gravity-direction factors on the averaged specific force, gated by |a| - g)
+    rest_min_s: float = 1.5  # s
+    rest_block_s: float = 0.1  # s
+    rest_gyr_dev_rad_s: float = 0.02  # rad/s
+    rest_gyr_mean_rad_s: float = 0.01  # rad/s
+    rest_acc_dev_m_s2: float = 0.2  # m/s^2
+    rest_rate_std_rad_s: float = 1e-3  # the zero-rotation factor's sigma per second (vibration at rest), rad/s
+    output_cov: bool = False  # also output the world-frame attitude covariance, rad^2
+    # "velocity": keyframe velocity and position, preintegrated IMU factors (estimators/velocity.py); "attitude":
+    # gravity-direction factors on the averaged specific force alone
     motion_model: str = "velocity"
-    # the velocity model keeps the gravity-direction factors with their sigma times this; None: drops them
-    velocity_acc_sigma_scale: float | None = 0.1
+    velocity_acc_sigma_scale: float | None = 0.1  # velocity model: gravity-direction sigmas times this; None: none
     acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
-    acc_noise_scale: float = 10.0  # multiplies the rest-window density (lever arm, vibration, scale error)
-    # a saturated (clipped, reconstructed) specific-force sample may be off by this much, m/s^2, for as long as it is
-    # held: the velocity model's IMU factor over it widens by that times the saturated time
-    # (velocity.interval_acc_density; chosen on clipped BROAD trials: docs/results.md, Faults and bad input)
-    saturated_acc_m_s2: float = 3.0
-    pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started
-    vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this
-    rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest
-    # the accelerometer bias (the calibration's residual): its prior and random walk
-    # (leave-one-recording-out across ESE650 and BROAD: docs/tuning/smoother_corpora_acc_bias.md)
-    acc_bias_prior_std_m_s2: float = 0.003
-    acc_bias_rw_m_s3_sqrt_hz: float = 0.0001
+    acc_noise_scale: float = 10.0  # the accelerometer density measured at rest times this (lever arm, vibration)
+    saturated_acc_m_s2: float = 3.0  # how far a saturated specific-force sample may be off, for as long as it is held
+    pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started, m
+    vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this, m/s
+    rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest, m/s
+    acc_bias_prior_std_m_s2: float = 0.003  # prior std of the accelerometer bias (the calibration's residual), m/s^2
+    acc_bias_rw_m_s3_sqrt_hz: float = 0.0001  # its random walk, m/s^3/sqrt(Hz)
     POSITIVE = ("init_s", "key_dt_s", "bias_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale",
                 "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
                 "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "clipped_rate_rad_sqrt_s",

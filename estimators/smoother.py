@@ -17,25 +17,17 @@ from .velocity import run_velocity
 
 @dataclasses.dataclass(frozen=True)
 class SmootherParams(GraphParams):
-    """The batch smoother: GraphParams' defaults (its velocity model's weights, acc_noise_scale, pos/vel priors,
-    velocity_acc_sigma_scale and bias_rw were chosen leave-one-recording-out across ESE650 and BROAD with it:
-    docs/tuning/README.md), its own gyr_noise_scale and the solver's settings."""
+    """The batch smoother: GraphParams (their defaults) and the solver's settings."""
     max_iter: int = 50  # Levenberg-Marquardt iterations at most
-    # with the class default scale uncertainty (0.0015), leave-one-recording-out across the corpora
-    # (docs/tuning/smoother_corpora_gyr_noise.md)
-    gyr_noise_scale: float = 2.0
-    # the scale term widens every axis by the whole rate: chosen with it (per axis the cost prefers 0.003 and BROAD
-    # scores 2.51 against 2.37: docs/tuning/smoother_corpora_gyr_noise_each.md), and with the ESE650 seed's stated
-    # 10 % it scores better than per axis (docs/results.md, the seed row)
-    gyr_scale_axes: str = "all"
-    rel_tol: float = 1e-5  # LM stops when the error falls by less than this fraction (the tail is flat)
-    # keyframe spacing (s) over a run of samples without gyro rate (None: key_dt_s there too), where only the
-    # accelerometer sees the rotation; the gravity-direction factors and keyframe priors there are widened by
-    # sqrt(key_dt_s / this), so their weight per second stays that of the regular keyframes
+    gyr_noise_scale: float = 2.0  # the gyro density measured at rest times this
+    gyr_scale_axes: str = "all"  # the gyro scale uncertainty widens every axis by |omega|
+    rel_tol: float = 1e-5  # Levenberg-Marquardt stops when the error falls by less than this fraction
+    # keyframe spacing over a run of samples without gyro rate, s (None: key_dt_s there too), where only the
+    # accelerometer sees the rotation; the gravity-direction factors and keyframe priors there widen by
+    # sqrt(key_dt_s / this), so that their weight per second stays that of the regular keyframes
     unknown_rate_key_dt_s: float | None = 0.2
-    # the velocity model's instant of each accelerometer sample inside the interval the sample covers (its
-    # sample_timing), as a fraction of that interval: 0.5 its middle (a sample that averages its interval: gtsam's
-    # exact preintegration holds the body-frame specific force over the interval), 1 its end, 0 its start
+    # the instant of each specific-force sample inside the interval the sample covers (its sample_timing), as a
+    # fraction of the interval: 0.5 its middle (a sample that averages its interval), 1 its end, 0 its start
     acc_instant_frac: float = 0.5
     POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "unknown_rate_key_dt_s")
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("acc_instant_frac",)
@@ -53,8 +45,7 @@ class Smoother(Estimator):
     name = "smoother"
     Params = SmootherParams
     streaming = False
-    # leave-one-recording-out across the corpora with gyr_noise_scale (docs/tuning/smoother_corpora_gyr_noise.md)
-    default_gyr_scale_std = 0.0015
+    default_gyr_scale_std = 0.0015  # relative gyro scale uncertainty when neither the params nor the calibration say
 
     def _init_state(self, q0, b0):
         return {}

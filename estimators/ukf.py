@@ -51,19 +51,16 @@ class UkfCommonParams(Params):
     mean: str = "gradient"  # quaternion mean: "gradient" (Kraft) or "eigen" (principal eigenvector)
     mean_iter: int = 20  # at most this many gradient steps of the quaternion mean
     mean_tol_rad: float = 1e-9  # the gradient mean stops when its step is below this, rad
-    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else a tuned default
+    gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else the class's
     output_cov: bool = True  # output the world-frame attitude covariance, rad^2
     heading_std_cap_rad: float | None = 0.2  # the heading error's std is kept at most this, rad; None: unbounded
     tau_acc_s: float | None = 1.0  # low-pass of the specific force in the estimated world frame, s; None: per sample
     # R_acc *= 1 + v / gate^2, v (m^2/s^4) the specific force's mean squared deviation from its low-pass (same
     # tau_acc_s, world frame): the low-passed direction is trusted less while the specific force changes (linear
-    # acceleration, a lever arm in fast rotation); None: off. Leave-one-recording-out across ESE650 and BROAD with
-    # acc_noise_m_s2 (docs/tuning/ukf_corpora_spread.md, ukf_bias_corpora_spread.md)
+    # acceleration, a lever arm in fast rotation), m/s^2; None: off
     acc_spread_gate_m_s2: float | None = 2.0
     # R_acc *= (1 + this * s)^2, s the share of saturated samples (a clipped specific force, reconstructed or not) in
-    # the low-pass (their indicator low-passed with tau_acc_s): what they read is off by an unknown amount, and the
-    # low-pass carries it for seconds; None: off. Chosen among 10, 30, 100 and 300 on clipped BROAD trials and a
-    # simulated recording (docs/results.md, Clipped channels); nothing changes where no sample is saturated
+    # the low-pass (their indicator low-passed with tau_acc_s); None: off
     saturated_sigma_gain: float | None = 10.0
     POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "acc_gate_m_s2", "mean_iter", "mean_tol_rad",
                 "heading_std_cap_rad", "tau_acc_s", "acc_spread_gate_m_s2", "saturated_sigma_gain")
@@ -73,20 +70,15 @@ class UkfCommonParams(Params):
 
 @dataclasses.dataclass(frozen=True)
 class UkfParams(UkfCommonParams):
-    """omega_process and the scale uncertainty: leave-one-dataset-out tuning on ESE650 1-9 with the refined rig fit
-    (docs/tuning/ukf_joint_edge.md); acc_noise, acc_gate, tau_acc_s and heading_std_cap_rad: leave-one-recording-out
-    across ESE650 and BROAD (docs/tuning/ukf_corpora*.md); acc_spread_gate: the one point of its grid that keeps the
-    filter above `gyro` on every recording and within 1 deg of offline VQF with the seed calibration
-    (docs/tuning/ukf_corpora_spread.md: the cost alone prefers acc_noise 2.4, which breaks both). plain=True is the
-    paper's filter exactly (no heading cap, no low-pass, no spread gate), for the cross-check tests."""
+    """Kraft's filter: UkfCommonParams and omega's process model. plain=True is the paper's filter (no heading cap,
+    no low-pass, no spread gate, Kraft's order of propagation and measurement)."""
     omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
     init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
     plain: bool = False
     # "end"-timed recordings (ImuSeq.sample_timing): the gyro sample measures omega over the step that ends at it,
-    # before the step is propagated; False: Kraft's order (propagate with the previous omega, then measure) always.
-    # Leave-one-recording-out across ESE650 and BROAD: docs/tuning/ukf_corpora_timing.md
+    # before the step is propagated; False: Kraft's order (propagate with the previous omega, then measure) always
     sample_timing: bool = True
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
                                                  "init_rate_std_rad_s")

@@ -13,7 +13,7 @@ import numpy as np
 
 from orientrack.data.model import G
 from . import kernels as K
-from .unscented import (cap_heading_variance, correct_state, gravity_measurement, kalman_update_partial, mahalanobis2,
+from .unscented import (cap_heading_variance, correct_state, gravity_measurement, kalman_update_partial,
                         measurement_moments, pack, process_covariance, unknown_step, unscented_predict, work_buffers,
                         world_cov)
 from .ukf import UkfBase, UkfCommonParams
@@ -23,38 +23,23 @@ jit = K.jit
 
 @dataclasses.dataclass(frozen=True)
 class UkfBiasParams(UkfCommonParams):
-    """bias_rw and the scale uncertainty: leave-one-dataset-out tuning with the refined rig fit
-    (docs/tuning/ukf_bias_joint*.md; gyr_noise_scale from docs/tuning/ukf_bias.md); acc_noise, acc_gate, tau_acc_s,
-    the spread gate and bias_learn_gyr_rad_s: leave-one-recording-out across ESE650 and BROAD
-    (docs/tuning/ukf_bias_corpora*.md).
-    The attitude's process noise is the gyro's white noise (times gyr_noise_scale when measured at rest)."""
-    # with acc_spread_gate_m_s2 and the class's scale uncertainty (docs/tuning/ukf_bias_corpora_scale_noise*.md)
+    """The bias filter: UkfCommonParams with its own defaults, and the bias model. The attitude's process noise is
+    the gyro's white noise (times gyr_noise_scale when measured at rest)."""
     acc_noise_m_s2: float = 4.8
     heading_std_cap_rad: float | None = 0.05
-    saturated_sigma_gain: float | None = 30.0  # chosen as ukf's, on the same cases (docs/results.md, Clipped channels)
-    gyr_noise_scale: float = 3.0  # multiplies the rest-window density (covers scale-factor error in motion)
-    bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro bias random walk
-    # squared Mahalanobis distance of the accelerometer innovation beyond which its noise is inflated in proportion
-    # (11.34: 99 % for 3 degrees of freedom); None: off
-    innovation_gate: float | None = None
-    # a learning gate: the bias is corrected only while |gyr - b| is below this (rad/s) and ||acc| - g| below
-    # bias_learn_acc_m_s2; elsewhere only the attitude is (the bias a considered state); None: everywhere, its gain
-    # set by the filter's covariance and the accelerometer weighted down by the spread gate while the specific force
-    # changes. None is what leave-one-recording-out across ESE650 and BROAD chooses, and with the gate the filter
-    # falls below `gyro` on BROAD 32 and 34 (docs/tuning/ukf_bias_corpora_learn_gate*.md)
-    bias_learn_gyr_rad_s: float | None = None
-    bias_learn_acc_m_s2: float = 0.5
+    saturated_sigma_gain: float | None = 30.0
+    gyr_noise_scale: float = 3.0  # the gyro density measured at rest times this (scale-factor error in motion)
+    bias_rw_rad_s2_sqrt_hz: float = 0.0016  # gyro-bias random walk, rad/s^2/sqrt(Hz)
     init_bias_std_rad_s: float = 0.01  # initial bias error std, rad/s
-    POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale", "innovation_gate", "bias_learn_gyr_rad_s",
-                                           "bias_learn_acc_m_s2")
+    POSITIVE = UkfCommonParams.POSITIVE + ("gyr_noise_scale",)
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("bias_rw_rad_s2_sqrt_hz", "init_bias_std_rad_s")
 
 
 BIAS_SLOTS = ("q_proc2", "b_proc2", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
-              "sigma_scale", "unknown2", "kappa2", "end_timed", "maha2", "learn_gyr", "learn_acc", "heading_cap2",
+              "sigma_scale", "unknown2", "kappa2", "end_timed", "heading_cap2",
               "tau_acc", "spread_gate", "sat_gain")
 (BI_Q_PROC2, BI_B_PROC2, BI_R_ACC, BI_GATE, BI_G_REST, BI_EIGEN, BI_MEAN_ITER, BI_MEAN_TOL, BI_WANT_COV, BI_SIGMA_SCALE,
- BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_MAHA2, BI_LEARN_GYR, BI_LEARN_ACC, BI_HEADING_CAP2, BI_TAU_ACC,
+ BI_UNKNOWN2, BI_KAPPA2, BI_END_TIMED, BI_HEADING_CAP2, BI_TAU_ACC,
  BI_SPREAD_GATE, BI_SAT_GAIN) = range(len(BIAS_SLOTS))
 
 
@@ -79,9 +64,6 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
     unknown2 = cfg[BI_UNKNOWN2]
     kappa2 = cfg[BI_KAPPA2]
     end = cfg[BI_END_TIMED] > 0.5  # a sample's rate covers the step that ends at it (else the step that starts at it)
-    maha2 = cfg[BI_MAHA2]  # innovation gate (squared Mahalanobis distance); beyond it R grows in proportion; <= 0: off
-    learn_gyr = cfg[BI_LEARN_GYR]  # the bias is corrected only while |gyr - b| < learn_gyr (rad/s) ...
-    learn_acc = cfg[BI_LEARN_ACC]  # ... and ||acc| - g_rest| < learn_acc (m/s^2); <= 0: always
     heading_cap2 = cfg[BI_HEADING_CAP2]  # the heading error variance is kept at most this (rad^2); <= 0: unbounded
     tau_acc = cfg[BI_TAU_ACC]  # > 0: the specific force is low-passed with this time constant (s) in the estimated world
     # frame before its direction is measured (linear acceleration averages out, gravity does not); tw[5:10] holds it
@@ -111,18 +93,7 @@ def ukf_bias(t, gyr, acc, gv, av, q, b, P, tw, cfg, out_q, out_b, out_cov):
                 wk.Pzz[i, i] += r_a
             for i in range(3):
                 wk.innov[i] = wk.zm[i] - wk.zbar[i]
-            if maha2 > 0.0:
-                d2 = mahalanobis2(wk.innov, wk.Pzz, wk.Lv)
-                if d2 > maha2:  # an outlying direction (linear acceleration): trust it less, never drop it
-                    extra = r_a * (d2 / maha2 - 1.0) if d2 < 1e12 else 1e8
-                    for i in range(3):
-                        wk.Pzz[i, i] += extra
             n_free = P.shape[0]
-            if learn_gyr > 0.0:
-                wb = math.sqrt((tw[1] - b[0]) ** 2 + (tw[2] - b[1]) ** 2 + (tw[3] - b[2]) ** 2)
-                na = math.sqrt(acc[k, 0] ** 2 + acc[k, 1] ** 2 + acc[k, 2] ** 2)
-                if not (wb < learn_gyr and abs(na - g_rest) < learn_acc):
-                    n_free = 3  # the bias not observable enough here: keep it, correct the attitude only
             if not kalman_update_partial(wk.Pxz, wk.Pzz, wk.innov, P, wk.dx, wk.Lv, wk.Kg, n_free):
                 return k
             correct_state(wk.qbar, wk.xbar, wk.dx, wk.dq, q, b)
@@ -141,16 +112,14 @@ class UkfBias(UkfBase):
 
     name = "ukf_bias"
     Params = UkfBiasParams
-    # leave-one-recording-out across the corpora with acc_noise_m_s2 (docs/tuning/ukf_bias_corpora_scale_noise*.md)
-    default_gyr_scale_std = 0.02
+    default_gyr_scale_std = 0.02  # relative gyro scale uncertainty when neither the params nor the calibration say
 
     def _noise(self, rate_hz, dens, g):
         p = self.params
         d = dens * p.gyr_noise_scale if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         return pack(BIAS_SLOTS, **self._common_slots(rate_hz, g), q_proc2=d * d,
                     b_proc2=p.bias_rw_rad_s2_sqrt_hz ** 2, end_timed=getattr(self, "_end_timed", True),
-                    maha2=p.innovation_gate or 0.0, learn_gyr=p.bias_learn_gyr_rad_s or 0.0,
-                    learn_acc=p.bias_learn_acc_m_s2)
+)
 
     def _init_state(self, q0, b0):
         p = self.params

@@ -196,21 +196,6 @@ def cap_heading_variance(q, P, cap2):
             P[i, j] -= Ph[i] * Ph[j] / (s + r)
 
 
-@jit_inline
-def mahalanobis2(innov, Pzz, Lv):
-    """innov^T Pzz^-1 innov (Pzz symmetric positive-definite; Lv a work buffer); inf if it is not PD."""
-    m = innov.shape[0]
-    if not chol(Pzz, Lv):
-        return np.inf
-    y = np.empty(m)
-    for i in range(m):
-        a = innov[i]
-        for k in range(i):
-            a -= Lv[i, k] * y[k]
-        y[i] = a / Lv[i, i]
-    return float(np.sum(y * y))
-
-
 @jit
 def _sigma_mean(X, out):
     """out[i] = mean over the sigma points (rows) of X[:, i], for the first len(out) columns."""

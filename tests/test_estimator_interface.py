@@ -122,8 +122,8 @@ def test_params_are_checked_where_they_are_made(cls, values, msg):
 
 def test_optional_params_take_none_from_a_config():
     """None selects a field's named mode; TOML has no null, so the text "none" does too; an int serves as a float."""
-    p = estimators.make_params("ukf_bias", {"tau_acc_s": "none", "innovation_gate": None, "acc_gate_m_s2": 2})
-    assert p.tau_acc_s is None and p.innovation_gate is None and p.acc_gate_m_s2 == 2.0
+    p = estimators.make_params("ukf_bias", {"tau_acc_s": "none", "heading_std_cap_rad": None, "acc_gate_m_s2": 2})
+    assert p.tau_acc_s is None and p.heading_std_cap_rad is None and p.acc_gate_m_s2 == 2.0
     assert isinstance(p.acc_gate_m_s2, float)
     with pytest.raises(InputError, match="acc_noise_m_s2: must be a number, got None"):
         estimators.make_params("ukf_bias", {"acc_noise_m_s2": None})

@@ -55,8 +55,8 @@ def test_bias_ukf_nees_is_consistent():
     rate = imu.rate_hz
     p = {"gyr_noise_scale": 1.0, "bias_rw_rad_s2_sqrt_hz": nz["rw"], "acc_noise_m_s2": nz["sa"] * np.sqrt(100 / rate),
          "acc_gate_m_s2": None, "init_bias_std_rad_s": 0.01,
-         # the filter's own model: the heading cap, the low-pass and the bias-learning gate each depart from it
-         "heading_std_cap_rad": None, "tau_acc_s": None, "bias_learn_gyr_rad_s": None}
+         # the filter's own model: the heading cap and the low-pass each depart from it
+         "heading_std_cap_rad": None, "tau_acc_s": None}
     tr = estimators.make("ukf_bias", p).run(imu)
     gt = _aligned_truth(tr, truth)
     e = quat.log(quat.mul(tr.quat_wxyz, quat.conj(gt)))  # world-frame error rotation vector
@@ -225,20 +225,6 @@ def test_spread_gate_keeps_linear_acceleration_out_of_the_tilt(name):
         _, incl = quat.twist_swing_z(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))
         err[gate] = float(np.degrees(np.sqrt(np.mean(incl[tr.t_s > tr.t_s[0] + 2.0] ** 2))))
     assert err[2.0] < 0.8 * err[None], err
-
-
-def test_bias_learning_gate_holds_the_bias_while_turning():
-    """With the learning gate on (bias_learn_gyr_rad_s) the bias estimate does not move while the rig turns faster
-    than the gate; without it (the default) the accelerometer corrects the bias there too."""
-    imu, _, _ = _noisy_si()
-    w = np.linalg.norm(imu.gyr_rad_s, axis=1)
-    fast = w > 0.5  # well above the gate below: |gyr - b| stays above it whatever b has learned
-    assert fast.sum() > 100
-    gated = estimators.make("ukf_bias", {"bias_learn_gyr_rad_s": 0.2}).run(imu).bias_rad_s
-    free = estimators.make("ukf_bias").run(imu).bias_rad_s
-    k = np.flatnonzero(fast[1:] & fast[:-1]) + 1  # steps from one fast sample to the next
-    assert np.abs(gated[k] - gated[k - 1]).max() < 1e-12
-    assert np.abs(free[k] - free[k - 1]).max() > 1e-6
 
 
 def test_relevel_turns_the_specific_force_up_about_a_horizontal_axis():
