@@ -225,7 +225,8 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
     elif si:
         clock = ("each truth file's clock offset estimated" if b["truth_clock"] == "estimate"
                  else "truth files in the recordings' clock")
-        title = (f"orientrack bench: SI recordings {datasets} in {root.root} ({clock}), "
+        what = root.WHAT.split(" (")[0]
+        title = (f"orientrack bench: {what} {datasets} in {root.root} ({clock}), "
                  f"{'' if b['repair'] else 'faults NOT repaired, '}RMSE deg after constant heading offset removal, "
                  f"first {b['skip_s']} s skipped; kS/s = thousand IMU samples per second")
     else:

@@ -144,8 +144,9 @@ def track_main(argv=None):
     from orientrack.data.mat import mat_kind, read_imu_raw
 
     ap = Parser(prog="track", description="Estimate the orientation track of one IMU recording.")
-    ap.add_argument("imu_file", help="raw ESE650 imuRawN.mat, a BROAD trial NN_name.mat or an SI CSV ('-' with "
-                                     "--live: standard input)")
+    ap.add_argument("imu_file", help="an SI CSV, a CSV described by the input flags, a ROS bag (.bag, .mcap, a "
+                                     "rosbag2 folder), an ASL/EuRoC folder, a BROAD trial .mat or a raw ESE650 "
+                                     "imuRawN.mat ('-' with --live: standard input)")
     ap.add_argument("--estimator", help=f"registry name (default: {FILE_ESTIMATOR} for a file, {LIVE_ESTIMATOR} "
                                         f"with --live)")
     ap.add_argument("--config", help="TOML config with [estimators.NAME] parameters")
@@ -155,15 +156,21 @@ def track_main(argv=None):
                     help="for raw .mat files: the committed rig calibration (default) or the seed one")
     ap.add_argument("--rig-file", help="raw .mat files: the rig calibration TOML (default "
                                        "calibration/rigs/ese650.toml)")
-    ap.add_argument("--out", required=True, help="output track, .tum or .csv ('-' with --live: standard output)")
+    ap.add_argument("--topic", help="a bag's sensor_msgs/Imu topic (default: its only one)")
+    _table_args(ap)
+    ap.add_argument("--out", required=True, help="output track, .tum, .csv or .bag (geometry_msgs/PoseStamped on "
+                                                 "/orientrack/pose; '-' with --live: standard output)")
     ap.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     ap.add_argument("--live", action="store_true",
                     help="stream an SI CSV sample by sample (update()), writing each orientation as it is known")
     ap.add_argument("--despike", action="store_true",
                     help="with --live: replace one-sample spikes of the rate or the specific force as a whole "
                          f"recording's are (each row then written {SPIKE_CONTEXT + 2} samples later)")
-    ap.add_argument("--truth", help="a truth track in the recording's clock (TUM or t_s,qw,qx,qy,qz CSV): the track "
-                                    "is also scored against it, as score scores it")
+    ap.add_argument("--truth", help="a truth in the recording's clock (TUM or t_s,qw,qx,qy,qz CSV, a ROS bag's pose "
+                                    "topic, an ASL folder or pose CSV): the track is also scored against it, as "
+                                    "score scores it")
+    ap.add_argument("--truth-topic", help="a truth bag's PoseStamped, Odometry or Imu topic (default: its only pose "
+                                          "topic)")
     ap.add_argument("--plot", help="also draw the track, its error over time (with --truth) beside |a| - g, |omega| "
                                    "and the gyro-bias estimate into this .png (bench's figure)")
     ap.add_argument("--truth-clock", choices=["given", "estimate"], default="given",
@@ -179,13 +186,16 @@ def track_main(argv=None):
     a.estimator = a.estimator or (LIVE_ESTIMATOR if a.live else FILE_ESTIMATOR)
     if a.despike and not a.live:
         raise InputError("--despike is for --live: a whole recording's one-sample spikes are always replaced")
+    spec = _table_spec(a)
     if a.live:
+        if spec is not None or a.topic:
+            raise InputError("--live reads an SI CSV stream; the input flags and --topic are for a file")
         if a.truth or a.plot:
             raise InputError("--truth and --plot score and draw a whole track: track the file without --live")
         return _track_live(a)
     out = Path(a.out)
-    if out.suffix not in (".tum", ".csv"):
-        raise InputError(f"{out}: --out must end in .tum or .csv")
+    if out.suffix not in (".tum", ".csv", ".bag"):
+        raise InputError(f"{out}: --out must end in .tum, .csv or .bag")
     for f in [out] + ([Path(a.plot)] if a.plot else []):
         if f.exists() and not a.force:
             raise InputError(f"{f}: exists already (pass --force to overwrite)")
@@ -193,22 +203,24 @@ def track_main(argv=None):
         raise InputError(f"{a.plot}: --plot must end in .png")
     gt = None
     if a.truth:
-        from orientrack.data.imu_csv import read_track
-        gt = read_track(a.truth, strict_unit=True)
+        from orientrack.data.inputs import read_truth
+        gt = read_truth(a.truth, a.truth_topic)
+    elif a.truth_topic:
+        raise InputError("--truth-topic names a topic of --truth's bag; pass --truth too")
     est = _estimator_from_args(a)
     p = Path(a.imu_file)
     raw = p.suffix == ".mat" and mat_kind(p) != "broad"
+    if raw and (spec is not None or a.topic):
+        raise InputError(f"{p}: raw counts: the input flags and --topic are for CSVs and bags")
     note = ""
     if a.rig_file and not raw:
         raise InputError(f"{p}: --rig-file calibrates a raw rig's counts; an SI recording is read as it is")
     if raw:
         imu = pipeline.calibrate_raw(read_imu_raw(p), select.named(a.calibration, a.rig_file))
-    elif p.suffix in (".mat", ".csv"):
-        imu = read_si(p)
+    else:
+        imu = read_si(p, spec, a.topic)
         if imu.sample_timing == "start":
             note = "; each sample's rate held over the interval that starts at its stamp (sample_timing = start)"
-    else:
-        raise InputError(f"{p}: IMU file must be a raw ESE650 .mat, a BROAD trial .mat or an SI .csv")
     if gt is not None and a.truth_clock == "estimate":
         from orientrack.calibration.clock import estimate_offset
         offset = estimate_offset(imu, gt, max_lag_s=a.truth_max_offset_s, where=a.truth)
@@ -219,10 +231,16 @@ def track_main(argv=None):
     if gt is not None:
         from .metrics import score_tracks
         res = score_tracks(track, gt, max_gap_s=a.max_gap_s, where=f"{out} vs {a.truth}", keep=True)
-    write_track(out, track, overwrite=a.force)
+    if out.suffix == ".bag":
+        from orientrack.data.bag import write_bag_track
+        write_bag_track(out, track, overwrite=a.force)
+    else:
+        write_track(out, track, overwrite=a.force)
     msg = f"track: {len(track)} samples, {imu.rate_hz:.1f} Hz, estimator {a.estimator} -> {out}{note}"
     if imu.faults:
         msg += "; faults: " + "; ".join(imu.faults)
+    if gt is not None and gt.info.get("assumed"):
+        msg += "; truth frames assumed: " + "; ".join(gt.info["assumed"])
     print(msg)
     if res is not None:
         print(_score_line(res))
@@ -240,6 +258,46 @@ def track_main(argv=None):
                                 + (" (heading offset removed) vs truth" if gt is not None else ""))
         print(f"plot -> {a.plot}")
     return 0
+
+
+TABLE_FLAGS = (("time", "--time", "COL", "the time column, by name or 0-based index (none: no time column, "
+                 "--rate-hz)"),
+               ("gyr", "--gyr", "X,Y,Z", "the gyro's x, y, z columns (names or indices; -NAME flips a sign)"),
+               ("acc", "--acc", "X,Y,Z", "the accelerometer's x, y, z columns"),
+               ("delimiter", "--delimiter", "D", "',' ';' 'tab' or 'space' (default: found from the header)"),
+               ("time_unit", "--time-unit", "U", "s | ms | us | ns (default s)"),
+               ("gyr_unit", "--gyr-unit", "U", "rad/s | deg/s (default rad/s)"),
+               ("acc_unit", "--acc-unit", "U", "m/s^2 | g (default m/s^2)"),
+               ("rate_hz", "--rate-hz", "HZ", "the sample rate of a table without a time column"),
+               ("skip_rows", "--skip-rows", "N", "lines before the header line (default 0)"))
+
+
+def _table_args(ap) -> None:
+    """The flags that describe a CSV in its own layout and units (data.table.TableSpec)."""
+    g = ap.add_argument_group("a CSV in its own layout and units (default: the SI CSV's header and units)")
+    for key, flag, metavar, text in TABLE_FLAGS:
+        g.add_argument(flag, dest=f"in_{key}", metavar=metavar, help=text)
+
+
+def _table_spec(a):
+    """The TableSpec the input flags describe, None without any."""
+    from orientrack.data.table import TableSpec
+    given = {key: getattr(a, f"in_{key}") for key, *_ in TABLE_FLAGS if getattr(a, f"in_{key}") is not None}
+    if not given:
+        return None
+    for key, cast in (("rate_hz", float), ("skip_rows", int)):
+        if key in given:
+            try:
+                given[key] = cast(given[key])
+            except ValueError:
+                raise InputError(f"--{key.replace('_', '-')} {given[key]!r}: must be a number") from None
+    if "delimiter" in given:
+        given["delimiter"] = {"tab": "\t", "space": " "}.get(given["delimiter"], given["delimiter"])
+    if given.get("time") == "none":
+        given["time"] = None
+    elif "rate_hz" in given and "time" not in given:
+        given["time"] = None
+    return TableSpec.from_dict(given, where="input flags")
 
 
 def _max_gap_arg(ap) -> None:
@@ -261,6 +319,7 @@ def _score_line(res: dict) -> str:
 def score_main(argv=None):
     """score TRACK --truth TRUTH: the bench's scoring of any track against any truth (TUM or t_s,qw,qx,qy,qz CSV)."""
     from orientrack.data.imu_csv import read_track
+    from orientrack.data.inputs import read_truth
     from orientrack.data.io import write_text
     from .metrics import score_tracks
     from .report import dumps_json
@@ -268,7 +327,9 @@ def score_main(argv=None):
     ap = Parser(prog="score", description="Score an orientation track against a truth track (both TUM or "
                                            "t_s,qw,qx,qy,qz CSV): RMSE after constant heading offset removal.")
     ap.add_argument("track", help="estimated track, .tum or .csv")
-    ap.add_argument("--truth", required=True, help="truth track, .tum or .csv (slerped to the track's stamps)")
+    ap.add_argument("--truth", required=True, help="truth: .tum or .csv, a ROS bag's pose topic, an ASL folder or pose "
+                                                "CSV (slerped to the track's stamps)")
+    ap.add_argument("--truth-topic", help="a truth bag's pose topic (default: its only one)")
     ap.add_argument("--skip-s", type=float, default=0.0, help="seconds after the track's start not scored")
     _max_gap_arg(ap)
     ap.add_argument("--json", help="also write the numbers to this JSON file")
@@ -279,8 +340,8 @@ def score_main(argv=None):
     _check_positive_s(a.max_gap_s, "--max-gap-s")
     if a.json and Path(a.json).exists() and not a.force:
         raise InputError(f"{a.json}: exists already (pass --force to overwrite)")
-    est = read_track(a.track, strict_unit=True)
-    gt = read_track(a.truth, strict_unit=True)
+    est = read_truth(a.track, "/orientrack/pose") if a.track.endswith(".bag") else read_track(a.track, strict_unit=True)
+    gt = read_truth(a.truth, a.truth_topic)
     res = score_tracks(est, gt, skip_s=a.skip_s, max_gap_s=a.max_gap_s, where=f"{a.track} vs {a.truth}")
     print(_score_line(res))
     if res.get("hint"):

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import hashlib
 import time
+from pathlib import Path
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from orientrack import estimators
-from orientrack.data.imu_csv import read_imu_csv, read_track
 from orientrack.data.mat import read_broad, read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot
 from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, InputError, Track
@@ -71,17 +71,19 @@ def load_broad(root, n: int, repair: bool = True) -> Dataset:
 
 
 def load_si(root, n: int, repair: bool = True) -> Dataset:
-    """Recording n of a folder of SI recordings (data.roots.SiRoot): its samples (gaps bridged and rest found when
+    """Recording n of a folder of SI recordings (data.roots.SiRoot) or ASL datasets (data.asl.AslRoot): its samples (gaps bridged and rest found when
     ``repair``) and its truth file, if it has one (in the recording's clock; scored from skip_s on)."""
     from orientrack.calibration import pipeline
+    from orientrack.data.inputs import read_imu, read_truth
     path = root.trial_path(n)
-    raw = read_imu_csv(path)
+    raw = read_imu(path)
     imu = pipeline.repair_si(raw) if repair else raw
     info = _si_info(root, n, path, imu)
     gt = None
     tp = root.truth_path(n)
     if tp is not None:
-        gt = read_track(tp, strict_unit=True)
+        gt = read_truth(tp)
+        tp = Path(gt.info.get("truth_file", tp))
         if gt.t_s[-1] < imu.t_s[0] or gt.t_s[0] > imu.t_s[-1]:
             raise InputError(f"{tp}: the truth ({gt.t_s[0]:.3f}..{gt.t_s[-1]:.3f} s) does not overlap its recording "
                              f"{path.name} ({imu.t_s[0]:.3f}..{imu.t_s[-1]:.3f} s): both must be in the recording's "

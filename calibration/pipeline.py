@@ -21,7 +21,6 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
@@ -224,16 +223,10 @@ def repair_si(imu: ImuSeq, clipping: bool = True, spikes: bool = True) -> ImuSeq
                    gyr_clipped=gyr_clipped, faults=tuple(imu.faults) + tuple(notes) + tuple(gap_notes))
 
 
-def read_si(path) -> ImuSeq:
-    """An SI recording as the estimators see it (gaps bridged, rest found): a BROAD trial .mat or an SI CSV."""
-    from orientrack.data.imu_csv import read_imu_csv
-    from orientrack.data.mat import mat_kind, read_broad
-    p = Path(path)
-    if p.suffix == ".mat":
-        if mat_kind(p) != "broad":
-            raise InputError(f"{p}: raw counts, not an SI recording (a raw rig's gyro is calibrated against Vicon "
-                             f"by calibrate fit)")
-        return repair_si(read_broad(p).imu)
-    if p.suffix == ".csv":
-        return repair_si(read_imu_csv(p))
-    raise InputError(f"{p}: an SI recording is a BROAD trial .mat or an SI .csv")
+def read_si(path, spec=None, topic: str | None = None) -> ImuSeq:
+    """An SI recording as the estimators see it (gaps bridged, rest found): any input data.inputs.read_imu reads
+    (an SI CSV, a CSV described by ``spec``, a ROS bag's ``topic``, an ASL folder, a BROAD trial)."""
+    from orientrack.data.inputs import kind_of, read_imu
+    if kind_of(path) == "raw":
+        raise InputError(f"{path}: raw counts, not an SI recording (a raw rig is calibrated with its rig file)")
+    return repair_si(read_imu(path, spec, topic))

@@ -38,7 +38,7 @@ def units_error(where: str, gyr_rad_s, acc_m_s2) -> InputError:
     g, a = float(np.nanmax(np.abs(gyr_rad_s))), float(np.nanmax(np.abs(acc_m_s2)))
     if g > GYR_LIMIT_RAD_S:
         return InputError(f"{where}: rates up to {g:.4g}, beyond any gyro's range in rad/s ({GYR_LIMIT_RAD_S:.0f}): "
-                          f"the gyro columns must be rad/s (deg/s values look like this)")
+                          f"the gyro columns must be rad/s (deg/s values look like this: --gyr-unit deg/s)")
     return InputError(f"{where}: specific force up to {a:.4g}, beyond any accelerometer's range in m/s^2 "
                       f"({ACC_LIMIT_M_S2:.0f}): the acc columns must be m/s^2 (mg values look like this)")
 
@@ -62,14 +62,14 @@ def check_si_units(t_s: np.ndarray, acc_m_s2: np.ndarray, where: str, gyr_rad_s:
     step = float(np.median(np.diff(t_s)))
     if step > MAX_MEDIAN_STEP_S:
         raise InputError(f"{where}: median time step {step:.4g} s ({1 / step:.3g} Hz): t_s must be seconds (stamps in "
-                         f"milliseconds or microseconds look like this)")
+                         f"milliseconds or microseconds look like this: --time-unit ms, us or ns)")
     f = float(np.median(np.linalg.norm(acc_m_s2, axis=1)))
     if not G / 2 <= f <= 2 * G:
         w = None if gyr_rad_s is None else float(np.median(np.linalg.norm(gyr_rad_s, axis=1)))
         swapped = "" if w is None or not 0.9 * G <= w <= 1.1 * G else (
             f"; the gyro columns' median magnitude is {w:.2f}, gravity's: are they swapped with the acc columns?")
         raise InputError(f"{where}: median specific force {f:.2f} m/s^2, where gravity alone is {G:.2f}: the acc "
-                         f"columns must be m/s^2 with gravity in them (in g, multiply by {G}){swapped}")
+                         f"columns must be m/s^2 with gravity in them (in g: --acc-unit g){swapped}")
 
 
 UNIT_WINDOW_S = 0.5  # the gyro's unit is told from the tilt changes over windows this long ...
@@ -148,4 +148,4 @@ def deg_s_note(t_s: np.ndarray, gyr: np.ndarray, acc_m_s2: np.ndarray) -> tuple[
         return ()
     return (f"gyro rates match the accelerometer's tilt changes (median {m['tilt']:.2f} deg over {m['windows']} "
             f"windows of {UNIT_WINDOW_S:g} s) as deg/s (median miss {m['deg/s']:.2f} deg), not as rad/s "
-            f"({m['rad/s']:.2f} deg): are they deg/s?",)
+            f"({m['rad/s']:.2f} deg): are they deg/s? (say so with --gyr-unit deg/s)",)

@@ -52,30 +52,54 @@ def read_imu_csv(path, name: str | None = None) -> ImuSeq:
     timing, header, at = imu_csv_preamble(lines, str(path))
     if header is None and at:
         raise InputError(f"{path}: no header line after its {at} comment line{'' if at == 1 else 's'}")
+    if header is not None and header.strip().replace(" ", "") != IMU_CSV_HEADER:
+        raise InputError(f"{path}: header is '{header.strip()[:80]}', expected '{IMU_CSV_HEADER}' (a CSV of its own "
+                         f"layout: name its columns and units with --time, --gyr, --acc and --time-unit, --gyr-unit, "
+                         f"--acc-unit)")
     a = read_table(path, IMU_CSV_HEADER, 7, lines[at - 1:] if at else lines)
-    if not np.isfinite(a[:, 0]).all():
-        raise InputError(f"{path}: row {int(np.flatnonzero(~np.isfinite(a[:, 0]))[0]) + at + 1} has no valid time "
+    return si_samples(a[:, 0], a[:, 1:4], a[:, 4:7], str(path), name or Path(path).stem, timing, at + 1)
+
+
+HELD_MOVING_RAD_S = 0.1  # a row repeating the one before while the gyro reads more than this is a held sample ...
+HELD_MIN_FRACTION = 0.01  # ... and a recording with at least this share of them repeats held samples
+
+
+def si_samples(t_s, gyr_rad_s, acc_m_s2, where: str, name: str, timing: str = "end", first_row: int = 1) -> ImuSeq:
+    """An ImuSeq of SI samples from any reader (sample i is row first_row + i of where): stamps checked, isolated
+    NaN or corrupt rows skipped and noted, rows that repeat the sample before them exactly dropped and noted where
+    the recording repeats held samples (an IMU slower than its logger: repeats in motion), the units checked (an InputError naming the flag that says them), a gyro that
+    looks like deg/s noted."""
+    t_s, gyr, acc = (np.asarray(x, float) for x in (t_s, gyr_rad_s, acc_m_s2))
+    if not np.isfinite(t_s).all():
+        raise InputError(f"{where}: row {int(np.flatnonzero(~np.isfinite(t_s))[0]) + first_row} has no valid time "
                          f"stamp")
-    check_times(a[:, 0], str(path))
+    check_times(t_s, where)
+    a = np.column_stack([t_s, gyr, acc])
     nan = ~np.isfinite(a[:, 1:]).all(axis=1)
-    beyond = corrupt_samples(a[:, 1:4], a[:, 4:7], str(path), first_row=at + 1)
+    beyond = corrupt_samples(a[:, 1:4], a[:, 4:7], where, first_row=first_row)
     bad = nan | beyond
     faults = ()
     if bad.any():  # isolated bad samples are skipped, and said so
         if bad.mean() > 0.5 or (~bad).sum() < 2:
-            raise InputError(f"{path}: {int(bad.sum())} of {len(a)} rows have NaN or inf values or values "
+            raise InputError(f"{where}: {int(bad.sum())} of {len(a)} rows have NaN or inf values or values "
                              f"{BEYOND_LIMITS}")
         faults = tuple(f"{int(m.sum())} {what} skipped" for m, what in (
             (nan, "NaN/inf samples"), (beyond, f"samples {BEYOND_LIMITS} (corrupt)")) if m.any())
         a = a[~bad]
-    check_si_units(a[:, 0], a[:, 4:7], str(path), a[:, 1:4])
+    held = np.r_[False, (a[1:, 1:] == a[:-1, 1:]).all(axis=1)]
+    moving = np.linalg.norm(a[:, 1:4], axis=1) > HELD_MOVING_RAD_S
+    if (held & moving).sum() >= HELD_MIN_FRACTION * len(a):  # a repeat in motion is a held sample, not a reading
+        faults += (f"{int(held.sum())} rows repeat the sample before them (an IMU slower than its logger): "
+                   f"dropped",)
+        a = a[~held]
+    check_si_units(a[:, 0], a[:, 4:7], where, a[:, 1:4])
     fast = float(np.percentile(np.linalg.norm(a[:, 1:4], axis=1), 99))
     if fast > GYR_NOTE_RAD_S:
         faults += (f"gyro rates reach {fast:.0f} rad/s (99th percentile), beyond most gyros' +/-2000 deg/s "
-                   f"({GYR_NOTE_RAD_S:.1f} rad/s): are they deg/s?",)
+                   f"({GYR_NOTE_RAD_S:.1f} rad/s): are they deg/s? (say so with --gyr-unit deg/s)",)
     else:
         faults += deg_s_note(a[:, 0], a[:, 1:4], a[:, 4:7])
-    return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name or Path(path).stem, faults=faults,
+    return ImuSeq(t_s=a[:, 0], gyr_rad_s=a[:, 1:4], acc_m_s2=a[:, 4:7], name=name, faults=faults,
                   sample_timing=timing)
 
 

@@ -141,7 +141,8 @@ def open_root(root, cam_dir=None):
     root = Path(root)
     if not root.is_dir():
         raise InputError(f"{root}: data root not found")
-    for kind in (BroadRoot, SiRoot):
+    from .asl import AslRoot
+    for kind in (BroadRoot, SiRoot, AslRoot):
         if kind.recognise(root):
             return kind(root)
     return DataRoot(root, cam_dir)

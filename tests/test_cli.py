@@ -268,7 +268,7 @@ def test_track_live_lagged_fixed_lag_writes_every_row_once(sim_root, tmp_path):
     (["--estimator", "ukf", "--out", "-"], "HEADER\n0.02,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n", "not after"),
     (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,9.8\n10,0,0,0,0,0,9.8\n20,0,0,0,0,0,9.8\n",
      "stdin: the first 2 samples: median time step 10 s"),
-    (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,1\n0.01,0,0,0,0,0,1\n", "in g, multiply"),
+    (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,0,0,0,1\n0.01,0,0,0,0,0,1\n", "in g: --acc-unit g"),
     (["--estimator", "ukf", "--out", "-"], "HEADER\n0,0,0,9.8,0,0,0\n0.01,0,0,9.8,0,0,0\n", "swapped with the acc"),
     (["--estimator", "ukf", "--out", "-"],
      "HEADER\n0,0,0,0,0,0,9.8\n" + "".join(f"0.0{i},500,0,0,0,0,9.8\n" for i in (1, 2, 3)), "line 5: rates up to 500"),

@@ -71,7 +71,7 @@ def test_imu_csv_with_a_byte_order_mark_reads_as_without(tmp_path):
 @pytest.mark.parametrize("edit, match", [
     (lambda r: r * [1000, 1, 1, 1, 1, 1, 1], "median time step 5 s .* t_s must be seconds"),
     (lambda r: r * [1e6, 1, 1, 1, 1, 1, 1], "t_s must be seconds"),
-    (lambda r: r / [1, 1, 1, 1, 9.80665, 9.80665, 9.80665], "median specific force 1.00 m/s.2.*in g, multiply"),
+    (lambda r: r / [1, 1, 1, 1, 9.80665, 9.80665, 9.80665], "median specific force 1.00 m/s.2.*in g: --acc-unit g"),
     (lambda r: r - [0, 0, 0, 0, 0.5, -0.3, 9.79], "with gravity in them"),
     (lambda r: r * [1, 1, 1, 1, 1000, 1000, 1000], "rows 2-401: specific force up to .*mg values"),
     (lambda r: r * [1, 57.3, 57.3, 57.3, 1, 1, 1], "rows .*: rates up to .*deg/s values"),
@@ -96,7 +96,7 @@ def test_rates_that_look_like_deg_s_are_noted(tmp_path):
     _write_rows(tmp_path / "slow_deg.csv", rows * [1, 20, 20, 20, 1, 1, 1])  # up to 160 "rad/s"
     assert read_imu_csv(tmp_path / "rad.csv").faults == ()
     (note,) = read_imu_csv(tmp_path / "slow_deg.csv").faults
-    assert note.startswith("gyro rates reach ") and note.endswith("(34.9 rad/s): are they deg/s?")
+    assert note.startswith("gyro rates reach ") and note.endswith("(34.9 rad/s): are they deg/s? (say so with --gyr-unit deg/s)")
 
 
 def test_slow_rates_in_deg_s_are_told_by_the_accelerometer(tmp_path):
@@ -112,7 +112,7 @@ def test_slow_rates_in_deg_s_are_told_by_the_accelerometer(tmp_path):
     assert read_imu_csv(tmp_path / "rad.csv").faults == () and read_imu_csv(tmp_path / "swapped.csv").faults == ()
     (note,) = read_imu_csv(tmp_path / "deg.csv").faults
     assert note.startswith("gyro rates match the accelerometer's tilt changes (median ")
-    assert " as deg/s (median miss " in note and note.endswith(" deg): are they deg/s?")
+    assert " as deg/s (median miss " in note and note.endswith(" deg): are they deg/s? (say so with --gyr-unit deg/s)")
 
 
 def test_isolated_corrupt_samples_are_skipped_as_nan_samples_are(tmp_path):
