@@ -45,14 +45,15 @@ def resolve_root(cfg: dict) -> tuple[DataRoot, bool]:
 
 def run_dataset(root_path: str, cam_dir, n: int, est_names: list[str], est_params: dict, calib_kind: str,
                 calib_args: dict, skip_s: float, max_gap_s: float, want_plot: bool, pano: dict | None = None,
-                repair: bool = True, refresh_bias: bool = False, truth_max_offset_s: float | None = None) -> dict:
+                repair: bool = True, refresh_bias: bool = False, truth_max_offset_s: float | None = None,
+                spec: dict | None = None) -> dict:
     """One job: all estimators on dataset n. Returns plain data (picklable) for the report. truth_max_offset_s (SI
     recordings and BROAD trials): the truth's clock offset is estimated within +/- that; None: the truth is in the
     recording's clock."""
     from orientrack.calibration import select
     root = open_root(root_path, cam_dir)
     if root.kind in SI_ROOT_KINDS:  # SI (no calibration to SI units); the truth in the IMU clock unless estimated
-        ds = load_dataset(root, n, repair=repair)
+        ds = load_dataset(root, n, repair=repair, spec=spec)
         offset = 0.0
         if truth_max_offset_s is not None and ds.gt is not None:
             from orientrack.calibration.clock import estimate_offset
@@ -190,6 +191,9 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
         raise InputError(f"{root.root}: truth_clock = \"estimate\" is for SI recordings and BROAD trials (a raw rig's "
                          f"clock offset is estimated with --calibration rig or loo)")
     from orientrack.calibration import select
+    if cfg["input"] and root.kind != "si":
+        raise InputError(f"{root.root}: an [input] table describes CSV recordings; this root's recordings say their own "
+                         f"layout")
     if si and b["calibration"] != "seed":
         raise InputError(f"{root.root}: SI recordings are read as they are (calibration seed); calibration "
                          f"{b['calibration']!r} calibrates a raw rig")
@@ -205,7 +209,8 @@ def bench(cfg: dict, out_dir: str | None = None, force: bool = False, progress=N
                              f"({', '.join(est_names)}); add it or --set panorama.estimator=best")
         futs = {ex.submit(run_dataset, str(root.root), str(root.cam_dir), n, est_names, cfg["estimators"],
                           b["calibration"], calib_args, b["skip_s"], b["max_gap_s"], b["plots"], pano, b["repair"],
-                          b["refresh_bias"], b["truth_max_offset_s"] if b["truth_clock"] == "estimate" else None): n
+                          b["refresh_bias"], b["truth_max_offset_s"] if b["truth_clock"] == "estimate" else None,
+                          cfg["input"]): n
                 for n in datasets}
         for i, f in enumerate(cf.as_completed(futs)):
             rows[futs[f]] = f.result()

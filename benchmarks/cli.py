@@ -149,7 +149,7 @@ def track_main(argv=None):
                                      "imuRawN.mat ('-' with --live: standard input)")
     ap.add_argument("--estimator", help=f"registry name (default: {FILE_ESTIMATOR} for a file, {LIVE_ESTIMATOR} "
                                         f"with --live)")
-    ap.add_argument("--config", help="TOML config with [estimators.NAME] parameters")
+    ap.add_argument("--config", help="TOML config with [estimators.NAME] parameters and an [input] table")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="estimator parameter (KEY or NAME.KEY)")
     ap.add_argument("--calibration", choices=["seed", "rig"], default="rig",
@@ -186,7 +186,7 @@ def track_main(argv=None):
     a.estimator = a.estimator or (LIVE_ESTIMATOR if a.live else FILE_ESTIMATOR)
     if a.despike and not a.live:
         raise InputError("--despike is for --live: a whole recording's one-sample spikes are always replaced")
-    spec = _table_spec(a)
+    spec = _table_spec(a, _config_input(a.config))
     if a.live:
         if spec is not None or a.topic:
             raise InputError("--live reads an SI CSV stream; the input flags and --topic are for a file")
@@ -272,6 +272,14 @@ TABLE_FLAGS = (("time", "--time", "COL", "the time column, by name or 0-based in
                ("skip_rows", "--skip-rows", "N", "lines before the header line (default 0)"))
 
 
+def _config_input(path: str | None) -> dict:
+    """The [input] table of a config file (empty without one)."""
+    if not path:
+        return {}
+    from orientrack import estimators
+    return estimators.load_config(path)["input"]
+
+
 def _table_args(ap) -> None:
     """The flags that describe a CSV in its own layout and units (data.table.TableSpec)."""
     g = ap.add_argument_group("a CSV in its own layout and units (default: the SI CSV's header and units)")
@@ -279,11 +287,11 @@ def _table_args(ap) -> None:
         g.add_argument(flag, dest=f"in_{key}", metavar=metavar, help=text)
 
 
-def _table_spec(a):
-    """The TableSpec the input flags describe, None without any."""
+def _table_spec(a, base: dict | None = None):
+    """The TableSpec the input flags describe over ``base`` (a config's [input] table), None without either."""
     from orientrack.data.table import TableSpec
     given = {key: getattr(a, f"in_{key}") for key, *_ in TABLE_FLAGS if getattr(a, f"in_{key}") is not None}
-    if not given:
+    if not given and not base:
         return None
     for key, cast in (("rate_hz", float), ("skip_rows", int)):
         if key in given:
@@ -297,7 +305,7 @@ def _table_spec(a):
         given["time"] = None
     elif "rate_hz" in given and "time" not in given:
         given["time"] = None
-    return TableSpec.from_dict(given, where="input flags")
+    return TableSpec.from_dict({**(base or {}), **given}, where="input flags")
 
 
 def _max_gap_arg(ap) -> None:

@@ -70,13 +70,13 @@ def load_broad(root, n: int, repair: bool = True) -> Dataset:
     return Dataset(number=n, imu=imu, gt=rec.truth, info=info, score_mask=rec.score_mask)
 
 
-def load_si(root, n: int, repair: bool = True) -> Dataset:
+def load_si(root, n: int, repair: bool = True, spec: dict | None = None) -> Dataset:
     """Recording n of a folder of SI recordings (data.roots.SiRoot) or ASL datasets (data.asl.AslRoot): its samples (gaps bridged and rest found when
-    ``repair``) and its truth file, if it has one (in the recording's clock; scored from skip_s on)."""
+    ``repair``; each CSV read as ``spec`` describes, a data.table.TableSpec's fields) and its truth file, if it has one (in the recording's clock; scored from skip_s on)."""
     from orientrack.calibration import pipeline
     from orientrack.data.inputs import read_imu, read_truth
     path = root.trial_path(n)
-    raw = read_imu(path)
+    raw = read_imu(path, spec or None)
     imu = pipeline.repair_si(raw) if repair else raw
     info = _si_info(root, n, path, imu)
     gt = None
@@ -93,14 +93,15 @@ def load_si(root, n: int, repair: bool = True) -> Dataset:
     return Dataset(number=n, imu=imu, gt=gt, info=info)
 
 
-def load_dataset(root: DataRoot, n: int, calib_for=None, repair: bool = True, refresh_bias: bool = False) -> Dataset:
+def load_dataset(root: DataRoot, n: int, calib_for=None, repair: bool = True, refresh_bias: bool = False,
+                 spec: dict | None = None) -> Dataset:
     """Raw IMU calibrated with ``calib_for(n)`` (default: the seed calibration), Vicon as a Track if present; a BROAD
     root's trial or an SI folder's recording as it is (SI, no calibration)."""
     kind = getattr(root, "kind", "")
     if kind == "broad":
         return load_broad(root, n, repair)
     if kind == "si":
-        return load_si(root, n, repair)
+        return load_si(root, n, repair, spec)
     from orientrack.calibration import model as cm
     from orientrack.calibration import pipeline
 

@@ -50,6 +50,9 @@ DEFAULTS = {
         "hfov_deg": 60.0,  # camera field of view, deg
         "vfov_deg": 45.0,
     },
+    # how to read a CSV of its own layout and units (data.table.TableSpec's fields: time, gyr, acc, delimiter,
+    # time_unit, gyr_unit, acc_unit, rate_hz, skip_rows, sample_timing); empty: the SI CSV
+    "input": {},
 }
 
 
@@ -163,6 +166,11 @@ def load(path: str | None, overrides: dict | None = None, make_params=None) -> d
                 _check_keys(values, DEFAULTS["panorama"], f"{where} [panorama]")
                 for k, v in values.items():
                     cfg["panorama"][k] = check_type(v, type(DEFAULTS["panorama"][k]), f"{where} [panorama] {k}")
+            elif section == "input":
+                from .table import TableSpec
+                merged = {**cfg["input"], **values}
+                TableSpec.from_dict(merged, f"{where} [input]")
+                cfg["input"] = merged
             elif section == "estimators":
                 if make_params is None:
                     raise ValueError("config.load: [estimators] tables need make_params to be checked")
@@ -226,6 +234,8 @@ def to_toml(cfg: dict) -> str:
     for name, params in cfg["estimators"].items():
         lines += ["", f"[estimators.{name}]"] + [f"{k} = {fmt(v)}" for k, v in params.items()]
     lines += ["", "[panorama]"] + [f"{k} = {fmt(v)}" for k, v in cfg["panorama"].items()]
+    if cfg.get("input"):
+        lines += ["", "[input]"] + [f"{k} = {fmt(v)}" for k, v in cfg["input"].items()]
     return "\n".join(lines) + "\n"
 
 

@@ -260,3 +260,35 @@ def write_bag_without_imu(path):
         c = w.add_connection("/note", "std_msgs/msg/String", typestore=ts)
         w.write(c, 1, ts.serialize_ros1(ts.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
     return path
+
+
+def test_an_input_table_in_a_config_reads_a_folder_of_csvs_in_their_own_layout(rec, tmp_path, capsys):
+    """[input] describes every CSV of a bench folder (and track's file); the flags override it; an unknown key or a
+    table for recordings that say their own layout is a one-line error."""
+    path, ref, truth = rec
+    d = tmp_path / "mine"
+    d.mkdir()
+    rows = np.column_stack([ref.t_s * 1e3, np.degrees(ref.gyr_rad_s), ref.acc_m_s2])
+    for k in (1, 2):
+        _write_table(d / f"0{k}_take.csv", ["ms", "gx", "gy", "gz", "ax", "ay", "az"], rows, ";")
+        (d / f"0{k}_take.truth.csv").write_text(path.with_suffix(".truth.csv").read_text())
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[input]\ntime = "ms"\ntime_unit = "ms"\ngyr = ["gx", "gy", "gz"]\ngyr_unit = "deg/s"\n'
+                   'acc = ["ax", "ay", "az"]\n')
+    assert bench_main(["--all-datasets", "--data-root", str(d), "--config", str(cfg), "--estimators", "ukf",
+                       "--no-plots", "--out", str(tmp_path / "run")]) == 0
+    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [r["has_gt"] for r in s["rows"]] == [True, True]
+    assert track_main([str(d / "01_take.csv"), "--config", str(cfg), "--out", str(tmp_path / "a.tum")]) == 0
+    assert track_main([str(path), "--out", str(tmp_path / "b.tum")]) == 0
+    np.testing.assert_allclose(read_track(tmp_path / "a.tum").quat_wxyz, read_track(tmp_path / "b.tum").quat_wxyz,
+                               atol=1e-9)
+    capsys.readouterr()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[input]\ngyro_unit = "deg/s"\n')
+    assert track_main([str(path), "--config", str(bad), "--out", str(tmp_path / "c.tum")]) == 2
+    assert "unknown key(s) gyro_unit" in capsys.readouterr().err
+    assert bench_main(["--all-datasets", "--config", str(cfg), "--estimators", "gyro", "--no-plots",
+                       "--out", str(tmp_path / "sim")]) == 2
+    assert "an [input] table describes CSV recordings" in capsys.readouterr().err
+    assert not (tmp_path / "sim").exists()
