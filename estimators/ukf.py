@@ -3,18 +3,20 @@
 ``ukf`` (Kraft's own state): x = (q_wb, omega_b), 7 numbers, 6-dim error covariance. Per sample:
 process noise added before the sigma points; 2n = 12 sigma points +-c L from a Cholesky factor L of
 (P + Q dt), turned into quaternions through the rotation-vector exponential; process model
-q * exp(omega dt); quaternion mean of the transformed points by Kraft's iterative gradient descent (or the
-principal eigenvector of sum q q^T); covariance from the error rotation vectors; measurement model =
+q * exp(omega dt); quaternion mean of the transformed points by Kraft's iterative gradient descent (at most
+MEAN_ITER steps, down to MEAN_TOL_RAD); covariance from the error rotation vectors; measurement model =
 gravity direction in the body frame (accelerometer) and omega (gyro); cross-covariance, gain, update.
 
-Omega's process noise: drawn into the sigma points (Kraft, ``omega_noise = "before"``) it also drives the
-rotation of the step just taken, so the gyro update pulls the attitude one sample ahead (0.5 deg RMS on
-noiseless simulated data); the default adds it after the step (omega_{k+1} = omega_k + w), consistent with
-the zero-order hold of docs/conventions.md. That is a start-timed recording's order (a sample's rate covers the
+Omega's process noise is added after the step (omega_{k+1} = omega_k + w), consistent with the zero-order hold of
+docs/conventions.md (drawn into the sigma points, as Kraft draws it, it would also drive the rotation of the step
+just taken, and the gyro update would pull the attitude one sample ahead). That is a start-timed recording's order (a sample's rate covers the
 step after it). On an end-timed one (``ImuSeq.sample_timing``) the gyro sample measures the omega of the step
 that ends at it, so ``ukf`` takes it first: omega's random walk over the step, the gyro as a linear measurement of
 omega (with the attitude correlated to it), the attitude propagated with that omega, then the gravity direction
-(``sample_timing=False`` or ``plain=True`` keep Kraft's order).
+(``plain=True`` keeps Kraft's order).
+
+Sigma points +-sqrt(n) L: their unscented transform reproduces P + Q exactly (Kraft's literal sqrt(2n) doubles an
+unobserved state's variance every step).
 
 ``ukf_bias`` (estimators/ukf_bias.py) carries the gyro bias instead of omega; both filters' compiled pieces are in
 estimators/unscented.py.
@@ -35,6 +37,8 @@ from .unscented import (N_ERR, NumericalError, cap_heading_variance, correct_sta
 
 jit = K.jit
 jit_inline = K.jit_inline
+MEAN_ITER = 20  # gradient steps of the quaternion mean at most
+MEAN_TOL_RAD = 1e-9  # the mean stops when its step is below this, rad
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,15 +46,10 @@ class UkfCommonParams(Params):
     """What both UKFs read: the initial window, the sigma points and quaternion mean, the gyro and accelerometer
     noise, and the two guards around Kraft's filter (the heading-variance cap and the specific-force low-pass)."""
     init_s: float = 1.0  # initial window: tilt from mean specific force, gyro noise (and bias) from rest, s
-    sigma_scale: str = "n"  # "n": sqrt(n) (reproduces P + Q); "kraft": the paper's literal sqrt(2n)
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density, used when no rest window is found
     acc_noise_m_s2: float = 4.8  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
-    acc_gate_m_s2: float | None = None  # R_acc *= 1 + ((|acc| - g_rest) / gate)^2; None: no gate
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid, rad/sqrt(s)
     init_att_std_rad: float = 0.02  # initial attitude error std, rad
-    mean: str = "gradient"  # quaternion mean: "gradient" (Kraft) or "eigen" (principal eigenvector)
-    mean_iter: int = 20  # at most this many gradient steps of the quaternion mean
-    mean_tol_rad: float = 1e-9  # the gradient mean stops when its step is below this, rad
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else the class's
     output_cov: bool = True  # output the world-frame attitude covariance, rad^2
     heading_std_cap_rad: float | None = 0.2  # the heading error's std is kept at most this, rad; None: unbounded
@@ -62,27 +61,21 @@ class UkfCommonParams(Params):
     # R_acc *= (1 + this * s)^2, s the share of saturated samples (a clipped specific force, reconstructed or not) in
     # the low-pass (their indicator low-passed with tau_acc_s); None: off
     saturated_sigma_gain: float | None = 10.0
-    POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "acc_gate_m_s2", "mean_iter", "mean_tol_rad",
-                "heading_std_cap_rad", "tau_acc_s", "acc_spread_gate_m_s2", "saturated_sigma_gain")
+    POSITIVE = ("init_s", "gyr_noise_rad_s_sqrt_hz", "acc_noise_m_s2", "heading_std_cap_rad", "tau_acc_s",
+                "acc_spread_gate_m_s2", "saturated_sigma_gain")
     NONNEGATIVE = ("unknown_rate_rad_sqrt_s", "init_att_std_rad", "gyr_scale_std")
-    CHOICES = {"sigma_scale": ("n", "kraft"), "mean": ("gradient", "eigen")}
 
 
 @dataclasses.dataclass(frozen=True)
 class UkfParams(UkfCommonParams):
     """Kraft's filter: UkfCommonParams and omega's process model. plain=True is the paper's filter (no heading cap,
     no low-pass, no spread gate, Kraft's order of propagation and measurement)."""
-    omega_noise: str = "after"  # "after": omega's process noise enters after the step; "before": in the sigma points
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
     init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
     plain: bool = False
-    # "end"-timed recordings (ImuSeq.sample_timing): the gyro sample measures omega over the step that ends at it,
-    # before the step is propagated; False: Kraft's order (propagate with the previous omega, then measure) always
-    sample_timing: bool = True
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
                                                  "init_rate_std_rad_s")
-    CHOICES = {**UkfCommonParams.CHOICES, "omega_noise": ("after", "before")}
 
 
 KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
@@ -256,7 +249,7 @@ class UkfBase(Estimator):
     n_err = N_ERR  # error-state dimension
 
     def _scale(self) -> float:
-        return math.sqrt(self.n_err if self.params.sigma_scale == "n" else 2.0 * self.n_err)
+        return math.sqrt(self.n_err)
 
     def _kappa(self) -> float:
         return resolve_scale_std(self.params.gyr_scale_std, self._input_kappa, self.default_gyr_scale_std)
@@ -286,8 +279,8 @@ class UkfBase(Estimator):
         """The kernel slots both UKFs fill from UkfCommonParams (g: gravity at rest, m/s^2); plain: Kraft's filter
         without the heading cap and the low-pass."""
         p = self.params
-        return dict(r_acc=self._acc_var(rate_hz), gate=p.acc_gate_m_s2 or 0.0, g_rest=g, eigen=p.mean == "eigen",
-                    mean_iter=p.mean_iter, mean_tol=p.mean_tol_rad, want_cov=p.output_cov, sigma_scale=self._scale(),
+        return dict(r_acc=self._acc_var(rate_hz), gate=0.0, g_rest=g, eigen=False, mean_iter=MEAN_ITER,
+                    mean_tol=MEAN_TOL_RAD, want_cov=p.output_cov, sigma_scale=self._scale(),
                     unknown2=p.unknown_rate_rad_sqrt_s ** 2, kappa2=self._kappa() ** 2,
                     heading_cap2=0.0 if plain or p.heading_std_cap_rad is None else p.heading_std_cap_rad ** 2,
                     tau_acc=0.0 if plain or p.tau_acc_s is None else p.tau_acc_s,
@@ -307,8 +300,8 @@ class Ukf(UkfBase):
         d = dens if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         return pack(KRAFT_SLOTS, **self._common_slots(rate_hz, g, plain=p.plain),
                     q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=p.omega_process_rad_s2_sqrt_hz ** 2,
-                    r_gyr=d * d * rate_hz, w_before=p.omega_noise == "before",
-                    end_timed=p.sample_timing and not p.plain and getattr(self, "_end_timed", False))
+                    r_gyr=d * d * rate_hz, w_before=False,
+                    end_timed=not p.plain and getattr(self, "_end_timed", False))
 
     def _init_state(self, q0, b0):
         p = self.params

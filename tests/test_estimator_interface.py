@@ -101,11 +101,10 @@ def test_registry_errors():
 
 @pytest.mark.parametrize("cls,values,msg", [
     ("UkfParams", {"acc_noise_m_s2": -1.0}, r"UkfParams.acc_noise_m_s2: must be > 0, got -1.0"),
-    ("UkfParams", {"mean": "median"}, r"UkfParams.mean: must be one of gradient, eigen"),
     ("UkfParams", {"plain": 1}, r"UkfParams.plain: must be true or false"),
     ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
     ("UkfParams", {"acc_noise_m_s2": 1e300}, r"acc_noise_m_s2: must be at most 1e\+100 in magnitude, got 1e\+300"),
-    ("UkfBiasParams", {"mean_iter": 2.5}, r"mean_iter: must be an integer"),
+    ("FixedLagParams", {"relin_skip": 2.5}, r"relin_skip: must be an integer"),
     ("SmootherParams", {"robust": "l1"}, r"SmootherParams.robust: must be one of none, huber"),
     ("SmootherParams", {"rest_min_s": 0.2}, r"rest_min_s \(0.2\) must span at least 3 rest_block_s"),
     ("FixedLagParams", {"delay_s": 5.0}, r"delay_s \(5.0\) must not exceed lag_s"),
@@ -122,17 +121,17 @@ def test_params_are_checked_where_they_are_made(cls, values, msg):
 
 def test_optional_params_take_none_from_a_config():
     """None selects a field's named mode; TOML has no null, so the text "none" does too; an int serves as a float."""
-    p = estimators.make_params("ukf_bias", {"tau_acc_s": "none", "heading_std_cap_rad": None, "acc_gate_m_s2": 2})
-    assert p.tau_acc_s is None and p.heading_std_cap_rad is None and p.acc_gate_m_s2 == 2.0
-    assert isinstance(p.acc_gate_m_s2, float)
+    p = estimators.make_params("ukf_bias", {"tau_acc_s": "none", "heading_std_cap_rad": None, "acc_noise_m_s2": 2})
+    assert p.tau_acc_s is None and p.heading_std_cap_rad is None and p.acc_noise_m_s2 == 2.0
+    assert isinstance(p.acc_noise_m_s2, float)
     with pytest.raises(InputError, match="acc_noise_m_s2: must be a number, got None"):
         estimators.make_params("ukf_bias", {"acc_noise_m_s2": None})
     # a tuning grid's values take the same forms (an int for an int field, true, none)
     from orientrack.data.config import parse_grid
-    g = parse_grid(["mean_iter=10,20", "acc_gate_m_s2=none,1.6", "plain=true"])
-    assert g == {"mean_iter": [10, 20], "acc_gate_m_s2": ["none", 1.6], "plain": [True]}
-    p = estimators.make_params("ukf", {k: v[0] for k, v in g.items()})
-    assert (p.mean_iter, p.acc_gate_m_s2, p.plain) == (10, None, True)
+    g = parse_grid(["relin_skip=10,20", "tau_acc_s=none,1.6", "relin_partial=true"])
+    assert g == {"relin_skip": [10, 20], "tau_acc_s": ["none", 1.6], "relin_partial": [True]}
+    p = estimators.make_params("smoother_fixed_lag", {k: v[0] for k, v in g.items()})
+    assert (p.relin_skip, p.tau_acc_s, p.relin_partial) == (10, None, True)
     # the fixed lag has only the fields it reads (the batch smoother's solver settings are not among them), the
     # motion models' included
     fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}

@@ -52,12 +52,12 @@ def test_declared_timing_is_honoured(fast_rotation, name):
 
 
 def test_kraft_order_is_kept_where_asked(fast_rotation):
-    """ukf with sample_timing=False (or plain=True) keeps Kraft's order on an end-timed recording: it propagates
-    with the previous omega, the one-sample lag the end-timed step removes."""
+    """ukf with plain=True keeps Kraft's order on an end-timed recording: it propagates with the previous omega, the
+    one-sample lag the end-timed step removes."""
     truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
     end = _as(fast_rotation, "end")
     timed = score(estimators.make("ukf").run(end), truth)[0]
-    for values in ({"sample_timing": False}, {"plain": True}):
+    for values in ({"plain": True},):
         kraft = score(estimators.make("ukf", values).run(end), truth)[0]
         assert timed.total_rmse_deg < 0.5 * kraft.total_rmse_deg, (values, timed, kraft)
 

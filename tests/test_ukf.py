@@ -31,12 +31,6 @@ def test_noiseless_follows_truth(name, exact_truth):
     assert max_err_deg(tr.quat_wxyz, _aligned_truth(tr, exact_truth)) < 0.1
 
 
-def test_kraft_literal_noise_order_leads_by_one_sample(exact_truth):
-    """Documented deviation: omega's noise drawn into the sigma points pulls the attitude one step ahead."""
-    tr = estimators.make("ukf", {"omega_noise": "before"}).run(imu_from_truth(exact_truth))
-    assert max_err_deg(tr.quat_wxyz, _aligned_truth(tr, exact_truth)) > 0.3
-
-
 def _noisy_si(seed=5):
     """SI samples with known white noise and bias walk, exact calibration, no linear acceleration."""
     spec = dataclasses.replace(SHORT.clean(), lin_acc_m_s2=0.0, duration_s=30.0)
@@ -54,7 +48,7 @@ def test_bias_ukf_nees_is_consistent():
     imu, truth, nz = _noisy_si()
     rate = imu.rate_hz
     p = {"gyr_noise_scale": 1.0, "bias_rw_rad_s2_sqrt_hz": nz["rw"], "acc_noise_m_s2": nz["sa"] * np.sqrt(100 / rate),
-         "acc_gate_m_s2": None, "init_bias_std_rad_s": 0.01,
+         "init_bias_std_rad_s": 0.01,
          # the filter's own model: the heading cap and the low-pass each depart from it
          "heading_std_cap_rad": None, "tau_acc_s": None}
     tr = estimators.make("ukf_bias", p).run(imu)

@@ -196,9 +196,9 @@ def test_speed_smoke_with_parameter_variants(capsys):
     assert estimators.parse_entry('smoother_fixed_lag[output=filtered;delay_s=0.5]') == (
         "smoother_fixed_lag", {"output": "filtered", "delay_s": 0.5})
     assert speed.main(["--duration-s", "3", "--repeat", "1", "--no-memory",
-                       "--estimators", 'gyro,ukf,ukf[acc_gate_m_s2=1.6]']) == 0
+                       "--estimators", 'gyro,ukf,ukf[acc_noise_m_s2=2.4]']) == 0
     rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| ukf")]
-    assert [r.split(" | ")[0] for r in rows] == ["| ukf", "| ukf[acc_gate_m_s2=1.6]"]
+    assert [r.split(" | ")[0] for r in rows] == ["| ukf", "| ukf[acc_noise_m_s2=2.4]"]
     assert speed.main(["--estimators", "ukf[bogus=1]"]) == 2
     err = capsys.readouterr().err
     assert "bogus" in err and err.count("\n") == 1
