@@ -5,7 +5,7 @@ Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe 
 ``key_dt_s`` has passed since the previous one (rate independent). At a keyframe the interval's factors
 enter the fixed-lag smoother. The gravity-direction model (``motion_model="attitude"``, the default): an
 AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown uncertainty where the gyro carried no
-rate), the bias random-walk link when a new ``bias_dt_s`` segment starts, an AttitudeFactorRot3 from the specific
+rate), the bias random-walk link when a new ``BIAS_DT_S`` segment starts, an AttitudeFactorRot3 from the specific
 force low-passed in the estimated world frame (or the interval's trailing mean), and zero-rotation factors for the
 recent intervals that its newest rest blocks show inside a still window (the batch smoother's ``rest_blocks`` test
 on running block sums of what has been seen). The velocity model (``motion_model="velocity"``, as the batch
@@ -38,7 +38,7 @@ import numpy as np
 from orientrack.data.model import G, ImuSeq, InputError, Track
 from .base import Estimator, initial_window, resolve_scale_std, initial_statistics
 from .fixed_lag_engine import Engine, InputLog
-from .graph import GraphParams, bias_prior_std
+from .graph import STILL_BLOCK_S, STILL_MIN_S, GraphParams, bias_prior_std
 from .velocity import acc_density
 
 
@@ -84,8 +84,8 @@ class FixedLagParams(GraphParams):
 
     def check(self):
         super().check()
-        if self.rest_factors and self.rest_min_s + 2 * self.rest_block_s + self.key_dt_s >= self.lag_s:
-            raise InputError(f"{type(self).__name__}: a still window (rest_min_s {self.rest_min_s} + 2 rest_block_s + "
+        if self.rest_factors and STILL_MIN_S + 2 * STILL_BLOCK_S + self.key_dt_s >= self.lag_s:
+            raise InputError(f"{type(self).__name__}: a still window ({STILL_MIN_S} s + 2 blocks of {STILL_BLOCK_S} s + "
                              f"key_dt_s) must fit inside lag_s ({self.lag_s}), or set rest_factors=false")
         if self.delay_s is not None and self.delay_s > self.lag_s:
             raise InputError(f"{type(self).__name__}: delay_s ({self.delay_s}) must not exceed lag_s ({self.lag_s})")

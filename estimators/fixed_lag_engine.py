@@ -11,8 +11,9 @@ from orientrack.data import quat
 from orientrack.data.model import InputError
 from . import kernels as K
 from .base import held_over_step, known_steps
-from .graph import (SMOOTHER_GYR_FLOOR, acc_sigmas, bias_links, blend_between_keys, interval_factors, rest_blocks,
-                    rest_interval_factor, rest_window_blocks, trailing_acc)
+from .graph import (BIAS_DT_S, INIT_TILT_STD_RAD, SMOOTHER_GYR_FLOOR, STILL_BLOCK_S, acc_sigmas, bias_links,
+                    blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
+                    trailing_acc)
 from .velocity import (ImuFactors, imu_bias_link, interval_acc_density, interval_gyro, keyframe_priors, nav_priors,
                        rest_nav_factors)
 
@@ -104,7 +105,7 @@ class Engine:
         self.rest_w = rest_window_blocks(p)
         self.blocks: collections.deque = collections.deque()
         self.block_scr = np.empty((8, 9))  # push_rows: the newest block and the blocks it starts
-        self.tail_s = (self.rest_w + 2) * p.rest_block_s + p.key_dt_s
+        self.tail_s = (self.rest_w + 2) * STILL_BLOCK_S + p.key_dt_s
         self.recent_keys: collections.deque = collections.deque()
         self.rest_done: set = set()
         self.n_rest = 0
@@ -141,7 +142,7 @@ class Engine:
             q, lp, lpb = np.array(self.q), np.array(self.lp), np.array(self.lp_body)
             j, code, nbl = K.fixed_lag_advance(arr, k, np.array(self.buf[-1], float), q, self.b, lp, lpb, self.end,
                                                self.lowpass, p.tau_acc_s if self.lowpass else 0.0, p.key_dt_s,
-                                               self.t_key, self.rest_on, self.t_first, p.rest_block_s, scr, out_q,
+                                               self.t_key, self.rest_on, self.t_first, STILL_BLOCK_S, scr, out_q,
                                                RELEVEL_S)
             last = j + 1 if code == 1 else j  # rows[k:last] were stepped
             if last > k:
@@ -175,7 +176,7 @@ class Engine:
         if self.nav:
             return self._first_nav(s)
         g = ga.Graph()
-        g.prior_rot(0, self.q0, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]))
+        g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, p.init_yaw_std_rad]))
         g.prior_bias(0, self.b0, self.bias_std)
         g.insert_rot(0, self.q0)
         g.insert_bias(0, self.b0)
@@ -262,7 +263,7 @@ class Engine:
         arr = np.array(self.buf, float)
         t = arr[:, 0]
         t_new = float(t[-1])
-        seg = int(math.floor((self.t_key - self.t_first) / p.bias_dt_s))
+        seg = int(math.floor((self.t_key - self.t_first) / BIAS_DT_S))
         g = ga.NavGraph()
         stamps = ga.NavFixedLag.stamp_nav(i + 1, t_new)
         bias_hat = self.fl.imu_bias(self.seg)
@@ -300,7 +301,7 @@ class Engine:
         arr = np.array(self.buf, float)
         t, gyr, valid = arr[:, 0], arr[:, 1:4], arr[:, 7].astype(bool)
         t_new = float(t[-1])
-        seg = int(math.floor((self.t_key - self.t_first) / p.bias_dt_s))
+        seg = int(math.floor((self.t_key - self.t_first) / BIAS_DT_S))
         g = ga.Graph()
         stamps = dict([ga.FixedLag.stamp_rot(i + 1, t_new)])
         if seg != self.seg:
@@ -332,7 +333,7 @@ class Engine:
         self.buf = [self.buf[-1]]
 
     def _block(self, t: float) -> int:
-        return int(math.floor((t - self.t_first) / self.p.rest_block_s + 1e-9))
+        return int(math.floor((t - self.t_first) / STILL_BLOCK_S + 1e-9))
 
     @staticmethod
     def _block_row(row) -> list:

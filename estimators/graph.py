@@ -3,7 +3,7 @@ the keyframe layout, the gyro, bias, gravity-direction and rest factors, and the
 
 Graph (all gtsam calls in estimators/gtsam_adapter.py):
 - Rot3 keyframes every ``key_dt_s`` (rate independent; every ``unknown_rate_key_dt_s`` over runs of samples without
-  gyro rate, where only the accelerometer sees the rotation), a Vector3 gyro bias per ``bias_dt_s`` segment with a
+  gyro rate, where only the accelerometer sees the rotation), a Vector3 gyro bias per ``BIAS_DT_S`` segment with a
   random-walk BetweenFactor chain and a prior at the rest-window bias;
 - an AHRSFactor between consecutive keyframes from the preintegrated bias-corrected gyro; where the gyro
   carries no information (frozen samples) a BetweenFactorRot3 that holds the orientation over those samples,
@@ -15,7 +15,7 @@ Graph (all gtsam calls in estimators/gtsam_adapter.py):
   inside the window (linear acceleration, shaking); windows with saturated samples get no factor;
 - a prior that fixes the tilt from the rest window and anchors yaw only weakly;
 - a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``still_window_mask``: gyro and specific
-  force steady for rest_min_s), which is where the gyro bias about the vertical becomes observable.
+  force steady for STILL_MIN_S), which is where the gyro bias about the vertical becomes observable.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
 segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
 keyframe marginals (nearest keyframe, rotated into the world frame).
@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.model import ImuSeq, InputError, runs
+from orientrack.data.model import ImuSeq, runs
 from . import kernels as K
 from .base import Params, resolve_scale_std, initial_statistics, scaled_gyro_density2
 
@@ -40,6 +40,23 @@ jit = K.jit
 # rad/s/sqrt(Hz): the lowest gyro density the smoothers' factors take (a near-noiseless gyro makes the gyro factors so
 # stiff against the weak yaw prior that iSAM2 and gtsam.Marginals find the system indeterminate)
 SMOOTHER_GYR_FLOOR = 1e-3
+BIAS_DT_S = 2.0  # length of one gyro-bias segment (a constant bias per segment), s
+INIT_TILT_STD_RAD = 0.05  # prior std of the initial tilt, rad
+# still windows: where the gyro's and the specific force's STILL_BLOCK_S block means stay within STILL_GYR_DEV_RAD_S
+# and STILL_ACC_DEV_M_S2 of their mean for STILL_MIN_S, and the mean rate within STILL_GYR_MEAN_RAD_S of the initial
+# bias, the keyframe intervals get a zero-rotation factor of sigma STILL_RATE_STD_RAD_S per second (rest_factors)
+STILL_MIN_S = 1.5
+STILL_BLOCK_S = 0.1
+STILL_GYR_DEV_RAD_S = 0.02
+STILL_GYR_MEAN_RAD_S = 0.01
+STILL_ACC_DEV_M_S2 = 0.2
+STILL_RATE_STD_RAD_S = 1e-3
+REST_VEL_STD_M_S = 0.01  # velocity model: zero velocity inside still windows and in the initial rest, m/s
+ACC_NOISE_M_S2_SQRT_HZ = 0.003  # velocity model: accelerometer density when the initial window is not at rest
+ACC_BIAS_PRIOR_STD_M_S2 = 0.003  # velocity model: prior std of the accelerometer bias, m/s^2
+ACC_BIAS_RW_M_S3_SQRT_HZ = 0.0001  # ... and its random walk, m/s^3/sqrt(Hz)
+MAX_ITER = 50  # the batch smoother: Levenberg-Marquardt iterations at most
+REL_TOL = 1e-5  # ... and it stops when the error falls by less than this fraction
 
 
 @dataclasses.dataclass(frozen=True)
@@ -49,61 +66,36 @@ class GraphParams(Params):
     params class sets its own. The reports behind the defaults: benchmarks/studies/reports/README.md."""
     init_s: float = 1.0  # the initial window (tilt, bias and gyro noise from it when it is at rest), s
     key_dt_s: float = 0.4  # keyframe spacing, s
-    bias_dt_s: float = 2.0  # length of one gyro-bias segment (a constant bias per segment), s
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density when the initial window is not at rest
     gyr_noise_scale: float = 10.0  # the gyro density measured at rest times this (scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.00001  # gyro-bias random walk between segments, rad/s^2/sqrt(Hz)
     bias_prior_std_rad_s: float = 0.01  # prior std of the first bias when the initial window is not at rest, rad/s
-    bias_prior_from_rest: bool = True  # at rest: the prior std is the standard error of the window's mean rate
     acc_sigma_rad: float = 0.1  # sigma of one keyframe's gravity-direction factor when |a| = g and steady, rad
     acc_gate_m_s2: float = 0.8  # that sigma times sqrt(1 + (d / gate)^2 + (spread / gate)^2), d = |a| - g, m/s^2
     robust: str = "cauchy"  # robust loss of the gravity-direction factors: none | huber | cauchy | gm
     robust_k: float = 4.0  # the loss's threshold, in sigmas
-    init_tilt_std_rad: float = 0.05  # prior std of the initial tilt, rad
     init_yaw_std_rad: float = 1.0  # prior std of the initial heading (the world yaw's gauge), rad
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over time without gyro rate, rad/sqrt(s)
     clipped_rate_rad_sqrt_s: float = 0.1  # random walk about a body axis while its rate is clipped, rad/sqrt(s)
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else the class's
     gyr_scale_axes: str = "each"  # what the scale uncertainty widens: "each" axis by its own rate, "all" by |omega|
-    # still windows: where the gyro's and the specific force's rest_block_s block means stay within rest_gyr_dev_rad_s
-    # and rest_acc_dev_m_s2 of their mean for rest_min_s, and the mean rate within rest_gyr_mean_rad_s of the initial
-    # bias, the keyframe intervals get a zero-rotation factor (rest_factors)
-    rest_factors: bool = True
-    rest_min_s: float = 1.5  # s
-    rest_block_s: float = 0.1  # s
-    rest_gyr_dev_rad_s: float = 0.02  # rad/s
-    rest_gyr_mean_rad_s: float = 0.01  # rad/s
-    rest_acc_dev_m_s2: float = 0.2  # m/s^2
-    rest_rate_std_rad_s: float = 1e-3  # the zero-rotation factor's sigma per second (vibration at rest), rad/s
+    rest_factors: bool = True  # zero-rotation factors inside still windows (STILL_MIN_S and the thresholds)
     output_cov: bool = False  # also output the world-frame attitude covariance, rad^2
     # "velocity": keyframe velocity and position, preintegrated IMU factors (estimators/velocity.py); "attitude":
     # gravity-direction factors on the averaged specific force alone
     motion_model: str = "velocity"
     velocity_acc_sigma_scale: float | None = 0.1  # velocity model: gravity-direction sigmas times this; None: none
-    acc_noise_m_s2_sqrt_hz: float = 0.003  # accelerometer density when the initial window is not at rest
     acc_noise_scale: float = 10.0  # the accelerometer density measured at rest times this (lever arm, vibration)
     saturated_acc_m_s2: float = 3.0  # how far a saturated specific-force sample may be off, for as long as it is held
     pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started, m
     vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this, m/s
-    rest_vel_std_m_s: float = 0.01  # zero velocity inside still windows and in the initial rest, m/s
-    acc_bias_prior_std_m_s2: float = 0.003  # prior std of the accelerometer bias (the calibration's residual), m/s^2
-    acc_bias_rw_m_s3_sqrt_hz: float = 0.0001  # its random walk, m/s^3/sqrt(Hz)
-    POSITIVE = ("init_s", "key_dt_s", "bias_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale",
-                "bias_rw_rad_s2_sqrt_hz", "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k",
-                "init_tilt_std_rad", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s", "clipped_rate_rad_sqrt_s",
-                "rest_min_s", "rest_block_s", "rest_gyr_dev_rad_s", "rest_gyr_mean_rad_s", "rest_acc_dev_m_s2",
-                "rest_rate_std_rad_s",
-                "velocity_acc_sigma_scale", "acc_noise_m_s2_sqrt_hz", "acc_noise_scale", "saturated_acc_m_s2",
-                "pos_prior_std_m", "vel_prior_std_m_s", "rest_vel_std_m_s", "acc_bias_prior_std_m_s2",
-                "acc_bias_rw_m_s3_sqrt_hz")
+    POSITIVE = ("init_s", "key_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale", "bias_rw_rad_s2_sqrt_hz",
+                "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k", "init_yaw_std_rad",
+                "unknown_rate_rad_sqrt_s", "clipped_rate_rad_sqrt_s", "velocity_acc_sigma_scale", "acc_noise_scale",
+                "saturated_acc_m_s2", "pos_prior_std_m", "vel_prior_std_m_s")
     NONNEGATIVE = ("gyr_scale_std",)
     CHOICES = {"robust": ("none", "huber", "cauchy", "gm"), "motion_model": ("attitude", "velocity"),
                "gyr_scale_axes": ("each", "all")}
-
-    def check(self):
-        if self.rest_min_s < 3 * self.rest_block_s:
-            raise InputError(f"{type(self).__name__}: rest_min_s ({self.rest_min_s}) must span at least 3 "
-                             f"rest_block_s ({self.rest_block_s})")
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -309,15 +301,15 @@ def interval_factors(ga, g, p: GraphParams, gyr_density: float, kappa: float, b0
 
 
 def rest_window_blocks(p: GraphParams) -> int:
-    """Blocks in one still window (rest_min_s of rest_block_s blocks)."""
-    return max(3, int(round(p.rest_min_s / p.rest_block_s)))
+    """Blocks in one still window (STILL_MIN_S of STILL_BLOCK_S blocks)."""
+    return max(3, int(round(STILL_MIN_S / STILL_BLOCK_S)))
 
 
 def rest_blocks(cnt, gyr_sum, acc_sum, bad, b0, p: GraphParams) -> np.ndarray:
-    """Which of consecutive rest_block_s blocks (sample count, summed gyro and specific force (n, 3), any sample
+    """Which of consecutive STILL_BLOCK_S blocks (sample count, summed gyro and specific force (n, 3), any sample
     without rate) lie inside a still window: rest_window_blocks consecutive blocks, none empty or with a sample
-    without rate, whose block means of the gyro and of the specific force stay within rest_gyr_dev_rad_s /
-    rest_acc_dev_m_s2 of the window's mean, with the window's mean rate within rest_gyr_mean_rad_s of b0. A
+    without rate, whose block means of the gyro and of the specific force stay within STILL_GYR_DEV_RAD_S /
+    STILL_ACC_DEV_M_S2 of the window's mean, with the window's mean rate within STILL_GYR_MEAN_RAD_S of b0. A
     window's first and last block are left out (at the edge of a rest the rig already, or still, turns slowly).
     Causal: a window is judged from its own blocks, so a stream can apply this to its newest blocks."""
     cnt = np.asarray(cnt, float)
@@ -326,8 +318,8 @@ def rest_blocks(cnt, gyr_sum, acc_sum, bad, b0, p: GraphParams) -> np.ndarray:
         return np.zeros(nb, bool)
     c = np.maximum(cnt, 1.0)[:, None]
     gm, am = np.asarray(gyr_sum, float) / c, np.asarray(acc_sum, float) / c
-    return _still_blocks(cnt, gm, am, np.asarray(bad, bool), np.asarray(b0, float), w, p.rest_gyr_dev_rad_s,
-                         p.rest_acc_dev_m_s2, p.rest_gyr_mean_rad_s)
+    return _still_blocks(cnt, gm, am, np.asarray(bad, bool), np.asarray(b0, float), w, STILL_GYR_DEV_RAD_S,
+                         STILL_ACC_DEV_M_S2, STILL_GYR_MEAN_RAD_S)
 
 
 @K.jit
@@ -366,7 +358,7 @@ def _still_blocks(cnt, gm, am, bad, b0, w, gyr_dev, acc_dev, gyr_mean):
 
 def rest_block_index(t, p: GraphParams, t_origin: float):
     """Block of each stamp, counted from t_origin."""
-    return np.floor((np.asarray(t, float) - t_origin) / p.rest_block_s + 1e-9).astype(np.int64)
+    return np.floor((np.asarray(t, float) - t_origin) / STILL_BLOCK_S + 1e-9).astype(np.int64)
 
 
 def still_window_mask(t, gyr, acc, valid, b0, p: GraphParams, t_origin: float) -> np.ndarray:
@@ -384,15 +376,15 @@ def still_window_mask(t, gyr, acc, valid, b0, p: GraphParams, t_origin: float) -
 
 
 def rest_interval_factor(g, p: GraphParams, i: int, span_s: float) -> None:
-    """Keyframes i and i+1 inside a still window: no rotation between them (sigma rest_rate_std_rad_s per
+    """Keyframes i and i+1 inside a still window: no rotation between them (sigma STILL_RATE_STD_RAD_S per
     second). A bias measurement from the same samples (their mean rate) was measured and left out: it made
     total worse on 8 of 9 ESE650 recordings (gravity-direction model)."""
-    g.between_rot(i, i + 1, np.array([1.0, 0.0, 0.0, 0.0]), sigma=max(p.rest_rate_std_rad_s * span_s, 1e-9))
+    g.between_rot(i, i + 1, np.array([1.0, 0.0, 0.0, 0.0]), sigma=max(STILL_RATE_STD_RAD_S * span_s, 1e-9))
 
 
 def bias_links(g, p: GraphParams, seg_from: int, seg_to: int) -> None:
     """Random-walk links between consecutive gyro-bias segments seg_from .. seg_to."""
-    sigma = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s)
+    sigma = p.bias_rw_rad_s2_sqrt_hz * math.sqrt(BIAS_DT_S)
     for j in range(seg_from, seg_to):
         g.between_bias(j, j + 1, sigma)
 
@@ -401,10 +393,10 @@ BIAS_PRIOR_FLOOR = 1e-4  # rad/s: below any MEMS gyro's bias stability over minu
 
 
 def bias_prior_std(p: GraphParams, imu: ImuSeq, density) -> float:
-    """Std (rad/s) of the prior on the first gyro-bias segment: with bias_prior_from_rest and the initial window
+    """Std (rad/s) of the prior on the first gyro-bias segment: with the initial window
     at rest (density known), the standard error of its mean rate, density / sqrt(window length), floored;
     otherwise the a-priori bias_prior_std_rad_s."""
-    if density is None or not p.bias_prior_from_rest:
+    if density is None:
         return p.bias_prior_std_rad_s
     m = imu.t_s <= imu.t_s[0] + p.init_s
     span = float(imu.t_s[m][-1] - imu.t_s[0]) + 1.0 / imu.rate_hz
@@ -452,7 +444,7 @@ class GraphBuilder:
         # and gtsam.Marginals report an indeterminate system (seen at 2e-4 rad/s/sqrt(Hz))
         self.gyr_density = max(self.gyr_density, SMOOTHER_GYR_FLOOR)
         self.kappa = resolve_scale_std(p.gyr_scale_std, imu.gyr_scale_std, default_scale_std)
-        self.L = keyframe_layout(self.t, p.key_dt_s, p.bias_dt_s, ~self.valid, p.unknown_rate_key_dt_s)
+        self.L = keyframe_layout(self.t, p.key_dt_s, BIAS_DT_S, ~self.valid, p.unknown_rate_key_dt_s)
         self.q0, self.b0 = q0, b0
         bias = np.broadcast_to(b0, (len(imu), 3)).copy()
         self.q_dr = K.dead_reckon(self.t, self.gyr, bias, q0)  # local rotations for averaging the accelerometer
@@ -473,7 +465,7 @@ class GraphBuilder:
 
     def priors(self, g) -> None:
         p = self.p
-        g.prior_rot(0, self.q0, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]))
+        g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, p.init_yaw_std_rad]))
         g.prior_bias(0, self.b0, self.bias_prior_std)
 
     def interval(self, g, i: int):

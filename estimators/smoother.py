@@ -11,17 +11,16 @@ import time
 
 from orientrack.data.model import ImuSeq, InputError, Track
 from .base import Estimator, held_over_step, initial_window, long_steps_unknown
-from .graph import GraphBuilder, GraphParams, bias_links, keyframe_outputs
+from .graph import MAX_ITER, REL_TOL, GraphBuilder, GraphParams, bias_links, keyframe_outputs
 from .velocity import run_velocity
 
 
 @dataclasses.dataclass(frozen=True)
 class SmootherParams(GraphParams):
-    """The batch smoother: GraphParams (their defaults) and the solver's settings."""
-    max_iter: int = 50  # Levenberg-Marquardt iterations at most
+    """The batch smoother: GraphParams (their defaults) with its own gyro noise and keyframes where the gyro has no
+    rate."""
     gyr_noise_scale: float = 2.0  # the gyro density measured at rest times this
     gyr_scale_axes: str = "all"  # the gyro scale uncertainty widens every axis by |omega|
-    rel_tol: float = 1e-5  # Levenberg-Marquardt stops when the error falls by less than this fraction
     # keyframe spacing over a run of samples without gyro rate, s (None: key_dt_s there too), where only the
     # accelerometer sees the rotation; the gravity-direction factors and keyframe priors there widen by
     # sqrt(key_dt_s / this), so that their weight per second stays that of the regular keyframes
@@ -29,7 +28,7 @@ class SmootherParams(GraphParams):
     # the instant of each specific-force sample inside the interval the sample covers (its sample_timing), as a
     # fraction of the interval: 0.5 its middle (a sample that averages its interval), 1 its end, 0 its start
     acc_instant_frac: float = 0.5
-    POSITIVE = GraphParams.POSITIVE + ("max_iter", "rel_tol", "unknown_rate_key_dt_s")
+    POSITIVE = GraphParams.POSITIVE + ("unknown_rate_key_dt_s",)
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("acc_instant_frac",)
 
     def check(self):
@@ -87,7 +86,7 @@ class Smoother(Estimator):
             gb.interval(g, i)
             n_rest += gb.rest_interval(g, i)
         t_build = time.perf_counter() - t0
-        res, iters, err = g.optimize(p.max_iter, p.rel_tol)
+        res, iters, err = g.optimize(MAX_ITER, REL_TOL)
         key_q = gb.ga.rots_of(res, nk)
         covs = gb.ga.marginal_rot_covs(g, res, nk) if p.output_cov else None
         out, bias, cov = keyframe_outputs(imu.t_s, imu.gyr_rad_s, gb.valid, L, key_q, gb.ga.biases_of(res, L.n_seg),

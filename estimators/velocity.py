@@ -19,7 +19,7 @@ between the two.
 Graph (all gtsam calls through estimators/gtsam_adapter.py):
 - Pose3 x_i and velocity v_i every ``key_dt_s`` (every ``unknown_rate_key_dt_s`` over runs of samples without gyro
   rate, where the keyframe priors and gravity-direction factors widen to keep their weight per second); one 6-D IMU
-  bias per ``bias_dt_s`` segment with random-walk links;
+  bias per ``BIAS_DT_S`` segment with random-walk links;
 - an IMU factor between consecutive keyframes (preintegrated exactly, whatever the interval's rotation:
   gtsam_adapter); samples without rate hold the orientation (bias-corrected rate zero) and the interval's gyro
   density grows with ``unknown_rate_rad_sqrt_s`` over their time, and a body axis's with ``clipped_rate_rad_sqrt_s``
@@ -28,7 +28,7 @@ Graph (all gtsam calls through estimators/gtsam_adapter.py):
   times their time;
 - priors: the initial tilt and a weak yaw, position zero, the initial rest's velocity (zero) and bias;
 - at every keyframe a position prior (``pos_prior_std_m``) and a velocity prior (``vel_prior_std_m_s``) about zero;
-- inside still windows: zero rotation between keyframes and zero velocity (``rest_vel_std_m_s``).
+- inside still windows: zero rotation between keyframes and zero velocity (``REST_VEL_STD_M_S``).
 Output at every IMU stamp: the keyframe orientations blended between keys with the segment's gyro bias.
 """
 from __future__ import annotations
@@ -42,7 +42,9 @@ from orientrack.data import quat
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
 from .base import held_over_step, scaled_gyro_density2, white_noise_density
-from .graph import GraphBuilder, keyframe_outputs
+from .graph import (ACC_BIAS_PRIOR_STD_M_S2, ACC_BIAS_RW_M_S3_SQRT_HZ, ACC_NOISE_M_S2_SQRT_HZ, BIAS_DT_S,
+                    INIT_TILT_STD_RAD, MAX_ITER, REL_TOL, REST_VEL_STD_M_S, STILL_RATE_STD_RAD_S, GraphBuilder,
+                    keyframe_outputs)
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
@@ -50,11 +52,11 @@ SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white n
 
 def acc_density(p, imu: ImuSeq | None, at_rest: bool, g_rest: float) -> float:
     """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else, or
-    with no recording, imu None: acc_noise_m_s2_sqrt_hz) times acc_noise_scale, widened by a stated scale error
+    with no recording, imu None: ACC_NOISE_M_S2_SQRT_HZ) times acc_noise_scale, widened by a stated scale error
     (m/s^2 over ~1 s)."""
     dens_acc = None if imu is None else white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s],
                                                              imu.rate_hz, ACC_DENSITY_FLOOR)
-    acc_d = max((dens_acc if dens_acc is not None and at_rest else p.acc_noise_m_s2_sqrt_hz) * p.acc_noise_scale,
+    acc_d = max((dens_acc if dens_acc is not None and at_rest else ACC_NOISE_M_S2_SQRT_HZ) * p.acc_noise_scale,
                 ACC_DENSITY_FLOOR)
     if imu is not None and imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the
         # sensor turns (over ~1 s)
@@ -63,9 +65,9 @@ def acc_density(p, imu: ImuSeq | None, at_rest: bool, g_rest: float) -> float:
 
 
 def imu_bias_link(g, p, j: int) -> None:
-    """The random walk of the IMU bias (accelerometer and gyro) from segment j to j + 1, bias_dt_s apart."""
-    g.between_imu_bias(j, j + 1, p.acc_bias_rw_m_s3_sqrt_hz * math.sqrt(p.bias_dt_s),
-                       p.bias_rw_rad_s2_sqrt_hz * math.sqrt(p.bias_dt_s))
+    """The random walk of the IMU bias (accelerometer and gyro) from segment j to j + 1, BIAS_DT_S apart."""
+    g.between_imu_bias(j, j + 1, ACC_BIAS_RW_M_S3_SQRT_HZ * math.sqrt(BIAS_DT_S),
+                       p.bias_rw_rad_s2_sqrt_hz * math.sqrt(BIAS_DT_S))
 
 
 def interval_gyro(gyr_density: float, kappa: float, unknown_rate: float, b0, w, ok, dts, axes: str,
@@ -120,10 +122,10 @@ def nav_priors(g, p, q0, b0, at_rest: bool, bias_std: float) -> None:
     """The first keyframe: the initial tilt and a weak yaw at position zero, the initial rest's velocity (zero),
     the accelerometer bias about zero and the gyro bias about b0 (bias_std rad/s)."""
     zero3 = np.zeros(3)
-    g.prior_pose(0, q0, zero3, np.array([p.init_tilt_std_rad, p.init_tilt_std_rad, p.init_yaw_std_rad]),
+    g.prior_pose(0, q0, zero3, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, p.init_yaw_std_rad]),
                  p.pos_prior_std_m)
-    g.prior_velocity(0, zero3, p.rest_vel_std_m_s if at_rest else p.vel_prior_std_m_s)
-    g.prior_imu_bias(0, zero3, b0, p.acc_bias_prior_std_m_s2, bias_std)
+    g.prior_velocity(0, zero3, REST_VEL_STD_M_S if at_rest else p.vel_prior_std_m_s)
+    g.prior_imu_bias(0, zero3, b0, ACC_BIAS_PRIOR_STD_M_S2, bias_std)
 
 
 def keyframe_priors(g, p, i: int, widen: float = 1.0) -> None:
@@ -136,8 +138,8 @@ def keyframe_priors(g, p, i: int, widen: float = 1.0) -> None:
 
 def rest_nav_factors(g, p, i: int, span_s: float) -> None:
     """Keyframes i and i + 1 (span_s apart) inside a still window: no rotation between them, zero velocity."""
-    g.between_rotation_only(i, i + 1, max(p.rest_rate_std_rad_s * span_s, 1e-9))
-    g.prior_velocity(i + 1, np.zeros(3), p.rest_vel_std_m_s)
+    g.between_rotation_only(i, i + 1, max(STILL_RATE_STD_RAD_S * span_s, 1e-9))
+    g.prior_velocity(i + 1, np.zeros(3), REST_VEL_STD_M_S)
 
 
 def run_velocity(p, name: str, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb: GraphBuilder) -> Track:
@@ -201,7 +203,7 @@ class VelocityGraph:
 
     def optimize(self):
         """(solution values, iterations, final error), from the initial values."""
-        return self.g.optimize(self.p.max_iter, self.p.rel_tol)
+        return self.g.optimize(MAX_ITER, REL_TOL)
 
     def track(self, res, iters: int, err: float, run_s: float) -> Track:
         """The per-sample track of solution ``res``."""

@@ -106,7 +106,7 @@ def test_registry_errors():
     ("UkfParams", {"acc_noise_m_s2": 1e300}, r"acc_noise_m_s2: must be at most 1e\+100 in magnitude, got 1e\+300"),
     ("FixedLagParams", {"relin_skip": 2.5}, r"relin_skip: must be an integer"),
     ("SmootherParams", {"robust": "l1"}, r"SmootherParams.robust: must be one of none, huber"),
-    ("SmootherParams", {"rest_min_s": 0.2}, r"rest_min_s \(0.2\) must span at least 3 rest_block_s"),
+    ("FixedLagParams", {"lag_s": 1.0}, r"a still window \(1.5 s \+ 2 blocks of 0.1 s \+ key_dt_s\) must fit inside lag_s"),
     ("FixedLagParams", {"delay_s": 5.0}, r"delay_s \(5.0\) must not exceed lag_s"),
     ("FixedLagParams", {"output": "causal"}, r"FixedLagParams.output: must be one of lagged, filtered"),
 ])
@@ -132,10 +132,10 @@ def test_optional_params_take_none_from_a_config():
     assert g == {"relin_skip": [10, 20], "tau_acc_s": ["none", 1.6], "relin_partial": [True]}
     p = estimators.make_params("smoother_fixed_lag", {k: v[0] for k, v in g.items()})
     assert (p.relin_skip, p.tau_acc_s, p.relin_partial) == (10, None, True)
-    # the fixed lag has only the fields it reads (the batch smoother's solver settings are not among them), the
+    # the fixed lag has only the fields it reads (the batch smoother's own are not among them), the
     # motion models' included
     fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}
-    assert not fl & {"max_iter", "rel_tol"}
+    assert not fl & {"unknown_rate_key_dt_s", "acc_instant_frac"}
     assert {"motion_model", "pos_prior_std_m", "vel_prior_std_m_s", "tau_acc_s"} <= fl
 
 
