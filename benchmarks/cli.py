@@ -301,9 +301,7 @@ def _table_spec(a, base: dict | None = None):
                 raise InputError(f"--{key.replace('_', '-')} {given[key]!r}: must be a number") from None
     if "delimiter" in given:
         given["delimiter"] = {"tab": "\t", "space": " "}.get(given["delimiter"], given["delimiter"])
-    if given.get("time") == "none":
-        given["time"] = None
-    elif "rate_hz" in given and "time" not in given:
+    if "rate_hz" in given and "time" not in given:  # a rate without a time column
         given["time"] = None
     return TableSpec.from_dict({**(base or {}), **given}, where="input flags")
 

@@ -69,9 +69,9 @@ def read_asl_imu(path, name: str | None = None) -> ImuSeq:
 
 def _pose_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """(t_s, quat_wxyz) of an ASL pose CSV: ns stamps, the position's 3 columns, then q w, x, y, z."""
-    spec_lines = read_text(path).splitlines()
-    body = [ln for ln in spec_lines[1:] if ln.strip() and not ln.lstrip().startswith("#")]
-    if not spec_lines or not body:
+    lines = read_text(path).splitlines()
+    body = [ln for ln in lines[1:] if ln.strip() and not ln.lstrip().startswith("#")]
+    if not body:
         raise InputError(f"{path}: no pose rows")
     try:
         a = np.loadtxt(body, delimiter=",", ndmin=2)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -162,12 +163,16 @@ def write_bag_track(path, track: Track, topic: str = TRACK_TOPIC, frame_id: str 
                 msg = T[msgtype](header=head, pose=pose)
                 data = ts.serialize_ros1(msg, msgtype) if ros1 else ts.serialize_cdr(msg, msgtype)
                 w.write(conn, max(ns, 0), data)
-        if p.exists():
-            import shutil
-            shutil.rmtree(p) if p.is_dir() else p.unlink()
+        _remove(p)
         tmp.rename(p)
     except BaseException:
-        if tmp.exists():
-            import shutil
-            shutil.rmtree(tmp, ignore_errors=True) if tmp.is_dir() else tmp.unlink()
+        _remove(tmp)
         raise
+
+
+def _remove(p: Path) -> None:
+    """A written bag: a ROS 1 file or a rosbag2 folder."""
+    if p.is_dir():
+        shutil.rmtree(p, ignore_errors=True)
+    elif p.exists():
+        p.unlink()
