@@ -81,3 +81,20 @@ def test_tune_corpora_on_a_local_dask_cluster(sim_root, tmp_path):
                                   "acc_noise_m_s2=9.6,19.2", "--jobs", "1", "--executor", how, "--out", str(out)]) == 0
         res[how] = json.loads(out.with_suffix(".json").read_text())
     assert res[""]["folds"] == res["dask://local"]["folds"]
+
+
+def test_track_hashes_tell_an_identical_run_from_a_changed_one(sim_root, broad_sim, tmp_path, capsys):
+    """The hashes of a run compare identical with themselves, and a track that differs is named, exit 1."""
+    import json
+    from orientrack.benchmarks.studies import track_hashes
+    args = ["--ese650", str(sim_root), "--broad", str(broad_sim), "--estimators", "gyro,ukf", "--jobs", "1"]
+    h = tmp_path / "h.json"
+    assert track_hashes.main([*args, "--out", str(h)]) == 0
+    assert track_hashes.main([*args, "--compare", str(h)]) == 0
+    assert "8 tracks of 4 recordings: bit-identical" in capsys.readouterr().out
+    old = json.loads(h.read_text())
+    assert old["broad-1"]["ukf"] != old["broad-2"]["ukf"]
+    old["broad-2"]["ukf"] = old["broad-1"]["ukf"]  # as if broad-2's ukf track had moved
+    h.write_text(json.dumps(old))
+    assert track_hashes.main([*args, "--compare", str(h)]) == 1
+    assert "1 differ: broad-2 ukf" in capsys.readouterr().out
