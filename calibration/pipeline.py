@@ -7,9 +7,9 @@ Faults handled (each is listed in ``ImuSeq.faults`` and so in every run's info):
   that rotation over its length (trapezoid when fewer samples exist) instead of the last sample;
   gaps longer than ``UNKNOWN_GAP_S`` carry no rate information (gyr_valid = False over them);
 - saturated ADC counts: flagged; a saturated gyro channel makes the rate unknown (gyr_valid = False), a
-  saturated accelerometer channel makes the estimators skip that sample's gravity direction, the smoothers'
-  velocity model widen the IMU factor over it (``saturated_acc_m_s2``), and the fixed lag and the filters weigh
-  their low-passed gravity direction down while it holds saturated samples (``saturated_sigma_gain``);
+  saturated accelerometer channel makes the estimators skip that sample's gravity direction, the batch
+  smoother widen the IMU factor over it (``saturated_acc_m_s2``), and the fixed lag and the filters weigh their
+  low-passed gravity direction down while it holds saturated samples;
 - frozen gyro (calibration.faults): rate unknown;
 - a one-sample spike (calibration.faults.spike_mask: a glitch, far off its neighbours' line while the samples around
   stay on theirs) of the rate or the specific force: replaced by the line through its neighbours (``despike``);

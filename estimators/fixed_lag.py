@@ -3,15 +3,11 @@ smoother over the same factors).
 
 Samples arrive one at a time (``update``); ``run`` is the same loop. A keyframe is declared once
 ``key_dt_s`` has passed since the previous one (rate independent). At a keyframe the interval's factors
-enter the fixed-lag smoother. The gravity-direction model (``motion_model="attitude"``, the default): an
-AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown uncertainty where the gyro carried no
-rate), the bias random-walk link when a new ``BIAS_DT_S`` segment starts, an AttitudeFactorRot3 from the specific
-force low-passed in the estimated world frame (or the interval's trailing mean), and zero-rotation factors for the
-recent intervals that its newest rest blocks show inside a still window (the batch smoother's ``rest_blocks`` test
-on running block sums of what has been seen). The velocity model (``motion_model="velocity"``, as the batch
-smoother's, estimators/velocity.py): a NavState keyframe with an IMU factor from the preintegrated gyro and
-specific force, its initial value predicted from the previous keyframe's estimate, the position and velocity
-priors at every keyframe, a 6-D bias segment, and rest as zero rotation and zero velocity. Between keyframes the
+enter the fixed-lag smoother: an AHRSFactor from the preintegrated gyro (or a BetweenFactorRot3 with grown
+uncertainty where the gyro carried no rate), the bias random-walk link when a new ``BIAS_DT_S`` segment starts, an
+AttitudeFactorRot3 from the specific force low-passed in the estimated world frame (or the interval's trailing
+mean), and zero-rotation factors for the recent intervals that its newest rest blocks show inside a still window
+(the batch smoother's ``rest_blocks`` test on running block sums of what has been seen). Between keyframes the
 output is the latest keyframe estimate carried forward by bias-corrected gyro integration, so every output uses
 only samples up to it.
 
@@ -38,16 +34,13 @@ import numpy as np
 from orientrack.data.model import G, ImuSeq, InputError, Track
 from .base import Estimator, initial_window, resolve_scale_std, initial_statistics
 from .fixed_lag_engine import Engine, InputLog
-from .graph import STILL_BLOCK_S, STILL_MIN_S, GraphParams, bias_prior_std
-from .velocity import acc_density
+from .graph import BIAS_PRIOR_STD_RAD_S, STILL_BLOCK_S, STILL_MIN_S, GraphParams, bias_prior_std
 
 
 @dataclasses.dataclass(frozen=True)
 class FixedLagParams(GraphParams):
     """The fixed-lag smoother: GraphParams with its own defaults (it corrects more often and with less weight per
     correction than the batch smoother), the iSAM2 window, its outputs and the specific-force low-pass."""
-    motion_model: str = "attitude"
-    velocity_acc_sigma_scale: float | None = None
     acc_sigma_rad: float = 1.0
     bias_rw_rad_s2_sqrt_hz: float = 0.0016
     acc_gate_m_s2: float = 1.6
@@ -58,11 +51,6 @@ class FixedLagParams(GraphParams):
     # yaw whenever the accelerometer pulls the tilt
     init_yaw_std_rad: float = 1e-3
     lag_s: float = 3.0  # the fixed-lag window, s
-    relin_threshold_rad: float = 1e-3  # iSAM2 relinearises a variable whose update exceeds this, rad
-    relin_skip: int = 1  # ... checked every relin_skip-th update
-    # ... checked only down the Bayes tree from the cliques the new factors touch (gtsam's
-    # enablePartialRelinearizationCheck); off: every variable is checked
-    relin_partial: bool = True
     # "lagged" (each row delay_s to delay_s + 2 key_dt_s after its sample) or "filtered" (each sample's estimate from
     # the samples up to it: no latency)
     output: str = "lagged"
@@ -73,14 +61,10 @@ class FixedLagParams(GraphParams):
     # each keyframe's gravity-direction sigma times sqrt(1 + d2 / this^2), d2 the low-passed specific force's mean
     # squared deviation from its low-pass (m^2/s^4), m/s^2; None: off
     acc_spread_gate_m_s2: float | None = 11.0
-    # each keyframe's gravity-direction sigma times 1 + this * s, s the share of saturated samples in the low-pass;
-    # None: off
-    saturated_sigma_gain: float | None = 100.0
     keep_log: bool = True  # keep the input log (72 bytes a sample) so that get_state()/set_state() work
-    POSITIVE = GraphParams.POSITIVE + ("lag_s", "relin_threshold_rad", "relin_skip", "tau_acc_s",
-                                       "acc_spread_gate_m_s2", "saturated_sigma_gain")
+    POSITIVE = GraphParams.POSITIVE + ("lag_s", "tau_acc_s", "acc_spread_gate_m_s2")
     NONNEGATIVE = GraphParams.NONNEGATIVE + ("delay_s",)
-    CHOICES = {**GraphParams.CHOICES, "output": ("lagged", "filtered")}
+    CHOICES = {"output": ("lagged", "filtered")}
 
     def check(self):
         super().check()
@@ -108,34 +92,28 @@ class FixedLagSmoother(Estimator):
     default_gyr_scale_std = 0.087  # relative gyro scale uncertainty (per axis) when neither params nor calibration say
     _collect: list | None = None  # run() with the lagged output: the rows taken so far
 
-    def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True,
-                    acc_density_m_s2=None, at_rest=False):
+    def _init_state(self, q0, b0, density=None, g_rest=G, kappa_stated=None, bias_std=None, end_timed=True):
         p = self.params
         dens = density * p.gyr_noise_scale if density is not None else p.gyr_noise_rad_s_sqrt_hz
         kappa = resolve_scale_std(p.gyr_scale_std, kappa_stated, self.default_gyr_scale_std)
-        if acc_density_m_s2 is None:  # no recording seen: the stated density
-            acc_density_m_s2 = acc_density(p, None, False, g_rest)
         init = {"q0": np.asarray(q0, float).copy(), "b0": np.asarray(b0, float).copy(), "gyr_density": float(dens),
                 "g_rest": float(g_rest), "kappa": float(kappa),
-                "bias_std": float(p.bias_prior_std_rad_s if bias_std is None else bias_std), "end_timed": end_timed,
-                "acc_density": float(acc_density_m_s2), "at_rest": bool(at_rest)}
+                "bias_std": float(BIAS_PRIOR_STD_RAD_S if bias_std is None else bias_std), "end_timed": end_timed}
         self._engine = self._new_engine(init)
         return {"init": init, "log": InputLog() if p.keep_log else None}
 
     def _new_engine(self, init: dict) -> Engine:
         return Engine(self.params, init["q0"], init["b0"], init["gyr_density"], init["g_rest"], init["kappa"],
-                       init["bias_std"], init["end_timed"], init["acc_density"], init["at_rest"])
+                       init["bias_std"], init["end_timed"])
 
     def initialise(self, imu: ImuSeq) -> dict:
         p = self.params
         q0, b0, at_rest = initial_window(imu, p.init_s)
         dens, g = initial_statistics(imu, p.init_s)
         self.state = self._init_state(q0, b0, dens, g, imu.gyr_scale_std, bias_prior_std(p, imu, dens),
-                                      imu.sample_timing == "end", acc_density(p, imu, at_rest, g), at_rest)
+                                      imu.sample_timing == "end")
         info = {"init_at_rest": at_rest, "init_bias_rad_s": b0.tolist(),
                 "gyr_density_rad_s_sqrt_hz": self._engine.gyr_density, "bias_prior_std_rad_s": self._engine.bias_std}
-        if self._engine.nav:
-            info["acc_density_m_s2_sqrt_hz"] = self.state["init"]["acc_density"]
         return info
 
     def lagged_rows(self, finish: bool = False) -> LaggedRows:
@@ -221,8 +199,7 @@ class FixedLagSmoother(Estimator):
             parts, self._collect = self._collect, None
         e = self._engine
         info = track.info
-        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest,
-                    motion_model=self.params.motion_model)
+        info.update(keyframes=e.nk, lag_s=self.params.lag_s, output=self.params.output, rest_intervals=e.n_rest)
         if lagged:  # the same loop's lagged rows, taken as it goes as a live caller would
             parts.append(self.lagged_rows(finish=True))
             t, q, b = (np.concatenate([getattr(x, f) for x in parts]) for f in ("t_s", "quat_wxyz", "bias_rad_s"))

@@ -11,11 +11,9 @@ from orientrack.data import quat
 from orientrack.data.model import InputError
 from . import kernels as K
 from .base import held_over_step, known_steps
-from .graph import (BIAS_DT_S, INIT_TILT_STD_RAD, SMOOTHER_GYR_FLOOR, STILL_BLOCK_S, acc_sigmas, bias_links,
-                    blend_between_keys, interval_factors, rest_blocks, rest_interval_factor, rest_window_blocks,
-                    trailing_acc)
-from .velocity import (ImuFactors, imu_bias_link, interval_acc_density, interval_gyro, keyframe_priors, nav_priors,
-                       rest_nav_factors)
+from .graph import (BIAS_DT_S, INIT_TILT_STD_RAD, ROBUST_LOSS, SMOOTHER_GYR_FLOOR, STILL_BLOCK_S, acc_sigmas,
+                    bias_links, blend_between_keys, interval_factors, rest_blocks, rest_interval_factor,
+                    rest_window_blocks, trailing_acc)
 
 
 _NO_LP = (math.nan, math.nan, math.nan)
@@ -29,6 +27,14 @@ RELEVEL_S = 0.1
 # (seed or loo calibration), whose tracks the restart leaves bit-identical.
 LP_RESTART_TILT_RAD = math.radians(2.0)
 _LP_RESTART_XY2 = 1.0 - math.cos(LP_RESTART_TILT_RAD)  # 2 (x^2 + y^2) of a correction quaternion at that tilt
+# each keyframe's gravity-direction sigma times 1 + SATURATED_SIGMA_GAIN * s, s the share of saturated samples in
+# the specific-force low-pass
+SATURATED_SIGMA_GAIN = 100.0
+# iSAM2 relinearises a variable whose update exceeds RELIN_THRESHOLD_RAD, checked every RELIN_SKIP-th update, only
+# down the Bayes tree from the cliques the new factors touch (gtsam's enablePartialRelinearizationCheck)
+RELIN_THRESHOLD_RAD = 1e-3
+RELIN_SKIP = 1
+RELIN_PARTIAL = True
 
 
 class InputLog:
@@ -67,24 +73,16 @@ class Engine:
     window); the lagged output adds the keyframes and samples not yet written out (delay_s of them) and the
     finished rows until they are taken."""
 
-    def __init__(self, p, q0, b0, gyr_density: float, g_rest: float, kappa: float,
-                 bias_std: float, end_timed: bool, acc_density_m_s2: float, at_rest: bool):
+    def __init__(self, p, q0, b0, gyr_density: float, g_rest: float, kappa: float, bias_std: float, end_timed: bool):
         from . import gtsam_adapter as ga
         self.ga, self.p = ga, p
         self.end = end_timed  # a sample's rate covers the step that ends at it (else the step that starts at it)
         self.q0, self.b0 = np.asarray(q0, float), np.asarray(b0, float)
         self.gyr_density = max(gyr_density, SMOOTHER_GYR_FLOOR)
         self.g_rest, self.kappa, self.bias_std = g_rest, kappa, bias_std
-        # the velocity model: NavState keyframes and preintegrated IMU factors (estimators/velocity.py)
-        self.nav = p.motion_model == "velocity"
-        # gravity-direction factors (always in the gravity-direction model), and from the specific force low-passed
-        # in the estimated world frame where tau_acc_s is set
-        self.gravity = not self.nav or p.velocity_acc_sigma_scale is not None
-        self.lowpass = self.gravity and p.tau_acc_s is not None
-        self.at_rest = at_rest  # the initial window was at rest (zero initial velocity)
-        self.fl = (ga.NavFixedLag if self.nav else ga.FixedLag)(p.lag_s, p.relin_threshold_rad, p.relin_skip,
-                                                                 p.relin_partial)
-        self.imu_factors = ImuFactors(g_rest, acc_density_m_s2) if self.nav else None  # density m/s^2/sqrt(Hz)
+        # gravity directions from the specific force low-passed in the estimated world frame where tau_acc_s is set
+        self.lowpass = p.tau_acc_s is not None
+        self.fl = ga.FixedLag(p.lag_s, RELIN_THRESHOLD_RAD, RELIN_SKIP, RELIN_PARTIAL)
         self.buf: list = []  # samples since the last keyframe, that keyframe's sample first
         self.nk = 0  # keyframes so far; the newest is nk - 1
         self.t_first = self.t_key = 0.0  # stamps of the first and the newest keyframe
@@ -173,8 +171,6 @@ class Engine:
 
     def _first(self, s) -> None:
         ga, p = self.ga, self.p
-        if self.nav:
-            return self._first_nav(s)
         g = ga.Graph()
         g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, p.init_yaw_std_rad]))
         g.prior_bias(0, self.b0, self.bias_std)
@@ -211,7 +207,7 @@ class Engine:
     def _attitude(self, g, i: int, arr: np.ndarray) -> None:
         """Gravity-direction factor at keyframe i from the buffered samples arr (rows of push's arguments),
         rotated into keyframe i's frame; none if a sample is saturated."""
-        if not self.gravity or not arr[:, 8].all():
+        if not arr[:, 8].all():
             return
         if self.lowpass and not math.isnan(self.lp_body[0]):  # the low-pass in this keyframe's frame
             mean = np.array(self.lp_body)
@@ -220,9 +216,9 @@ class Engine:
                 sigma, gate = self.p.acc_sigma_rad, self.p.acc_spread_gate_m_s2
                 if gate is not None and not math.isnan(self.lp[3]):
                     sigma *= math.sqrt(1.0 + self.lp[3] / gate ** 2)
-                if self.lp[4] > 0.0 and self.p.saturated_sigma_gain is not None:
-                    sigma *= 1.0 + self.p.saturated_sigma_gain * self.lp[4]
-                self._gravity_factor(g, i, mean / na, sigma)
+                if self.lp[4] > 0.0:
+                    sigma *= 1.0 + SATURATED_SIGMA_GAIN * self.lp[4]
+                g.attitude(i, mean / na, sigma, ROBUST_LOSS, self.p.robust_k)
             return
         gyr, valid = self._step_rates(arr[:, 0], arr[:, 1:4], arr[:, 7] > 0)
         cut = np.flatnonzero(~valid[:-1] & (np.diff(arr[:, 0]) > RELEVEL_S))
@@ -232,60 +228,7 @@ class Engine:
         sigma, na = acc_sigmas(self.p, mean[None, :], np.array([spread]), self.g_rest)
         if na[0] < 1e-6:
             return
-        self._gravity_factor(g, i, mean / na[0], float(sigma[0]))
-
-    def _gravity_factor(self, g, i: int, direction_b, sigma_rad: float) -> None:
-        """Keyframe i's gravity-direction factor (body-frame direction): on its Rot3, or on its Pose3 with sigma
-        times velocity_acc_sigma_scale in the velocity model."""
-        p = self.p
-        if self.nav:
-            g.attitude_pose(i, direction_b, sigma_rad * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
-        else:
-            g.attitude(i, direction_b, sigma_rad, p.robust, p.robust_k)
-
-    # --- the velocity model
-    def _first_nav(self, s) -> None:
-        ga, p = self.ga, self.p
-        g = ga.NavGraph()
-        nav_priors(g, p, self.q0, self.b0, self.at_rest, self.bias_std)
-        g.insert_nav(0, self.q0, np.zeros(3), np.zeros(3))
-        g.insert_imu_bias(0, np.zeros(3), self.b0)
-        self.buf = [s]
-        self._attitude(g, 0, np.array(self.buf, float))
-        self.fl.update(g, {**ga.NavFixedLag.stamp_nav(0, s[0]), **ga.NavFixedLag.stamp_imu_bias(0, s[0])})
-        if self.rest_on:
-            self.recent_keys.append((0, s[0]))
-        self._newest(0, s[0], 0)
-
-    def _keyframe_nav(self) -> None:
-        ga, p = self.ga, self.p
-        i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
-        arr = np.array(self.buf, float)
-        t = arr[:, 0]
-        t_new = float(t[-1])
-        seg = int(math.floor((self.t_key - self.t_first) / BIAS_DT_S))
-        g = ga.NavGraph()
-        stamps = ga.NavFixedLag.stamp_nav(i + 1, t_new)
-        bias_hat = self.fl.imu_bias(self.seg)
-        if seg != self.seg:
-            for j in range(self.seg, seg):
-                imu_bias_link(g, p, j)
-                g.insert_imu_bias_estimate(j + 1, bias_hat)
-                stamps.update(ga.NavFixedLag.stamp_imu_bias(j + 1, t_new))
-            self.seg = seg
-        else:  # keep the current bias variable inside the window
-            stamps.update(ga.NavFixedLag.stamp_imu_bias(seg, t_new))
-        gyr, acc, valid, sat = held_over_step("end" if self.end else "start", arr[:, 1:4], arr[:, 4:7], arr[:, 7] > 0,
-                                              arr[:, 8] <= 0)
-        valid = known_steps(t, valid)
-        dts = np.diff(t)
-        w, d2 = interval_gyro(self.gyr_density, self.kappa, p.unknown_rate_rad_sqrt_s, self.b0, gyr[:-1], valid[:-1],
-                              dts, p.gyr_scale_axes)
-        acc_d = interval_acc_density(self.imu_factors.acc_d, p.saturated_acc_m_s2, sat[:-1], dts)
-        pim = self.imu_factors.add(g, i, seg, bias_hat, acc[:-1], w, dts, d2, acc_d)
-        g.insert_predicted(i + 1, *self.fl.predict(i, pim, bias_hat))
-        keyframe_priors(g, p, i + 1)
-        self._close_keyframe(g, i + 1, t_new, seg, stamps, arr)
+        g.attitude(i, mean / na[0], float(sigma[0]), ROBUST_LOSS, self.p.robust_k)
 
     def _step_rates(self, t: np.ndarray, gyr: np.ndarray, valid: np.ndarray):
         """Buffered rates (m, 3) and flags re-indexed so that entry k holds over the step after sample k (at stamps
@@ -295,8 +238,6 @@ class Engine:
 
     def _keyframe(self) -> None:
         ga, p = self.ga, self.p
-        if self.nav:
-            return self._keyframe_nav()
         i = self.nk - 1  # the interval i -> i + 1 ends at the newest sample
         arr = np.array(self.buf, float)
         t, gyr, valid = arr[:, 0], arr[:, 1:4], arr[:, 7].astype(bool)
@@ -371,7 +312,7 @@ class Engine:
             if j in self.rest_done or ba < 0 or tj < t_new - self.p.lag_s + self.p.key_dt_s:
                 continue
             if covered[ba:bb + 1].all():
-                (rest_nav_factors if self.nav else rest_interval_factor)(g, self.p, j, tj1 - tj)
+                rest_interval_factor(g, self.p, j, tj1 - tj)
                 self.rest_done.add(j)
                 self.n_rest += 1
         self.rest_done = {j for j in self.rest_done if j >= rk[0][0]}

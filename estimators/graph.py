@@ -1,32 +1,29 @@
-"""The factor-graph pieces both smoothers share (the batch ``smoother`` and ``smoother_fixed_lag``): their params,
-the keyframe layout, the gyro, bias, gravity-direction and rest factors, and the per-sample output between keyframes.
+"""The factor-graph pieces both smoothers share: their params, the keyframe layout, the gyro-bias chain, the
+measured gravity direction and its sigma, the still-window test and the per-sample output between keyframes.
 
-Graph (all gtsam calls in estimators/gtsam_adapter.py):
-- Rot3 keyframes every ``key_dt_s`` (rate independent; every ``unknown_rate_key_dt_s`` over runs of samples without
-  gyro rate, where only the accelerometer sees the rotation), a Vector3 gyro bias per ``BIAS_DT_S`` segment with a
-  random-walk BetweenFactor chain and a prior at the rest-window bias;
-- an AHRSFactor between consecutive keyframes from the preintegrated bias-corrected gyro; where the gyro
-  carries no information (frozen samples) a BetweenFactorRot3 that holds the orientation over those samples,
-  its uncertainty grown by ``unknown_rate_rad_sqrt_s`` about the world-horizontal axes only (the
-  accelerometer can correct tilt; nothing can correct yaw, so it is held, as in the UKFs);
-- an AttitudeFactorRot3 at every keyframe (world z up vs the measured specific-force direction, averaged
-  over the keyframe's neighbourhood after rotating the samples into the keyframe's frame), with a robust loss
-  and a sigma inflated by how far |acc| is from the rest magnitude and by how much the specific force moves
-  inside the window (linear acceleration, shaking); windows with saturated samples get no factor;
-- a prior that fixes the tilt from the rest window and anchors yaw only weakly;
-- a zero-rotation BetweenFactorRot3 between keyframes inside a still window (``still_window_mask``: gyro and specific
-  force steady for STILL_MIN_S), which is where the gyro bias about the vertical becomes observable.
-Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the
-segment's bias, blended linearly in time (continuous at keyframes). Optional per-sample covariance from the
-keyframe marginals (nearest keyframe, rotated into the world frame).
-
-The batch smoother is estimators/smoother.py (with the velocity model's graph, estimators/velocity.py);
-``smoother_fixed_lag`` (estimators/fixed_lag.py) is the online, streaming counterpart over the same factors.
+- Keyframes every ``key_dt_s`` (rate independent; the batch smoother's every ``unknown_rate_key_dt_s`` over runs of
+  samples without gyro rate, where only the accelerometer sees the rotation), a gyro bias per ``BIAS_DT_S`` segment
+  with a random-walk chain and a prior at the rest-window bias (else BIAS_PRIOR_STD_RAD_S).
+- The fixed lag's keyframes are Rot3 (``interval_factors``): an AHRSFactor between consecutive keyframes from the
+  preintegrated bias-corrected gyro; where the gyro carries no information (frozen samples) a BetweenFactorRot3 that
+  holds the orientation, its uncertainty grown by ``unknown_rate_rad_sqrt_s`` about the world-horizontal axes only
+  (the accelerometer can correct tilt; nothing can correct yaw, so it is held, as in the UKFs). The batch
+  smoother's are NavStates linked by preintegrated IMU factors (estimators/velocity.py).
+- A gravity-direction factor at every keyframe (world z up against the measured specific-force direction) with a
+  Cauchy loss and a sigma (``acc_sigma_rad``) inflated by how far |acc| is from the rest magnitude and by how much
+  the specific force moves (linear acceleration, shaking); windows with saturated samples get no factor.
+- A prior that fixes the tilt from the rest window and anchors yaw only weakly (``init_yaw_std_rad``).
+- Zero rotation between keyframes inside a still window (``still_window_mask``: gyro and specific force steady for
+  STILL_MIN_S), which is where the gyro bias about the vertical becomes observable.
+Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the segment's
+bias, blended linearly in time (continuous at keyframes); optionally the keyframe marginals rotated into the world
+frame. All gtsam calls are in estimators/gtsam_adapter.py.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 
 import numpy as np
 
@@ -57,45 +54,33 @@ ACC_BIAS_PRIOR_STD_M_S2 = 0.003  # velocity model: prior std of the acceleromete
 ACC_BIAS_RW_M_S3_SQRT_HZ = 0.0001  # ... and its random walk, m/s^3/sqrt(Hz)
 MAX_ITER = 50  # the batch smoother: Levenberg-Marquardt iterations at most
 REL_TOL = 1e-5  # ... and it stops when the error falls by less than this fraction
+BIAS_PRIOR_STD_RAD_S = 0.01  # prior std of the first gyro bias when the initial window is not at rest, rad/s
+ROBUST_LOSS = "cauchy"  # the gravity-direction factors' robust loss (its threshold: robust_k)
 
 
 @dataclasses.dataclass(frozen=True)
 class GraphParams(Params):
-    """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors,
-    and the velocity motion model. Each field: meaning, unit; its default is the value here unless the estimator's
-    params class sets its own. The reports behind the defaults: benchmarks/studies/reports/README.md."""
+    """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors.
+    Each field: meaning, unit; its default is the value here unless the estimator's params class sets its own. The
+    reports behind the defaults: benchmarks/studies/reports/README.md."""
     init_s: float = 1.0  # the initial window (tilt, bias and gyro noise from it when it is at rest), s
     key_dt_s: float = 0.4  # keyframe spacing, s
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density when the initial window is not at rest
     gyr_noise_scale: float = 10.0  # the gyro density measured at rest times this (scale-factor error in motion)
     bias_rw_rad_s2_sqrt_hz: float = 0.00001  # gyro-bias random walk between segments, rad/s^2/sqrt(Hz)
-    bias_prior_std_rad_s: float = 0.01  # prior std of the first bias when the initial window is not at rest, rad/s
     acc_sigma_rad: float = 0.1  # sigma of one keyframe's gravity-direction factor when |a| = g and steady, rad
     acc_gate_m_s2: float = 0.8  # that sigma times sqrt(1 + (d / gate)^2 + (spread / gate)^2), d = |a| - g, m/s^2
-    robust: str = "cauchy"  # robust loss of the gravity-direction factors: none | huber | cauchy | gm
-    robust_k: float = 4.0  # the loss's threshold, in sigmas
+    robust_k: float = 4.0  # the Cauchy loss of the gravity-direction factors: its threshold, in sigmas
     init_yaw_std_rad: float = 1.0  # prior std of the initial heading (the world yaw's gauge), rad
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over time without gyro rate, rad/sqrt(s)
-    clipped_rate_rad_sqrt_s: float = 0.1  # random walk about a body axis while its rate is clipped, rad/sqrt(s)
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else the class's
-    gyr_scale_axes: str = "each"  # what the scale uncertainty widens: "each" axis by its own rate, "all" by |omega|
     rest_factors: bool = True  # zero-rotation factors inside still windows (STILL_MIN_S and the thresholds)
     output_cov: bool = False  # also output the world-frame attitude covariance, rad^2
-    # "velocity": keyframe velocity and position, preintegrated IMU factors (estimators/velocity.py); "attitude":
-    # gravity-direction factors on the averaged specific force alone
-    motion_model: str = "velocity"
-    velocity_acc_sigma_scale: float | None = 0.1  # velocity model: gravity-direction sigmas times this; None: none
-    acc_noise_scale: float = 10.0  # the accelerometer density measured at rest times this (lever arm, vibration)
-    saturated_acc_m_s2: float = 3.0  # how far a saturated specific-force sample may be off, for as long as it is held
-    pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started, m
-    vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this, m/s
+    # what the gyro scale uncertainty widens (fixed per estimator): "each" axis by its own rate, "all" by |omega|
+    GYR_SCALE_AXES: typing.ClassVar[str] = "each"
     POSITIVE = ("init_s", "key_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale", "bias_rw_rad_s2_sqrt_hz",
-                "bias_prior_std_rad_s", "acc_sigma_rad", "acc_gate_m_s2", "robust_k", "init_yaw_std_rad",
-                "unknown_rate_rad_sqrt_s", "clipped_rate_rad_sqrt_s", "velocity_acc_sigma_scale", "acc_noise_scale",
-                "saturated_acc_m_s2", "pos_prior_std_m", "vel_prior_std_m_s")
+                "acc_sigma_rad", "acc_gate_m_s2", "robust_k", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s")
     NONNEGATIVE = ("gyr_scale_std",)
-    CHOICES = {"robust": ("none", "huber", "cauchy", "gm"), "motion_model": ("attitude", "velocity"),
-               "gyr_scale_axes": ("each", "all")}
 
 
 # ------------------------------------------------------------------ compiled helpers
@@ -288,7 +273,7 @@ def interval_factors(ga, g, p: GraphParams, gyr_density: float, kappa: float, b0
     accelerometer, yaw is not: it is held), q_i being keyframe i's current estimate. Returns the preintegration
     (bias b0)."""
     # samples without rate hold the orientation (zero bias-corrected rate) in the mean
-    gyr, d2 = scaled_gyro_density2(gyr_density, kappa, b0, gyr, valid, p.gyr_scale_axes)
+    gyr, d2 = scaled_gyro_density2(gyr_density, kappa, b0, gyr, valid, p.GYR_SCALE_AXES)
     pim = ga.preintegrate(ga.ahrs_params(np.sqrt(d2)), b0, gyr, dts)
     if valid.all():
         g.ahrs(i, i + 1, seg, pim)
@@ -395,9 +380,9 @@ BIAS_PRIOR_FLOOR = 1e-4  # rad/s: below any MEMS gyro's bias stability over minu
 def bias_prior_std(p: GraphParams, imu: ImuSeq, density) -> float:
     """Std (rad/s) of the prior on the first gyro-bias segment: with the initial window
     at rest (density known), the standard error of its mean rate, density / sqrt(window length), floored;
-    otherwise the a-priori bias_prior_std_rad_s."""
+    otherwise the a-priori BIAS_PRIOR_STD_RAD_S."""
     if density is None:
-        return p.bias_prior_std_rad_s
+        return BIAS_PRIOR_STD_RAD_S
     m = imu.t_s <= imu.t_s[0] + p.init_s
     span = float(imu.t_s[m][-1] - imu.t_s[0]) + 1.0 / imu.rate_hz
     return max(density / math.sqrt(span), BIAS_PRIOR_FLOOR)
@@ -425,13 +410,12 @@ def keyframe_outputs(t, gyr_held, valid_held, L: "Layout", key_q, seg_b, covs=No
 
 
 class GraphBuilder:
-    """The batch smoother's factors over one recording, one keyframe interval at a time (the fixed lag builds the
-    same factors from its buffered samples with the module's functions)."""
+    """What the batch smoother's graph is built from, over one recording: the keyframe layout, the initial values,
+    the gyro density and scale uncertainty, each keyframe's measured gravity direction and its sigma, and the
+    still-window mask (the fixed lag computes the same from its buffered samples with the module's functions)."""
 
     def __init__(self, p: GraphParams, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray,
                  default_scale_std: float = 0.02):
-        from . import gtsam_adapter as ga
-        self.ga = ga
         self.p = p
         self.t = imu.t_s
         self.gyr = imu.gyr_rad_s
@@ -463,26 +447,6 @@ class GraphBuilder:
         self.rest = (still_window_mask(self.t, self.gyr, imu.acc_m_s2, self.valid, b0, p, self.t[0]) if p.rest_factors
                      else np.zeros(len(imu), bool))
 
-    def priors(self, g) -> None:
-        p = self.p
-        g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, p.init_yaw_std_rad]))
-        g.prior_bias(0, self.b0, self.bias_prior_std)
-
-    def interval(self, g, i: int):
-        """Factors between keyframes i and i+1; returns their preintegration (for initial values)."""
-        a, b = self.L.key_idx[i], self.L.key_idx[i + 1]
-        return interval_factors(self.ga, g, self.p, self.gyr_density, self.kappa, self.b0, self.gyr[a:b],
-                                np.diff(self.t[a:b + 1]), self.valid[a:b], i, int(self.L.seg_of_interval[i]),
-                                self.q_init[a])
-
-    def rest_interval(self, g, i: int) -> bool:
-        """Rest factors between keyframes i and i+1 if every sample between them is inside a still window."""
-        a, b = self.L.key_idx[i], self.L.key_idx[i + 1]
-        if not self.rest[a:b + 1].all():
-            return False
-        rest_interval_factor(g, self.p, i, float(self.t[b] - self.t[a]))
-        return True
-
     def gravity_direction(self, i: int):
         """Keyframe i's measured gravity direction (body frame) and its sigma (rad), or None where a sample nearby
         is saturated or there is no specific force."""
@@ -491,8 +455,3 @@ class GraphBuilder:
         if self.sat[lo:hi + 1].any() or self.acc_norm[i] < 1e-6:
             return None
         return self.mean_acc[i] / self.acc_norm[i], float(self.acc_sigma[i])
-
-    def attitude(self, g, i: int) -> None:
-        m = self.gravity_direction(i)
-        if m is not None:
-            g.attitude(i, m[0], m[1], self.p.robust, self.p.robust_k)

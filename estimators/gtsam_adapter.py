@@ -184,15 +184,6 @@ class NavGraph(Graph):
     def insert_imu_bias(self, j: int, acc_b: np.ndarray, gyr_b: np.ndarray) -> None:
         self.values.insert(imu_bias_key(j), imu_bias(acc_b, gyr_b))
 
-    def insert_predicted(self, i: int, pose, v_m_s) -> None:
-        """Keyframe i's initial values from NavFixedLag.predict (a Pose3 and a velocity)."""
-        self.values.insert(pose_key(i), pose)
-        self.values.insert(vel_key(i), np.asarray(v_m_s, float))
-
-    def insert_imu_bias_estimate(self, j: int, bias) -> None:
-        """Segment j's initial value: a bias estimate (NavFixedLag.imu_bias)."""
-        self.values.insert(imu_bias_key(j), bias)
-
     def prior_pose(self, i: int, q_wxyz: np.ndarray, p_m: np.ndarray, sigmas_rot_body_rad: np.ndarray,
                    sigma_pos_m: float) -> None:
         s = np.r_[np.asarray(sigmas_rot_body_rad, float), np.full(3, float(sigma_pos_m))]
@@ -255,20 +246,6 @@ def marginal_pose_rot_covs(graph: Graph, values, n: int) -> np.ndarray:
     return np.array([m.marginalCovariance(pose_key(i))[:3, :3] for i in range(n)])
 
 
-def rots_of(values, n: int) -> np.ndarray:
-    return quats_of([values.atRot3(rot_key(i)) for i in range(n)])
-
-
-def biases_of(values, m: int) -> np.ndarray:
-    return np.array([np.asarray(values.atVector(bias_key(j)), float).ravel() for j in range(m)])
-
-
-def marginal_rot_covs(graph: Graph, values, n: int) -> np.ndarray:
-    """(n, 3, 3) marginal covariances of the keyframe rotations in their body tangent spaces."""
-    m = gtsam.Marginals(graph.graph, values)
-    return np.array([m.marginalCovariance(rot_key(i)) for i in range(n)])
-
-
 class FixedLag:
     """gtsam's incremental (iSAM2) fixed-lag smoother over the same factors.
 
@@ -311,35 +288,3 @@ class FixedLag:
     @staticmethod
     def stamp_bias(j: int, t: float) -> tuple[int, float]:
         return bias_key(j), t
-
-
-class NavFixedLag(FixedLag):
-    """FixedLag over NavGraph variables: Pose3 / velocity keyframes and 6-D IMU biases. rot, bias and rot_cov read
-    the pose's rotation and the bias's gyro part, as FixedLag's do for Rot3 keyframes and gyro biases."""
-
-    def rot(self, i: int) -> np.ndarray:
-        return quat_of(self.smoother.calculateEstimatePose3(pose_key(i)).rotation())
-
-    def bias(self, j: int) -> np.ndarray:
-        return np.asarray(self.imu_bias(j).gyroscope(), float).ravel()
-
-    def rot_cov(self, i: int) -> np.ndarray:
-        """Marginal covariance (3x3, rad^2) of keyframe i's rotation in its body tangent space."""
-        return np.asarray(self.smoother.marginalCovariance(pose_key(i)), float)[:3, :3]
-
-    def imu_bias(self, j: int):
-        return self.smoother.calculateEstimateConstantBias(imu_bias_key(j))
-
-    def predict(self, i: int, pim, bias) -> tuple:
-        """(Pose3, velocity) of keyframe i's estimate carried over the preintegrated interval pim with bias."""
-        ns = pim.predict(gtsam.NavState(self.smoother.calculateEstimatePose3(pose_key(i)),
-                                        np.asarray(self.smoother.calculateEstimateVector(vel_key(i)), float)), bias)
-        return ns.pose(), ns.velocity()
-
-    @staticmethod
-    def stamp_nav(i: int, t: float) -> dict:
-        return {pose_key(i): t, vel_key(i): t}
-
-    @staticmethod
-    def stamp_imu_bias(j: int, t: float) -> dict:
-        return {imu_bias_key(j): t}

@@ -73,7 +73,7 @@ class UkfParams(UkfCommonParams):
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
     quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
     init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
-    plain: bool = False
+    plain: bool = False  # True: the paper's filter (no heading cap, low-pass, spread gate or saturation weighting)
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
                                                  "init_rate_std_rad_s")
 

@@ -1,4 +1,4 @@
-"""The smoother's velocity motion model: NavState keyframes (orientation, position, velocity) linked by gtsam's
+"""The batch smoother's graph, the velocity motion model: NavState keyframes (orientation, position, velocity) linked by gtsam's
 preintegrated IMU factors, gravity along world -z, and a weak belief that the sensor does not travel far.
 
 Why: the specific force is gravity plus linear acceleration. Gating or down-weighting accelerometer samples treats
@@ -12,9 +12,7 @@ becomes observable.
 Sample timing: each sample's rate and specific force apply to the interval its recording's ``sample_timing`` says
 (an SI recording's sample covers the interval that ends at its stamp; docs/conventions.md). The exact
 preintegration holds each body-frame specific force over its interval as it turns, which takes it at the interval's
-middle (a sample that averages its interval); ``acc_instant_frac`` moves that instant (1: the interval's end,
-0: its start) by rotating the sample into the body frame of the middle with the part of the interval's rotation
-between the two.
+middle (a sample that averages its interval).
 
 Graph (all gtsam calls through estimators/gtsam_adapter.py):
 - Pose3 x_i and velocity v_i every ``key_dt_s`` (every ``unknown_rate_key_dt_s`` over runs of samples without gyro
@@ -22,7 +20,7 @@ Graph (all gtsam calls through estimators/gtsam_adapter.py):
   bias per ``BIAS_DT_S`` segment with random-walk links;
 - an IMU factor between consecutive keyframes (preintegrated exactly, whatever the interval's rotation:
   gtsam_adapter); samples without rate hold the orientation (bias-corrected rate zero) and the interval's gyro
-  density grows with ``unknown_rate_rad_sqrt_s`` over their time, and a body axis's with ``clipped_rate_rad_sqrt_s``
+  density grows with ``unknown_rate_rad_sqrt_s`` over their time, and a body axis's with CLIPPED_RATE_RAD_SQRT_S
   over the time its rate is clipped (``ImuSeq.gyr_clipped``); over saturated samples (a clipped specific force)
   its accelerometer density grows so that the interval's velocity change may be off by ``saturated_acc_m_s2``
   times their time;
@@ -38,16 +36,17 @@ import time
 
 import numpy as np
 
-from orientrack.data import quat
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
 from .base import held_over_step, scaled_gyro_density2, white_noise_density
 from .graph import (ACC_BIAS_PRIOR_STD_M_S2, ACC_BIAS_RW_M_S3_SQRT_HZ, ACC_NOISE_M_S2_SQRT_HZ, BIAS_DT_S,
-                    INIT_TILT_STD_RAD, MAX_ITER, REL_TOL, REST_VEL_STD_M_S, STILL_RATE_STD_RAD_S, GraphBuilder,
-                    keyframe_outputs)
+                    INIT_TILT_STD_RAD, MAX_ITER, REL_TOL, REST_VEL_STD_M_S, ROBUST_LOSS, STILL_RATE_STD_RAD_S,
+                    GraphBuilder, keyframe_outputs)
 
 ACC_DENSITY_FLOOR = 1e-3  # m/s^2/sqrt(Hz): a perfectly quiet rest window must not make the accelerometer exact
 SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white noise correlated over this time
+# random walk about a body axis while its rate is clipped (the rate read is less than the turn), rad/sqrt(s)
+CLIPPED_RATE_RAD_SQRT_S = 0.1
 
 
 def acc_density(p, imu: ImuSeq | None, at_rest: bool, g_rest: float) -> float:
@@ -95,7 +94,7 @@ def interval_acc_density(acc_d: float, saturated_acc: float, sat, dts) -> float:
 
 class ImuFactors:
     """Preintegrated IMU factors between keyframes. The preintegration parameters of the last gyro and accelerometer
-    densities are reused while they repeat (no scale uncertainty, nothing saturated); a stream keeps only those."""
+    densities are reused while they repeat (no scale uncertainty, nothing saturated)."""
 
     def __init__(self, g_mag: float, acc_d: float):
         self.g_mag, self.acc_d = g_mag, acc_d
@@ -143,8 +142,8 @@ def rest_nav_factors(g, p, i: int, span_s: float) -> None:
 
 
 def run_velocity(p, name: str, imu: ImuSeq, q0: np.ndarray, b0: np.ndarray, at_rest: bool, gb: GraphBuilder) -> Track:
-    """The batch smoother (params ``p``, its track named ``name``) with the velocity model; ``gb`` holds the
-    recording's layout, initial values, densities and rest mask (shared with the gravity-direction model)."""
+    """The batch smoother (params ``p``, its track named ``name``); ``gb`` holds the recording's layout, initial
+    values, densities, gravity directions and rest mask."""
     return VelocityGraph(p, name, imu, q0, b0, at_rest, gb).solve()
 
 
@@ -175,7 +174,7 @@ class VelocityGraph:
                 keyframe_priors(g, p, i, float(gb.widen[i]))
             m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
             if m is not None:
-                g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, p.robust, p.robust_k)
+                g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, ROBUST_LOSS, p.robust_k)
         self.bias_hat = ga.imu_bias(zero3, b0)
         self.imu_factors = ImuFactors(gb.g_rest, acc_d)
         self.n_rest = 0
@@ -184,15 +183,12 @@ class VelocityGraph:
         # k over [t_k, t_k+1]
         self.gyr_h, self.acc_h, self.valid_h, sat_h = held_over_step(imu.sample_timing, gyr, acc, valid, gb.sat)
         clip_h = None if imu.gyr_clipped is None else held_over_step(imu.sample_timing, imu.gyr_clipped)[0]
-        if p.acc_instant_frac != 0.5:  # each specific force into the body frame of its interval's middle
-            step = np.r_[np.diff(t), 0.0] * (p.acc_instant_frac - 0.5) * self.valid_h
-            self.acc_h = quat.rotate(quat.exp((self.gyr_h - b0) * step[:, None]), self.acc_h)
         for i in range(nk - 1):
             a, b = int(k_idx[i]), int(k_idx[i + 1])
             dts = np.diff(t[a:b + 1])
             w, d2 = interval_gyro(gb.gyr_density, gb.kappa, p.unknown_rate_rad_sqrt_s, b0, self.gyr_h[a:b],
-                                  self.valid_h[a:b], dts, p.gyr_scale_axes,
-                                  None if clip_h is None else clip_h[a:b], p.clipped_rate_rad_sqrt_s)
+                                  self.valid_h[a:b], dts, p.GYR_SCALE_AXES,
+                                  None if clip_h is None else clip_h[a:b], CLIPPED_RATE_RAD_SQRT_S)
             seg = int(L.seg_of_interval[i])
             acc_i = interval_acc_density(acc_d, p.saturated_acc_m_s2, sat_h[a:b], dts)
             self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2, acc_i)

@@ -323,24 +323,6 @@ def test_main_job_on_simulated_data_with_panoramas(tmp_path, monkeypatch, capsys
     assert s["simulated"] and s["panorama"]["1"]["status"] == "ok"
 
 
-def test_fixed_lag_velocity_profile_runs(tmp_path, monkeypatch):
-    """data/configs/fixed_lag_velocity.toml: bench runs it on simulated data and the fixed lag runs the velocity
-    model with the shared bias random walk and rate-gap walk (GraphParams') and its own keyframe spacing (0.2 s), the
-    values it was tuned with."""
-    from orientrack.estimators.graph import GraphParams
-    cfg = REPO / "data" / "configs" / "fixed_lag_velocity.toml"
-    p = estimators.make_params("smoother_fixed_lag", estimators.load_config(str(cfg))["estimators"]["smoother_fixed_lag"])
-    shared = GraphParams()
-    assert p.motion_model == "velocity"
-    assert (p.bias_rw_rad_s2_sqrt_hz, p.unknown_rate_rad_sqrt_s) == (
-        shared.bias_rw_rad_s2_sqrt_hz, shared.unknown_rate_rad_sqrt_s)
-    assert p.key_dt_s == 0.2
-    monkeypatch.chdir(tmp_path)
-    assert bench_main(["--config", str(cfg), "--set", "bench.sim_datasets=1", "--no-plots", "--out", "run"]) == 0
-    info = json.loads((tmp_path / "run" / "runs" / "1-smoother_fixed_lag" / "info.json").read_text())
-    assert info["motion_model"] == "velocity", info
-
-
 def test_replay_writes_each_row_when_it_is_due(sim_root, tmp_path, capsys):
     """benchmarks.replay: the recording's rows in write_imu_csv's format, none before its stamp's time since the
     first (over the speed) on the clock it is given; a recording that is not SI is refused in one line."""

@@ -14,7 +14,6 @@ STREAMING = ["gyro", "ukf", "ukf_bias", "smoother_fixed_lag", "vqf", "fusion", "
 # update() returns the filtered estimate (from the samples up to it); the fixed lag's default run() output is its lagged one, streamed as
 # update() + lagged_rows(); the save/restore test below uses update()'s own output
 PARAMS = {"smoother_fixed_lag": {"output": "filtered"}}
-VELOCITY = {"motion_model": "velocity"}  # the fixed lag's velocity model (data/configs/fixed_lag_velocity.toml)
 
 
 @pytest.fixture(scope="module")
@@ -23,8 +22,7 @@ def imu(sim_root):
 
 
 @pytest.mark.parametrize("name, values",
-                         [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"]),
-                                                            ("smoother_fixed_lag", VELOCITY)])
+                         [(n, None) for n in STREAMING] + [("smoother_fixed_lag", PARAMS["smoother_fixed_lag"])])
 def test_streaming_equals_batch(name, values, imu):
     if name not in estimators.available():
         pytest.skip(f"{name} not installed")
@@ -44,7 +42,6 @@ def test_streaming_equals_batch(name, values, imu):
 
 
 @pytest.mark.parametrize("name, extra", [("gyro", {}), ("ukf", {}), ("ukf_bias", {}), ("smoother_fixed_lag", {}),
-                                         ("smoother_fixed_lag", VELOCITY),
                                          ("madgwick", {}), ("mahony", {})])
 def test_state_save_restore_mid_sequence(name, extra, imu):
     if name not in estimators.available():
@@ -104,8 +101,8 @@ def test_registry_errors():
     ("UkfParams", {"plain": 1}, r"UkfParams.plain: must be true or false"),
     ("UkfBiasParams", {"tau_acc_s": float("nan")}, r"tau_acc_s: must be a finite number"),
     ("UkfParams", {"acc_noise_m_s2": 1e300}, r"acc_noise_m_s2: must be at most 1e\+100 in magnitude, got 1e\+300"),
-    ("FixedLagParams", {"relin_skip": 2.5}, r"relin_skip: must be an integer"),
-    ("SmootherParams", {"robust": "l1"}, r"SmootherParams.robust: must be one of none, huber"),
+    ("FixedLagParams", {"keep_log": "yes"}, r"FixedLagParams.keep_log: must be true or false"),
+    ("SmootherParams", {"pos_prior_std_m": 0.0}, r"SmootherParams.pos_prior_std_m: must be > 0, got 0.0"),
     ("FixedLagParams", {"lag_s": 1.0}, r"a still window \(1.5 s \+ 2 blocks of 0.1 s \+ key_dt_s\) must fit inside lag_s"),
     ("FixedLagParams", {"delay_s": 5.0}, r"delay_s \(5.0\) must not exceed lag_s"),
     ("FixedLagParams", {"output": "causal"}, r"FixedLagParams.output: must be one of lagged, filtered"),
@@ -126,17 +123,17 @@ def test_optional_params_take_none_from_a_config():
     assert isinstance(p.acc_noise_m_s2, float)
     with pytest.raises(InputError, match="acc_noise_m_s2: must be a number, got None"):
         estimators.make_params("ukf_bias", {"acc_noise_m_s2": None})
-    # a tuning grid's values take the same forms (an int for an int field, true, none)
+    # a tuning grid's values take the same forms (an int for a float field, true, none)
     from orientrack.data.config import parse_grid
-    g = parse_grid(["relin_skip=10,20", "tau_acc_s=none,1.6", "relin_partial=true"])
-    assert g == {"relin_skip": [10, 20], "tau_acc_s": ["none", 1.6], "relin_partial": [True]}
+    g = parse_grid(["lag_s=4,5", "tau_acc_s=none,1.6", "keep_log=false"])
+    assert g == {"lag_s": [4, 5], "tau_acc_s": ["none", 1.6], "keep_log": [False]}
     p = estimators.make_params("smoother_fixed_lag", {k: v[0] for k, v in g.items()})
-    assert (p.relin_skip, p.tau_acc_s, p.relin_partial) == (10, None, True)
-    # the fixed lag has only the fields it reads (the batch smoother's own are not among them), the
-    # motion models' included
+    assert (p.lag_s, p.tau_acc_s, p.keep_log) == (4.0, None, False)
+    # each smoother has only the fields it reads: the velocity model's are the batch smoother's alone
     fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}
-    assert not fl & {"unknown_rate_key_dt_s", "acc_instant_frac"}
-    assert {"motion_model", "pos_prior_std_m", "vel_prior_std_m_s", "tau_acc_s"} <= fl
+    sm = {f.name for f in dataclasses.fields(estimators.make_params("smoother"))}
+    assert not fl & {"unknown_rate_key_dt_s", "pos_prior_std_m", "vel_prior_std_m_s", "acc_noise_scale"}
+    assert not sm & {"tau_acc_s", "lag_s", "delay_s"}
 
 
 def test_params_are_frozen():
@@ -167,3 +164,24 @@ def test_fusion_rejects_the_accelerometer_for_its_timeout_in_seconds(rate_hz):
     q = estimators.make("fusion").run(imu).quat_wxyz
     tilt_deg = np.degrees(2 * np.arcsin(np.clip(np.hypot(q[:, 1], q[:, 2]), 0, 1)))
     assert tilt_deg[push].max() < 1.0, tilt_deg[push].max()
+
+
+@pytest.mark.parametrize("name, most", [("smoother", 20), ("smoother_fixed_lag", 20), ("ukf", 15), ("ukf_bias", 15)])
+def test_our_params_are_few_and_each_is_documented(name, most):
+    """Each of our estimators has at most `most` params fields (inherited ones counted), and every field is
+    declared with a comment (on its line or the lines just above) in a class that declares it."""
+    import inspect
+    import re
+    cls = type(estimators.make_params(name))
+    fields = [f.name for f in dataclasses.fields(cls)]
+    assert len(fields) <= most, (name, len(fields), fields)
+    documented = set()
+    for c in cls.__mro__:
+        if "__dataclass_fields__" not in vars(c):
+            continue
+        lines = inspect.getsource(c).splitlines()
+        for i, line in enumerate(lines):
+            m = re.match(r"    (\w+): [^=]+=", line)
+            if m and ("#" in line or lines[i - 1].strip().startswith("#")):
+                documented.add(m.group(1))
+    assert not set(fields) - documented, (name, sorted(set(fields) - documented))

@@ -369,19 +369,22 @@ def test_a_clipped_accelerometer_is_noted_reconstructed_and_weighted_as_saturate
         assert got < 1.1 * clean and raw > (got if name == "smoother" else clean), (name, got, clean, raw)
 
 
-def test_the_fixed_lag_weighs_down_gravity_while_its_low_pass_holds_saturated_samples(clipped_translation):
+def test_the_fixed_lag_weighs_down_gravity_while_its_low_pass_holds_saturated_samples(clipped_translation,
+                                                                                       monkeypatch):
     """The fixed lag's gravity direction is its specific force low-passed over seconds: a reconstructed clipped
     sample biases it long after the sample. Weighted down by the saturated share of the low-pass
-    (saturated_sigma_gain), the repaired clipped recording scores under the gyro alone (1.84 against 2.04 deg
+    (SATURATED_SIGMA_GAIN), the repaired clipped recording scores under the gyro alone (1.84 against 2.04 deg
     total; without the weighting 2.96, unclipped 2.50); with nothing saturated the weighting changes nothing."""
     imu, clipped, truth = clipped_translation
+    from orientrack.estimators import fixed_lag_engine
     rep = pipeline.repair_si(clipped)
-    on, off = (estimators.make("smoother_fixed_lag", kw).run(rep) for kw in ({}, {"saturated_sigma_gain": None}))
+    short = imu.select(imu.t_s < imu.t_s[0] + 12.0)
+    on, a = (estimators.make("smoother_fixed_lag").run(x) for x in (rep, short))
+    monkeypatch.setattr(fixed_lag_engine, "SATURATED_SIGMA_GAIN", 0.0)
+    off, b = (estimators.make("smoother_fixed_lag").run(x) for x in (rep, short))
     got, without = (score(tr, truth)[0].total_rmse_deg for tr in (on, off))
     gyro = score(estimators.make("gyro").run(rep), truth)[0].total_rmse_deg
     assert got < gyro and got < 0.75 * without, (got, gyro, without)
-    short = imu.select(imu.t_s < imu.t_s[0] + 12.0)
-    a, b = (estimators.make("smoother_fixed_lag", kw).run(short) for kw in ({}, {"saturated_sigma_gain": None}))
     assert np.array_equal(a.quat_wxyz, b.quat_wxyz)
 
 
@@ -421,10 +424,10 @@ def test_a_live_stream_flags_a_clipped_specific_force_once_its_level_is_known(cl
     assert got < as_read, (got, as_read)
 
 
-def test_a_clipped_gyro_is_noted_flagged_and_weighted_by_the_smoother():
+def test_a_clipped_gyro_is_noted_flagged_and_weighted_by_the_smoother(monkeypatch):
     """A gyro clipped at +/-6 rad/s (sim.violent_si: 16 % of the samples) keeps its rates, gets a note and per-axis
     flags (ImuSeq.gyr_clipped); the smoother's velocity model lets the rotation about a clipped axis random-walk
-    (clipped_rate_rad_sqrt_s), so that the accelerometer can correct the tilt: 5.02 deg inclination against 7.99
+    (CLIPPED_RATE_RAD_SQRT_S), so that the accelerometer can correct the tilt: 5.02 deg inclination against 7.99
     with the walk off (the gyro alone: 38 deg total)."""
     imu, truth = sim.violent_si(lin_acc_m_s2=6.0)
     rep = pipeline.repair_si(dataclasses.replace(imu, gyr_rad_s=np.clip(np.round(imu.gyr_rad_s, 4), -6.0, 6.0)))
@@ -432,6 +435,8 @@ def test_a_clipped_gyro_is_noted_flagged_and_weighted_by_the_smoother():
     assert note.startswith(f"gyro clipped in {int(rep.gyr_clipped.any(axis=1).sum())} samples (x at -6.00, y at +6.00")
     assert np.array_equal(rep.gyr_clipped, np.abs(np.round(imu.gyr_rad_s, 4)) >= 6.0)
     assert rep.saturated is None and np.array_equal(rep.gyr_rad_s, np.clip(np.round(imu.gyr_rad_s, 4), -6.0, 6.0))
-    walk, off = (score(estimators.make("smoother", kw).run(rep), truth)[0].inclination_rmse_deg
-                 for kw in ({}, {"clipped_rate_rad_sqrt_s": 1e-9}))
+    from orientrack.estimators import velocity
+    walk = score(estimators.make("smoother").run(rep), truth)[0].inclination_rmse_deg
+    monkeypatch.setattr(velocity, "CLIPPED_RATE_RAD_SQRT_S", 1e-9)
+    off = score(estimators.make("smoother").run(rep), truth)[0].inclination_rmse_deg
     assert walk < 0.75 * off, (walk, off)

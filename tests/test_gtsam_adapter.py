@@ -28,7 +28,9 @@ def test_preintegration_is_zero_order_hold_with_density_covariance():
     assert np.allclose(np.diag(cov), 0.01 ** 2 * 0.1, rtol=1e-6)  # density * time, not per sample
 
 
-def test_small_graph_optimises_to_the_measurements():
+def test_small_graph_solves_to_the_measurements():
+    """A prior, an AHRS factor and a gravity-direction factor: the fixed-lag smoother's estimate reproduces the
+    prior's orientation and the preintegrated rotation after it, with a positive-definite marginal."""
     g = ga.Graph()
     q0 = quat.exp(np.array([0.05, -0.02, 0.0]))
     g.prior_rot(0, q0, np.array([0.01, 0.01, 1.0]))
@@ -37,19 +39,18 @@ def test_small_graph_optimises_to_the_measurements():
     w = np.tile([0.2, 0.0, 0.5], (10, 1))
     pim = ga.preintegrate(p, np.zeros(3), w, np.full(10, 0.01))
     g.ahrs(0, 1, 0, pim)
-    g.insert_rot(0, [1, 0, 0, 0])
-    g.insert_rot(1, [1, 0, 0, 0])
+    expect = quat.mul(q0, ga.pim_delta(pim)[0])
+    g.insert_rot(0, quat.mul(q0, quat.exp(np.array([0.002, 0.0, -0.003]))))
+    g.insert_rot(1, quat.mul(expect, quat.exp(np.array([0.0, 0.003, 0.002]))))
     g.insert_bias(0, np.zeros(3))
     up_b = quat.rotate(quat.conj(q0), [0, 0, 1.0])
     g.attitude(0, up_b, 0.01, "cauchy", 2.0)
-    res, iters, err = g.optimize()
-    q = ga.rots_of(res, 2)
-    assert np.degrees(quat.angle(quat.mul(q[0], quat.conj(q0)))) < 0.01
-    expect = quat.mul(q0, ga.pim_delta(pim)[0])
-    assert np.degrees(quat.angle(quat.mul(q[1], quat.conj(expect)))) < 0.01
-    assert ga.biases_of(res, 1).shape == (1, 3)
-    cov = ga.marginal_rot_covs(g, res, 2)
-    assert cov.shape == (2, 3, 3) and np.all(np.linalg.eigvalsh(cov) > 0)
+    fl = ga.FixedLag(10.0)
+    fl.update(g, dict([ga.FixedLag.stamp_rot(0, 0.0), ga.FixedLag.stamp_rot(1, 0.1), ga.FixedLag.stamp_bias(0, 0.0)]))
+    assert np.degrees(quat.angle(quat.mul(fl.rot(0), quat.conj(q0)))) < 0.01
+    assert np.degrees(quat.angle(quat.mul(fl.rot(1), quat.conj(expect)))) < 0.01
+    assert fl.bias(0).shape == (3,)
+    assert np.all(np.linalg.eigvalsh(fl.rot_cov(1)) > 0)
 
 
 def test_attitude_factor_direction_convention():
@@ -75,7 +76,7 @@ def test_fixed_lag_smoother_api():
 
 def test_fixed_lag_relinearisation_settings_reach_isam2():
     """The relinearisation threshold, skip and partial check are set on the ISAM2 parameters (not silently
-    ignored), from the estimator's parameters too."""
+    ignored), the estimator's included."""
     import re
     from orientrack import estimators
     text = str(ga.FixedLag(1.0, relin_threshold=2.5e-3, relin_skip=3).smoother.params())
@@ -84,20 +85,17 @@ def test_fixed_lag_relinearisation_settings_reach_isam2():
     assert re.search(r"factorization:\s*QR", text)
     assert re.search(r"enablePartialRelinearizationCheck:\s*0", text)
     assert re.search(r"findUnusedFactorSlots:\s*1", text)
-    for model in ("attitude", "velocity"):
-        for values, flag in (({}, 1), ({"relin_partial": False}, 0)):  # on by default
-            est = estimators.make("smoother_fixed_lag", {**values, "motion_model": model})
-            est.reset()
-            assert re.search(rf"enablePartialRelinearizationCheck:\s*{flag}", str(est._engine.fl.smoother.params()))
+    est = estimators.make("smoother_fixed_lag")
+    est.reset()
+    assert re.search(r"enablePartialRelinearizationCheck:\s*1", str(est._engine.fl.smoother.params()))
 
 
-@pytest.mark.parametrize("model", ["attitude", "velocity"])
-def test_fixed_lag_factor_slots_stay_bounded(model):
+def test_fixed_lag_factor_slots_stay_bounded():
     """Marginalised factors free their slots in iSAM2: after 60 s (1200 keyframes) its factor list holds about
     one lag's factors (3 s), not every factor ever added."""
     from orientrack import estimators
     from orientrack.benchmarks import sim
-    est = estimators.make("smoother_fixed_lag", {"motion_model": model})
+    est = estimators.make("smoother_fixed_lag")
     est.run(sim.steady_si(60.0, 100.0))
     factors = est._engine.fl.smoother.getFactors()
     assert est._engine.nk > 1000 and factors.size() < 2 * factors.nrFactors() < 1000, (factors.size(), factors.nrFactors())

@@ -63,60 +63,11 @@ def test_fixed_lag_lagged_output_approaches_the_batch_smoother(exact_truth):
         estimators.make("smoother_fixed_lag", {"output": "lagged", "delay_s": 5.0}).run(imu)
 
 
-def _scaled_noisy_30s():
-    """30 s with 0.5 m/s^2 linear acceleration; gyro with scale errors, a bias and noise; a noisy accelerometer."""
-    spec = dataclasses.replace(SHORT, duration_s=30.0)
-    truth = sim.simulate(dataclasses.replace(spec.clean(), lin_acc_m_s2=0.5), seed=5)[4]
-    rng = np.random.default_rng(1)
-    n = len(truth.t_s)
-    gyr = truth.gyr_rad_s * [1.01, 0.99, 1.015] + np.radians([0.5, -0.3, 0.4]) + rng.normal(size=(n, 3)) * 0.01
-    imu = ImuSeq(t_s=truth.t_s, sample_timing="start", gyr_rad_s=gyr, acc_m_s2=truth.acc_m_s2 + rng.normal(size=(n, 3)) * 0.1)
-    return imu, truth
-
-
-def test_fixed_lag_over_the_whole_recording_reaches_the_batch_optimum():
-    """iSAM2 with one window over the whole recording and the batch smoother's weights must find the batch
-    solution (constant heading offset aside: the yaw gauge is weak in both) on noisy data with scale errors.
-    gtsam's default relinearisation (0.1 rad, every 10th update) stays away from it (0.39 deg here)."""
-    imu, truth = _scaled_noisy_30s()
-    # the gravity-direction model with its own bias random walk and no scale fit (the fixed lag has none)
-    batch_p = {"motion_model": "attitude", "key_dt_s": 0.1, "bias_rw_rad_s2_sqrt_hz": 1e-5}
-    batch = estimators.make("smoother", batch_p).run(imu)
-    like_batch = {"motion_model": "attitude", "acc_sigma_rad": 0.1, "tau_acc_s": None, "key_dt_s": 0.1, "init_yaw_std_rad": 1.0, "unknown_rate_rad_sqrt_s": 1.0,
-                  "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
-                  **{k: getattr(estimators.make_params("smoother", batch_p), k)
-                     for k in ("bias_rw_rad_s2_sqrt_hz", "gyr_noise_scale", "gyr_scale_axes")},
-                  "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
-    ref = Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz)
-    err = score(estimators.make("smoother_fixed_lag", like_batch).run(imu), ref)[1]
-    assert np.degrees(err["total"].max()) < 0.2, np.degrees(err["total"].max())
-    loose = {**like_batch, "relin_threshold_rad": 0.1, "relin_skip": 10}
-    assert np.degrees(score(estimators.make("smoother_fixed_lag", loose).run(imu), ref)[1]["total"].max()) > 0.25
-
-
-def test_fixed_lag_velocity_model_over_the_whole_recording_reaches_the_batch_optimum():
-    """The velocity model too: one window over the whole recording, no gravity-direction factors in either, the
-    batch smoother's weights, noisy data with scale errors and linear acceleration; the fixed lag finds the batch
-    solution (constant heading offset aside)."""
-    imu, truth = _scaled_noisy_30s()
-    batch = estimators.make("smoother", {"velocity_acc_sigma_scale": None}).run(imu)
-    sp = estimators.make_params("smoother")
-    like_batch = {"motion_model": "velocity", "velocity_acc_sigma_scale": None, "init_yaw_std_rad": 1.0,
-                  "gyr_scale_std": estimators.estimator_class("smoother").default_gyr_scale_std,
-                  "key_dt_s": sp.key_dt_s, "bias_rw_rad_s2_sqrt_hz": sp.bias_rw_rad_s2_sqrt_hz,
-                  "unknown_rate_rad_sqrt_s": sp.unknown_rate_rad_sqrt_s, "gyr_noise_scale": sp.gyr_noise_scale,
-                  "gyr_scale_axes": sp.gyr_scale_axes,
-                  "output": "lagged", "lag_s": 40.0, "delay_s": 40.0}
-    fixed = estimators.make("smoother_fixed_lag", like_batch).run(imu)
-    err = score(fixed, Track(t_s=batch.t_s, quat_wxyz=batch.quat_wxyz))[1]
-    assert np.degrees(err["total"].max()) < 0.02, np.degrees(err["total"].max())  # 0.001 measured
-    assert score(batch, Track(t_s=truth.t_s, quat_wxyz=truth.quat_wxyz))[0].inclination_rmse_deg < 1.0  # near truth
-
-
 @pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
 def test_bias_prior_is_the_rest_window_standard_error(name):
     """Starting at rest, the gyro-bias prior is the standard error of the window's mean rate (sigma / sqrt(N)
-    for white noise of sigma per sample); starting in motion it is the a-priori bias_prior_std_rad_s."""
+    for white noise of sigma per sample); starting in motion it is the a-priori BIAS_PRIOR_STD_RAD_S."""
+    from orientrack.estimators.graph import BIAS_PRIOR_STD_RAD_S
     spec = dataclasses.replace(SHORT.clean(), duration_s=8.0)
     truth = sim.simulate(spec, seed=3)[4]
     n, sigma = len(truth.t_s), 0.02
@@ -128,7 +79,7 @@ def test_bias_prior_is_the_rest_window_standard_error(name):
     assert info["init_at_rest"] and info["bias_prior_std_rad_s"] == pytest.approx(sigma / np.sqrt(n_win), rel=0.15)
     moving = imu.select(imu.t_s > imu.t_s[0] + spec.rest_start_s + 0.5)
     info = estimators.make(name).run(moving).info
-    assert not info["init_at_rest"] and info["bias_prior_std_rad_s"] == estimators.make_params(name).bias_prior_std_rad_s
+    assert not info["init_at_rest"] and info["bias_prior_std_rad_s"] == BIAS_PRIOR_STD_RAD_S
 
 
 def test_smoother_bias_converges_to_the_true_bias():
@@ -210,8 +161,7 @@ def test_rest_factors_recover_a_bias_that_moved(name):
     assert drift[True] < 0.06, drift
 
 
-@pytest.mark.parametrize("values", [{}, {"output": "filtered", "output_cov": True}, {"motion_model": "velocity"},
-                                    {"acc_spread_gate_m_s2": 3.0}])
+@pytest.mark.parametrize("values", [{}, {"output": "filtered", "output_cov": True}, {"acc_spread_gate_m_s2": 3.0}])
 def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
     """run() steps the samples up to each keyframe in one compiled call (push_rows); pushing each sample alone (push,
     one row a call, so every state hand-over between Python and the kernel falls at a sample) gives the same
@@ -250,7 +200,7 @@ def test_fixed_lag_compiled_loop_equals_the_per_sample_push(values):
 def test_fixed_lag_spread_is_the_low_passed_squared_deviation():
     """The fixed lag's per-sample step keeps, beside the world-frame low-pass of the specific force, its mean squared
     deviation from that low-pass (what acc_spread_gate_m_s2 widens the gravity direction by) and the share of
-    saturated samples in it (what saturated_sigma_gain widens it by), both with the same gain: without rotation the
+    saturated samples in it (what SATURATED_SIGMA_GAIN widens it by), both with the same gain: without rotation the
     recursions written out in numpy, restarted by a sample without rate."""
     from orientrack.estimators import kernels as K
     rng = np.random.default_rng(4)
@@ -317,40 +267,25 @@ def test_hand_held_translation_keeps_the_error_small():
     assert s.inclination_rmse_deg < 1.0 and s.total_rmse_deg < 2.0, s
 
 
-# the gravity-direction model with the fixed lag's gyro weight (gyr_noise_scale 10)
-ATTITUDE = {"motion_model": "attitude", "bias_rw_rad_s2_sqrt_hz": 0.0004, "acc_noise_scale": 10.0, "gyr_noise_scale": 10.0}
 CART = {"velocity_acc_sigma_scale": None, "vel_prior_std_m_s": 30.0, "pos_prior_std_m": 1000.0, "gyr_noise_scale": 1.0}
 
 
-def test_sustained_translation_is_down_weighted():
-    """A cart accelerating at 2 m/s^2 (held 2-5 s, 70% of the time) tilts apparent gravity by 11.5 deg.
-
-    The gravity-direction model can tell only through |acc| and the gyro; its weighted, robust factors keep it
-    measurably closer than a naive one (measured: 1.51 vs 1.76 deg inclination on this seed)."""
+def test_sustained_translation_with_the_velocity_model():
+    """A cart accelerating at 2 m/s^2 (held 2-5 s, 70% of the time) tilts apparent gravity by 11.5 deg. The velocity
+    model integrates the acceleration instead of reading it as tilt: with priors that let it travel (a cart, not the
+    default hand-held belief of staying within pos_prior_std_m and vel_prior_std_m_s) and the gyro at its measured
+    density, it keeps under half of the gravity-direction model's inclination error (the fixed lag, exact gyro
+    scales; measured: 0.66 vs 2.73 deg). With the default hand-held priors it is still well under the
+    gravity-direction model (measured: 1.49 deg; the cart reaches 7 m/s, the default's estimate 5 m/s)."""
     imu, gt, lin = _translating(0.3, 2.0)
     assert np.mean(lin > 1.5) > 0.3
-    # exact gyro scales in this simulation: no scale uncertainty
-    robust = score(estimators.make("smoother", {**ATTITUDE, "gyr_scale_std": 0.0}).run(imu), gt)[0]
-    naive = score(estimators.make("smoother", {**ATTITUDE, "robust": "none", "acc_gate_m_s2": 1e6,
-                                               "gyr_scale_std": 0.0}).run(imu), gt)[0]
-    assert robust.total_rmse_deg < 0.95 * naive.total_rmse_deg, (robust, naive)
-    assert robust.inclination_rmse_deg < naive.inclination_rmse_deg
-
-
-def test_sustained_translation_with_the_velocity_model():
-    """The velocity model integrates the cart's acceleration instead of reading it as tilt: with priors that let
-    it travel (a cart, not the default hand-held belief of staying within pos_prior_std_m and vel_prior_std_m_s)
-    and the gyro at its measured density, it keeps under half of the gravity-direction model's inclination error
-    (measured: 0.66 vs 1.51 deg). With the default hand-held priors it is level with the gravity-direction model
-    (measured: 1.50 deg; the cart reaches 7 m/s, the default's estimate 5 m/s: docs/results.md, known limits)."""
-    imu, gt, _ = _translating(0.3, 2.0)
-    attitude = score(estimators.make("smoother", {**ATTITUDE, "gyr_scale_std": 0.0}).run(imu), gt)[0]
+    attitude = score(estimators.make("smoother_fixed_lag", {"gyr_scale_std": 0.0}).run(imu), gt)[0]
     cart = estimators.make("smoother", CART).run(imu)
     s = score(cart, gt)[0]
     assert cart.info["max_speed_m_s"] > 3.0
     assert s.inclination_rmse_deg < 1.0 and s.inclination_rmse_deg < 0.5 * attitude.inclination_rmse_deg, (s, attitude)
     default = score(estimators.make("smoother").run(imu), gt)[0]
-    assert default.inclination_rmse_deg < 1.2 * attitude.inclination_rmse_deg, (default, attitude)
+    assert default.inclination_rmse_deg < 0.7 * attitude.inclination_rmse_deg, (default, attitude)
 
 
 @pytest.mark.parametrize("name, output", [("smoother", None), ("smoother_fixed_lag", "lagged"),

@@ -1,7 +1,6 @@
 """Sample timing: which interval a sample's rate covers, made explicit per recording (ImuSeq.sample_timing) and
 honoured by every estimator (docs/conventions.md)."""
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -108,19 +107,12 @@ def violent():
     return sim.violent_si(lin_acc_m_s2=6.0)
 
 
-def _velocity_profile() -> dict:
-    path = Path(__file__).resolve().parents[1] / "data" / "configs" / "fixed_lag_velocity.toml"
-    return estimators.load_config(str(path))["estimators"]["smoother_fixed_lag"]
-
-
-@pytest.mark.parametrize("name, profile", [("ukf", False), ("ukf_bias", False), ("smoother", False),
-                                           ("smoother_fixed_lag", False), ("smoother_fixed_lag", True)])
-def test_fusion_is_never_worse_than_the_gyro_alone(violent, name, profile):
-    """The floor for every fusing estimator: no worse than plain integration with the rest bias (gyro); the fixed
-    lag also with its velocity-model profile (data/configs/fixed_lag_velocity.toml)."""
+@pytest.mark.parametrize("name", ["ukf", "ukf_bias", "smoother", "smoother_fixed_lag"])
+def test_fusion_is_never_worse_than_the_gyro_alone(violent, name):
+    """The floor for every fusing estimator: no worse than plain integration with the rest bias (gyro)."""
     imu, truth = violent
     floor = score(estimators.make("gyro").run(imu), truth)[0]
-    s = score(estimators.make(name, _velocity_profile() if profile else None).run(imu), truth)[0]
+    s = score(estimators.make(name).run(imu), truth)[0]
     assert floor.total_rmse_deg > 1.0  # the gyro alone does drift here
     assert s.total_rmse_deg <= floor.total_rmse_deg, (s, floor)
 
@@ -184,23 +176,16 @@ def _spin_about_horizontal_axis(rate_hz=285.714, spin_rad_s=8.0, sub=16):
 
 
 def test_velocity_model_takes_the_specific_force_where_its_sample_is():
-    """An IMU that averages each interval measures the specific force of the interval's middle (the default,
-    acc_instant_frac 0.5). Taken at the interval's start instead (0), a sustained turn tilts the estimate about the
-    turn's axis by the turn over half a sample (here 0.8 deg at 8 rad/s and 286 Hz), and taken at its end (1) by as
-    much the other way; at its middle the tilt follows the truth."""
+    """An IMU that averages each interval measures the specific force of the interval's middle, where the velocity
+    model's exact preintegration takes it: through a sustained turn the estimate's tilt about the turn's axis stays
+    within 15 % of the turn over half a sample (0.8 deg at 8 rad/s and 286 Hz; the tilt that taking it at the
+    interval's start or end would cost)."""
     imu, truth, step_rad = _spin_about_horizontal_axis()
-    tilt = {}
-    for frac in (0.0, 0.5, 1.0):
-        tr = estimators.make("smoother", {"acc_instant_frac": frac}).run(imu)
-        e = quat.log(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))  # world frame
-        spin = (truth.t_s > 6.0) & (truth.t_s < 14.0)
-        tilt[frac] = float(np.degrees(np.mean(e[spin, 0])))  # about world x, the turn's axis
-    half = np.degrees(step_rad / 2)
-    assert abs(tilt[0.5]) < 0.15 * half, tilt
-    assert tilt[0.0] == pytest.approx(half, rel=0.2) and tilt[1.0] == pytest.approx(-half, rel=0.2), (tilt, half)
-    for bad in (-0.1, 1.5):
-        with pytest.raises(InputError, match="acc_instant_frac"):
-            estimators.make_params("smoother", {"acc_instant_frac": bad})
+    tr = estimators.make("smoother").run(imu)
+    e = quat.log(quat.mul(tr.quat_wxyz, quat.conj(truth.quat_wxyz)))  # world frame
+    spin = (truth.t_s > 6.0) & (truth.t_s < 14.0)
+    tilt = float(np.degrees(np.mean(e[spin, 0])))  # about world x, the turn's axis
+    assert abs(tilt) < 0.15 * np.degrees(step_rad / 2), tilt
 
 
 def test_an_si_csv_states_a_start_timed_sensor(fast_rotation, tmp_path, capsys):
