@@ -172,9 +172,9 @@ class VelocityGraph:
             g.insert_nav(i, gb.q_init[k_idx[i]], zero3, zero3)
             if i > 0:
                 keyframe_priors(g, p, i, float(gb.widen[i]))
-            m = gb.gravity_direction(i) if p.velocity_acc_sigma_scale is not None else None
+            m = gb.gravity_direction(i)
             if m is not None:
-                g.attitude_pose(i, m[0], m[1] * p.velocity_acc_sigma_scale, ROBUST_LOSS, p.robust_k)
+                g.attitude_pose(i, m[0], m[1], ROBUST_LOSS, p.robust_k)
         self.bias_hat = ga.imu_bias(zero3, b0)
         self.imu_factors = ImuFactors(gb.g_rest, acc_d)
         self.n_rest = 0

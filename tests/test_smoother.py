@@ -267,7 +267,8 @@ def test_hand_held_translation_keeps_the_error_small():
     assert s.inclination_rmse_deg < 1.0 and s.total_rmse_deg < 2.0, s
 
 
-CART = {"velocity_acc_sigma_scale": None, "vel_prior_std_m_s": 30.0, "pos_prior_std_m": 1000.0, "gyr_noise_scale": 1.0}
+# a cart: priors that let it travel, gravity-direction factors of no weight (sigma 1e3 rad)
+CART = {"acc_sigma_rad": 1e3, "vel_prior_std_m_s": 30.0, "pos_prior_std_m": 1000.0, "gyr_noise_scale": 1.0}
 
 
 def test_sustained_translation_with_the_velocity_model():
