@@ -23,7 +23,9 @@ Graph (all gtsam calls through estimators/gtsam_adapter.py):
   density grows with ``unknown_rate_rad_sqrt_s`` over their time, and a body axis's with CLIPPED_RATE_RAD_SQRT_S
   over the time its rate is clipped (``ImuSeq.gyr_clipped``); over saturated samples (a clipped specific force)
   its accelerometer density grows so that the interval's velocity change may be off by ``saturated_acc_m_s2``
-  times their time;
+  times their time; over samples without rate the rotation that takes the specific force into the world frame is
+  unknown, so the density also grows as the gravity-direction sigma does with the specific force's spread about
+  the keyframes (times sqrt(1 + (spread / acc_gate_m_s2)^2), the larger of the interval's two keyframes);
 - priors: the initial tilt and a weak yaw, position zero, the initial rest's velocity (zero) and bias;
 - at every keyframe a position prior (``pos_prior_std_m``) and a velocity prior (``vel_prior_std_m_s``) about zero;
 - inside still windows: zero rotation between keyframes and zero velocity (``REST_VEL_STD_M_S``).
@@ -191,6 +193,8 @@ class VelocityGraph:
                                   None if clip_h is None else clip_h[a:b], CLIPPED_RATE_RAD_SQRT_S)
             seg = int(L.seg_of_interval[i])
             acc_i = interval_acc_density(acc_d, p.saturated_acc_m_s2, sat_h[a:b], dts)
+            if not self.valid_h[a:b].all():  # the rotation is unknown: so is the moving specific force's direction
+                acc_i *= math.sqrt(1.0 + (max(gb.spread[i], gb.spread[i + 1]) / p.acc_gate_m_s2) ** 2)
             self.imu_factors.add(g, i, seg, self.bias_hat, self.acc_h[a:b], w, dts, d2, acc_i)
             if p.rest_factors and rest[a:b + 1].all():
                 rest_nav_factors(g, p, i, float(t[b] - t[a]))

@@ -547,3 +547,23 @@ def test_denser_keyframes_where_the_gyro_has_no_rate_keep_the_tilt():
     a = estimators.make("smoother", {"unknown_rate_key_dt_s": 0.2}).run(imu0)
     b = estimators.make("smoother", {"unknown_rate_key_dt_s": None}).run(imu0)
     assert np.array_equal(a.quat_wxyz, b.quat_wxyz)
+
+
+def test_real_data_smoother_keeps_the_tilt_through_a_knock_without_gyro_rate(shared_root):
+    """ESE650 10 (no Vicon): the gyro freezes at 26.4-28.4 s while the rig is set down (the specific force jumps up
+    to 36 m/s^2) and then rests. Without the rotation the specific force's world direction is unknown, so the IMU
+    factors there weigh its moving part less: the smoother's tilt stays within 1.5 deg RMS of the fixed lag's over
+    26-28.5 s (0.78 measured; 4.5, with a 19 deg excursion, when the IMU factors took it at full weight) and within
+    0.6 deg over the whole recording (0.36)."""
+    from orientrack.calibration import model as cm, pipeline, select
+    from orientrack.data.mat import read_imu_raw
+    from orientrack.data.roots import DataRoot
+    root = DataRoot(shared_root)
+    imu = pipeline.calibrate_raw(read_imu_raw(root.imu_path(10)), cm.RigCalibration.from_toml(select.RIG_FILE))
+    assert not imu.gyr_valid_or_all().all()
+    sm, fl = (estimators.make(e).run(imu) for e in ("smoother", "smoother_fixed_lag"))
+    _, incl = quat.twist_swing_z(quat.mul(sm.quat_wxyz, quat.conj(fl.quat_wxyz)))
+    t = imu.t_s - imu.t_s[0]
+    spell, after_init = (t > 26.0) & (t < 28.5), t > 2.0
+    rms = {k: float(np.degrees(np.sqrt(np.mean(incl[m] ** 2)))) for k, m in (("spell", spell), ("all", after_init))}
+    assert rms["spell"] < 1.5 and rms["all"] < 0.6, rms
