@@ -11,7 +11,7 @@ import numpy as np
 from orientrack import estimators
 from orientrack.data.mat import read_broad, read_imu_raw, read_vicon, vicon_track
 from orientrack.data.roots import DataRoot
-from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, InputError, Track
+from orientrack.data.model import TRUTH_MAX_GAP_S, ImuSeq, InputError, Track, intervals
 from .metrics import Scores, score, truth_convention_hint
 
 
@@ -53,7 +53,6 @@ def sha256(path) -> str:
 def _si_info(root, n: int, path, imu: ImuSeq) -> dict:
     """A numbered SI recording's info: its file, samples, rate, sample timing, faults, rest intervals, name and
     groups."""
-    from orientrack.calibration.faults import intervals
     rest = [] if imu.rest is None else [(round(a, 2), round(b, 2)) for a, b in intervals(imu.rest, imu.t_s - imu.t_s[0])]
     return {"imu_file": str(path), "imu_sha256": sha256(path), "samples": len(imu), "rate_hz": imu.rate_hz,
             "sample_timing": imu.sample_timing, "calibration": "none (SI recording)", "faults": list(imu.faults),
@@ -108,7 +107,6 @@ def load_dataset(root: DataRoot, n: int, calib_for=None, repair: bool = True, re
     raw = read_imu_raw(root.imu_path(n))
     calib = calib_for(n) if calib_for else cm.SEED
     imu = pipeline.calibrate_raw(raw, calib, repair=repair, refresh_bias=refresh_bias)
-    from orientrack.calibration.faults import intervals
     rest = [] if imu.rest is None else [(round(a, 2), round(b, 2)) for a, b in intervals(imu.rest, imu.t_s - imu.t_s[0])]
     info = {"imu_file": str(root.imu_path(n)), "imu_sha256": sha256(root.imu_path(n)), "samples": len(imu),
             "rate_hz": imu.rate_hz, "calibration": calib.name, "faults": list(imu.faults), "rest_intervals_s": rest}

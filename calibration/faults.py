@@ -10,31 +10,27 @@ level (a still rig reads its bias, with noise). Frozen samples carry no rate inf
 
 Clipped channels (SI recordings, whose ADC limits are not known): a channel that reads its full scale sits at one
 value, the channel's largest or smallest, in runs of samples (a tap clipped at 286 Hz: runs of one or two, each
-sign); a natural peak reaches its channel's extreme once, at one sample or two (BROAD's 20 trials: at most one pair
-at any channel's extreme).
+sign); a natural peak reaches its channel's extreme once, at one sample or two.
 
 Spikes: a glitch in one sample's transfer puts that sample far off the line between its neighbours while the
-samples around them stay on theirs; a real shock rings for several samples (BROAD's tapping trial: no sample is
-more than 2.3 times as far off its neighbours' line as every other sample within 5 of it, its two neighbours aside).
+samples around them stay on theirs; a real shock rings for several samples, so no one sample stands that far
+above the others near it.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from orientrack.data.model import G, intervals, runs  # noqa: F401 (calibration.faults.intervals, as before)
+from orientrack.data.model import G, intervals, runs
 
 CLIP_MIN_RUN = 2  # a clipping level holds its channel for runs of at least this many samples ...
 CLIP_MIN_SAMPLES = 5  # ... and for at least this many samples in such runs
 GYR_CLIP_FLOOR_RAD_S = 2.0  # no clipping level below this: the smallest gyro full scale is +/-125 deg/s (2.18)
 ACC_CLIP_FLOOR_M_S2 = 1.5 * G  # no clipping level below this: the smallest accelerometer full scale is +/-2 g
-SPIKE_ACC_FLOOR_M_S2 = 50.0  # a spike is at least this far off its neighbours' line (ESE650 and BROAD but its tapping
-# trial: at most 35, a real impact on ESE650 4 that is 9.6 times as far as any other sample within 5 of it; the taps
-# reach 204 and ring)
-SPIKE_GYR_FLOOR_RAD_S = 2.0  # (ESE650 and BROAD: at most 5.7, on the tapping trial; nowhere beyond 1 rad/s and 4.7
-# times any other sample within 5 of it)
+SPIKE_ACC_FLOOR_M_S2 = 50.0  # a specific-force spike is at least this far off its neighbours' line, m/s^2
+SPIKE_GYR_FLOOR_RAD_S = 2.0  # a rate spike is at least this far off its neighbours' line, rad/s
 SPIKE_RATIO = 10.0  # ... and this many times as far as any other sample within SPIKE_CONTEXT samples of it
-SPIKE_CONTEXT = 5
-SIDE_BY_SIDE = 0.75
+SPIKE_CONTEXT = 5  # samples either side
+SIDE_BY_SIDE = 0.75  # two candidates side by side: the nearer is no spike once it is this share of the farther
 
 
 def _rolling_std(x: np.ndarray, w: int) -> np.ndarray:

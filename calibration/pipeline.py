@@ -25,7 +25,7 @@ from dataclasses import replace
 import numpy as np
 
 from orientrack.data import quat
-from orientrack.data.model import UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, runs
+from orientrack.data.model import UNKNOWN_GAP_S, ImuSeq, InputError, RawImu, intervals, runs
 from . import faults as F
 from . import model
 
@@ -64,7 +64,7 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
     level = g_counts[model.initial_rest_samples(raw, calib.rest_s)].mean(axis=0)
     frozen = F.frozen_gyro_mask(raw.t_s, g_counts, level)
     if frozen.any():
-        spans = F.intervals(frozen, raw.t_s - raw.t_s[0])
+        spans = intervals(frozen, raw.t_s - raw.t_s[0])
         found.append(f"frozen gyro in {int(frozen.sum())} samples: " +
                      ", ".join(f"{a:.1f}-{b:.1f} s" for a, b in spans) + " (rate treated as unknown)")
         valid &= ~frozen
@@ -75,7 +75,7 @@ def calibrate_raw(raw: RawImu, calib: model.RigCalibration = model.SEED, repair:
     gyr[~valid] = 0.0
     rest = F.quiet_mask(raw.t_s, gyr, acc, exclude=~valid)
     if refresh_bias and rest.any():
-        spans = F.intervals(rest, raw.t_s)
+        spans = intervals(rest, raw.t_s)
         tc = np.array([(a + b) / 2 for a, b in spans])
         bias = np.array([gyr[(raw.t_s >= a) & (raw.t_s <= b)].mean(axis=0) for a, b in spans])
         track = np.column_stack([np.interp(raw.t_s, tc, bias[:, i]) for i in range(3)])

@@ -4,12 +4,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from orientrack.calibration import faults as F
 from orientrack.calibration import fit as cfit
 from orientrack.calibration import model as cm
 from orientrack.calibration import pipeline, select
 from orientrack.calibration.clock import estimate_offset
 from conftest import SHORT
+from orientrack.data.model import intervals
 from orientrack.benchmarks import sim
 from orientrack.data import quat
 from orientrack.data.mat import read_imu_raw, read_vicon, vicon_track
@@ -95,7 +95,7 @@ def test_honesty_rule_loo_never_fits_on_the_scored_dataset(fit_root, monkeypatch
 def test_rest_detection_finds_the_simulated_rest_windows(sim_root):
     imu = pipeline.calibrate_raw(read_imu_raw(DataRoot(sim_root).imu_path(1)), cm.SEED)
     truth = sim.load_truth(sim_root, 1)
-    found = F.intervals(imu.rest, imu.t_s)
+    found = intervals(imu.rest, imu.t_s)
     for a, b in truth.rest_windows:
         inside = [(x, y) for x, y in found if x < b and y > a]
         assert inside, f"rest window {a - imu.t_s[0]:.1f}-{b - imu.t_s[0]:.1f} s not found"
