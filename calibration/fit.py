@@ -5,10 +5,10 @@ a robust (Huber, IRLS) linear least squares over all training samples, linear ac
 outliers. Gyro, in two steps: (1) the mean raw rate over windows of 5 Vicon frames (offset from each
 recording's rest window removed) = A_g @ omega_b, omega_b from the Vicon rotation across the window; robust
 least squares. The regressor there is a differenced Vicon rotation, so its errors bias the gains low
-(errors in variables: on ESE650 1-9 by 0.8 / 1.5 / 1.2 %, the gains the reverse regression gives).
+(errors in variables), which step (2) removes.
 (2) ``refine_gyro``: the calibrated gyro integrated over ``gyr_window_s`` windows must reproduce the Vicon
 rotation across each window; Gauss-Newton on a 3x3 correction of A_g with a gyro-bias offset per recording,
-Huber-weighted. Vicon enters only the residual, so its noise no longer biases the gains.
+Huber-weighted. Vicon enters only the residual, so its noise does not bias the gains.
 The IMU-Vicon clock offset of each recording is estimated first (calibration.clock) with the seed
 calibration. The result is expressed in the RigCalibration model: value = M @ (sign * (raw - off) / sens).
 """

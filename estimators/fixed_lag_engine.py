@@ -23,8 +23,7 @@ _NO_LP_SPREAD = _NO_LP + (math.nan, 0.0)  # the low-pass, its mean squared devia
 RELEVEL_S = 0.1
 # a keyframe whose estimate tilts the per-sample attitude by more than this restarts the accelerometer low-pass: it
 # was built in a world frame that far off, and would pull the tilt back towards it (after a gap whose rotation is
-# unknown). Tracking corrects by less: at most 1.0 deg on the BROAD trials, and under 2 deg on every ESE650 recording
-# (seed or loo calibration), whose tracks the restart leaves bit-identical.
+# unknown); the corrections of ordinary tracking are smaller
 LP_RESTART_TILT_RAD = math.radians(2.0)
 _LP_RESTART_XY2 = 1.0 - math.cos(LP_RESTART_TILT_RAD)  # 2 (x^2 + y^2) of a correction quaternion at that tilt
 # each keyframe's gravity-direction sigma times 1 + SATURATED_SIGMA_GAIN * s, s the share of saturated samples in

@@ -362,8 +362,7 @@ def still_window_mask(t, gyr, acc, valid, b0, p: GraphParams, t_origin: float) -
 
 def rest_interval_factor(g, p: GraphParams, i: int, span_s: float) -> None:
     """Keyframes i and i+1 inside a still window: no rotation between them (sigma STILL_RATE_STD_RAD_S per
-    second). A bias measurement from the same samples (their mean rate) was measured and left out: it made
-    total worse on 8 of 9 ESE650 recordings (gravity-direction model)."""
+    second)."""
     g.between_rot(i, i + 1, np.array([1.0, 0.0, 0.0, 0.0]), sigma=max(STILL_RATE_STD_RAD_S * span_s, 1e-9))
 
 

@@ -250,12 +250,11 @@ class FixedLag:
     """gtsam's incremental (iSAM2) fixed-lag smoother over the same factors.
 
     QR factorisation: with the default Cholesky, iSAM2 declares the system indeterminate when stiff AHRS
-    factors (a quiet gyro) meet the weak yaw prior; QR solves the same problem. Relinearisation: iSAM2's
-    defaults (a variable is relinearised once its update exceeds 0.1 rad, checked every 10th update) leave the
-    solution away from the batch optimum of the same factors (ESE650 dataset 3, one window over the whole
-    recording: heading RMSE 3.67 deg vs the batch 1.75); threshold 1e-3 every update reaches it (1.73). New
-    factors take the slots of marginalised ones (iSAM2Params.h recommends it for fixed-lag smoothing): otherwise
-    iSAM2's factor list grows by every factor ever added, and its update slows with the recording's length.
+    factors (a quiet gyro) meet the weak yaw prior; QR solves the same problem. Relinearisation: the caller's
+    threshold and skip (iSAM2's defaults, 0.1 rad every 10th update, stay away from the batch optimum of the
+    same factors). New factors take the slots of marginalised ones (iSAM2Params.h recommends it for fixed-lag
+    smoothing): otherwise iSAM2's factor list grows by every factor ever added, and its update slows with the
+    recording's length.
     """
 
     def __init__(self, lag_s: float, relin_threshold: float = 1e-3, relin_skip: int = 1, relin_partial: bool = False):
