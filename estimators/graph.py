@@ -428,7 +428,6 @@ class GraphBuilder:
         self.gyr_density = max(self.gyr_density, SMOOTHER_GYR_FLOOR)
         self.kappa = resolve_scale_std(p.gyr_scale_std, imu.gyr_scale_std, default_scale_std)
         self.L = keyframe_layout(self.t, p.key_dt_s, BIAS_DT_S, ~self.valid, p.unknown_rate_key_dt_s)
-        self.q0, self.b0 = q0, b0
         bias = np.broadcast_to(b0, (len(imu), 3)).copy()
         self.q_dr = K.dead_reckon(self.t, self.gyr, bias, q0)  # local rotations for averaging the accelerometer
         self.q_init = K.tilt_corrected_init(self.t, self.gyr, imu.acc_m_s2, bias, np.ones(len(imu), np.bool_), q0, 1.0)

@@ -40,11 +40,6 @@ def quat_of(R: "gtsam.Rot3") -> np.ndarray:
     return out if out[0] >= 0 else -out
 
 
-def quats_of(rots) -> np.ndarray:
-    """(n, 4) quaternions of many Rot3 at once (one vectorised conversion)."""
-    return quat.from_matrix(np.array([R.matrix() for R in rots]))
-
-
 def rot_key(i: int) -> int:
     return gtsam.symbol("r", i)
 

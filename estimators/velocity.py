@@ -51,15 +51,13 @@ SCALE_ERROR_TIME_S = 1.0  # a stated accelerometer scale error counts as white n
 CLIPPED_RATE_RAD_SQRT_S = 0.1
 
 
-def acc_density(p, imu: ImuSeq | None, at_rest: bool, g_rest: float) -> float:
-    """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else, or
-    with no recording, imu None: ACC_NOISE_M_S2_SQRT_HZ) times acc_noise_scale, widened by a stated scale error
-    (m/s^2 over ~1 s)."""
-    dens_acc = None if imu is None else white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s],
-                                                             imu.rate_hz, ACC_DENSITY_FLOOR)
+def acc_density(p, imu: ImuSeq, at_rest: bool, g_rest: float) -> float:
+    """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else
+    ACC_NOISE_M_S2_SQRT_HZ) times acc_noise_scale, widened by a stated scale error (m/s^2 over ~1 s)."""
+    dens_acc = white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s], imu.rate_hz, ACC_DENSITY_FLOOR)
     acc_d = max((dens_acc if dens_acc is not None and at_rest else ACC_NOISE_M_S2_SQRT_HZ) * p.acc_noise_scale,
                 ACC_DENSITY_FLOOR)
-    if imu is not None and imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the
+    if imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the
         # sensor turns (over ~1 s)
         acc_d = math.sqrt(acc_d ** 2 + (imu.acc_scale_std * g_rest) ** 2 * SCALE_ERROR_TIME_S)
     return acc_d
@@ -113,10 +111,8 @@ class ImuFactors:
 
     def add(self, g, i: int, seg: int, bias_hat, acc, gyr, dts, d2: np.ndarray, acc_d: float | None = None):
         """The IMU factor from keyframe i to i + 1 (bias segment seg) over samples (acc, gyr) held for dts, the gyro
-        density squared d2 per axis, the accelerometer density acc_d (None: the recording's); returns its pim."""
-        pim = ga.preintegrate_imu(self.params(d2, acc_d), bias_hat, acc, gyr, dts)
-        g.imu(i, i + 1, seg, pim)
-        return pim
+        density squared d2 per axis, the accelerometer density acc_d (None: the recording's)."""
+        g.imu(i, i + 1, seg, ga.preintegrate_imu(self.params(d2, acc_d), bias_hat, acc, gyr, dts))
 
 
 def nav_priors(g, p, q0, b0, at_rest: bool, bias_std: float) -> None:
