@@ -61,12 +61,26 @@ class Params:
 
 @dataclasses.dataclass(frozen=True)
 class InitParams(Params):
-    init_s: float = 1.0  # initial window used for tilt (and gyro bias when at rest), s
+    init_s: float = 1.0  # initial window for tilt (and gyro bias when at rest: base.initial_mask), s
     POSITIVE = ("init_s",)
 
 
-def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):
-    """(q0_wxyz with zero yaw, gyro bias rad/s or zeros, at_rest) from the first init_s seconds.
+REST_HEAD_MIN_S = 0.5  # the shortest head of a recording that initial_window takes as its rest, s
+
+
+def _gyro_at_rest(gyr: np.ndarray, blk: np.ndarray, max_gyr_dev_rad_s: float) -> bool:
+    """The rest test of initial_window on rates gyr (m, 3) in blocks blk (m,) of block_s each."""
+    counts = np.bincount(blk)
+    sums = np.stack([np.bincount(blk, weights=gyr[:, j]) for j in range(3)], axis=1)
+    means = sums[counts > 0] / counts[counts > 0, None]
+    return bool(len(gyr) >= 5 and np.abs(means - gyr.mean(axis=0)).max() < max_gyr_dev_rad_s
+                and np.linalg.norm(gyr.mean(axis=0)) < 0.1)
+
+
+def initial_mask(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):
+    """(mask (N,) bool of the initial window's samples, at_rest): the first init_s seconds if they are at rest; else
+    the longest head of whole block_s blocks, at least REST_HEAD_MIN_S long, that is (a recording whose rest is
+    shorter than init_s keeps it); else, not at rest, the first init_s seconds.
 
     At rest: the gyro's block_s means stay within max_gyr_dev_rad_s of the window mean (means over a fixed
     time, so the test does not tighten as per-sample noise grows with the sample rate) and the mean is small.
@@ -74,17 +88,28 @@ def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, 
     m = imu.t_s <= imu.t_s[0] + init_s
     if m.sum() < 1:
         m[0] = True
+    gyr = imu.gyr_rad_s[m]
+    blk = np.floor((imu.t_s[m] - imu.t_s[0]) / block_s).astype(int)
+    if _gyro_at_rest(gyr, blk, max_gyr_dev_rad_s):
+        return m, True
+    shortest = int(math.ceil(REST_HEAD_MIN_S / block_s - 1e-9))
+    for k in range(int(blk[-1]), shortest - 1, -1):  # heads of k whole blocks, the longest first
+        head = blk < k
+        if _gyro_at_rest(gyr[head], blk[head], max_gyr_dev_rad_s):
+            out = np.zeros(len(imu), bool)
+            out[np.flatnonzero(m)[head]] = True
+            return out, True
+    return m, False
+
+
+def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):
+    """(q0_wxyz with zero yaw, gyro bias rad/s or zeros, at_rest) from the initial window (initial_mask): the tilt
+    from its mean specific force, the bias from its mean rate when it is at rest."""
+    m, at_rest = initial_mask(imu, init_s, max_gyr_dev_rad_s, block_s)
     acc = imu.acc_m_s2[m].mean(axis=0)
     if np.linalg.norm(acc) < 1e-6:
         raise InputError(f"{imu.name}: zero specific force in the initial window; cannot find the tilt")
-    gyr = imu.gyr_rad_s[m]
-    blk = np.floor((imu.t_s[m] - imu.t_s[0]) / block_s).astype(int)
-    counts = np.bincount(blk)
-    sums = np.stack([np.bincount(blk, weights=gyr[:, j]) for j in range(3)], axis=1)
-    means = sums[counts > 0] / counts[counts > 0, None]
-    at_rest = bool(m.sum() >= 5 and np.abs(means - gyr.mean(axis=0)).max() < max_gyr_dev_rad_s
-                   and np.linalg.norm(gyr.mean(axis=0)) < 0.1)
-    bias = gyr.mean(axis=0) if at_rest else np.zeros(3)
+    bias = imu.gyr_rad_s[m].mean(axis=0) if at_rest else np.zeros(3)
     return quat.tilt_from_acc(acc), bias, at_rest
 
 
@@ -129,8 +154,7 @@ def initial_statistics(imu: ImuSeq, init_s: float):
     Both come from the data only when the window is at rest (and, for the density, holds 20+ samples);
     otherwise the density is None and the magnitude is standard gravity.
     """
-    m = imu.t_s <= imu.t_s[0] + init_s
-    _, _, at_rest = initial_window(imu, init_s)
+    m, at_rest = initial_mask(imu, init_s)
     if not at_rest:
         return None, G
     g = float(np.linalg.norm(imu.acc_m_s2[m].mean(axis=0)))

@@ -30,7 +30,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.model import ImuSeq, runs
 from . import kernels as K
-from .base import Params, resolve_scale_std, initial_statistics, scaled_gyro_density2
+from .base import Params, initial_mask, initial_statistics, resolve_scale_std, scaled_gyro_density2
 
 jit = K.jit
 
@@ -63,7 +63,9 @@ class GraphParams(Params):
     """What the batch and the fixed-lag smoother share: keyframes, gyro, bias, gravity-direction and rest factors.
     Each field: meaning, unit; its default is the value here unless the estimator's params class sets its own. The
     reports behind the defaults: benchmarks/studies/reports/README.md."""
-    init_s: float = 1.0  # the initial window (tilt, bias and gyro noise from it when it is at rest), s
+    # the initial window (tilt, bias and gyro noise from it when it is at rest; a shorter rest at the start: its
+    # at-rest head, base.initial_mask), s
+    init_s: float = 1.0
     key_dt_s: float = 0.4  # keyframe spacing, s
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density when the initial window is not at rest
     gyr_noise_scale: float = 10.0  # the gyro density measured at rest times this (scale-factor error in motion)
@@ -382,7 +384,7 @@ def bias_prior_std(p: GraphParams, imu: ImuSeq, density) -> float:
     otherwise the a-priori BIAS_PRIOR_STD_RAD_S."""
     if density is None:
         return BIAS_PRIOR_STD_RAD_S
-    m = imu.t_s <= imu.t_s[0] + p.init_s
+    m, _ = initial_mask(imu, p.init_s)
     span = float(imu.t_s[m][-1] - imu.t_s[0]) + 1.0 / imu.rate_hz
     return max(density / math.sqrt(span), BIAS_PRIOR_FLOOR)
 

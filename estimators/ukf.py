@@ -45,7 +45,9 @@ MEAN_TOL_RAD = 1e-9  # the mean stops when its step is below this, rad
 class UkfCommonParams(Params):
     """What both UKFs read: the initial window, the sigma points and quaternion mean, the gyro and accelerometer
     noise, and the two guards around Kraft's filter (the heading-variance cap and the specific-force low-pass)."""
-    init_s: float = 1.0  # initial window: tilt from mean specific force, gyro noise (and bias) from rest, s
+    # initial window: tilt from its mean specific force, gyro noise (and bias) when at rest; a shorter rest at the
+    # start: its at-rest head (base.initial_mask), s
+    init_s: float = 2.0
     gyr_noise_rad_s_sqrt_hz: float = 0.0012  # gyro white-noise density, used when no rest window is found
     acc_noise_m_s2: float = 4.8  # accelerometer direction noise, at 100 Hz; scaled by sqrt(rate / 100 Hz)
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over steps whose gyro sample is invalid, rad/sqrt(s)

@@ -40,7 +40,7 @@ import numpy as np
 
 from orientrack.data.model import ImuSeq, Track
 from . import gtsam_adapter as ga
-from .base import held_over_step, scaled_gyro_density2, white_noise_density
+from .base import held_over_step, initial_mask, scaled_gyro_density2, white_noise_density
 from .graph import (ACC_BIAS_PRIOR_STD_M_S2, ACC_BIAS_RW_M_S3_SQRT_HZ, ACC_NOISE_M_S2_SQRT_HZ, BIAS_DT_S,
                     INIT_TILT_STD_RAD, MAX_ITER, REL_TOL, REST_VEL_STD_M_S, ROBUST_LOSS, STILL_RATE_STD_RAD_S,
                     GraphBuilder, keyframe_outputs)
@@ -54,7 +54,7 @@ CLIPPED_RATE_RAD_SQRT_S = 0.1
 def acc_density(p, imu: ImuSeq, at_rest: bool, g_rest: float) -> float:
     """The velocity model's accelerometer white-noise density, m/s^2/sqrt(Hz): the initial rest window's (else
     ACC_NOISE_M_S2_SQRT_HZ) times acc_noise_scale, widened by a stated scale error (m/s^2 over ~1 s)."""
-    dens_acc = white_noise_density(imu.acc_m_s2[imu.t_s <= imu.t_s[0] + p.init_s], imu.rate_hz, ACC_DENSITY_FLOOR)
+    dens_acc = white_noise_density(imu.acc_m_s2[initial_mask(imu, p.init_s)[0]], imu.rate_hz, ACC_DENSITY_FLOOR)
     acc_d = max((dens_acc if dens_acc is not None and at_rest else ACC_NOISE_M_S2_SQRT_HZ) * p.acc_noise_scale,
                 ACC_DENSITY_FLOOR)
     if imu.acc_scale_std:  # a scale error s moves the specific force by up to s g as the
