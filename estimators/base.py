@@ -65,7 +65,8 @@ class InitParams(Params):
     POSITIVE = ("init_s",)
 
 
-REST_HEAD_MIN_S = 0.5  # the shortest head of a recording that initial_window takes as its rest, s
+# the shortest head of a recording that initial_window takes as its rest, and the head a moving start's tilt is from, s
+REST_HEAD_MIN_S = 0.5
 
 
 def _gyro_at_rest(gyr: np.ndarray, blk: np.ndarray, max_gyr_dev_rad_s: float) -> bool:
@@ -80,7 +81,8 @@ def _gyro_at_rest(gyr: np.ndarray, blk: np.ndarray, max_gyr_dev_rad_s: float) ->
 def initial_mask(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):
     """(mask (N,) bool of the initial window's samples, at_rest): the first init_s seconds if they are at rest; else
     the longest head of whole block_s blocks, at least REST_HEAD_MIN_S long, that is (a recording whose rest is
-    shorter than init_s keeps it); else, not at rest, the first init_s seconds.
+    shorter than init_s keeps it); else, not at rest, the first REST_HEAD_MIN_S seconds (at most init_s): the mean
+    of a moving specific force strays from the starting tilt the longer it runs.
 
     At rest: the gyro's block_s means stay within max_gyr_dev_rad_s of the window mean (means over a fixed
     time, so the test does not tighten as per-sample noise grows with the sample rate) and the mean is small.
@@ -99,7 +101,7 @@ def initial_mask(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, bl
             out = np.zeros(len(imu), bool)
             out[np.flatnonzero(m)[head]] = True
             return out, True
-    return m, False
+    return imu.t_s <= imu.t_s[0] + min(init_s, REST_HEAD_MIN_S), False
 
 
 def initial_window(imu: ImuSeq, init_s: float, max_gyr_dev_rad_s: float = 0.05, block_s: float = 0.05):

@@ -1,4 +1,6 @@
 """The initial window: the first init_s seconds when they are at rest, else the at-rest head of the recording."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -37,9 +39,25 @@ def test_a_shorter_rest_gives_its_head(rest_s):
     assert np.abs(bias - BIAS).max() < 4 * NOISE / np.sqrt(m.sum())
 
 
-def test_no_rest_long_enough_is_not_at_rest():
+def test_no_rest_long_enough_is_not_at_rest_and_gives_the_shortest_head():
+    """A moving start: the tilt from the first REST_HEAD_MIN_S seconds (the longer the mean of a moving specific
+    force, the further it is from the starting tilt), no bias."""
     for rest_s in (0.0, REST_HEAD_MIN_S - 0.1):
         imu = turning_after(rest_s)
-        m, at_rest = initial_mask(imu, 2.0)
-        assert not at_rest and np.array_equal(m, imu.t_s <= 2.0)
+        for init_s in (1.0, 2.0):
+            m, at_rest = initial_mask(imu, init_s)
+            assert not at_rest and np.array_equal(m, imu.t_s <= REST_HEAD_MIN_S)
         assert np.array_equal(initial_window(imu, 2.0)[1], np.zeros(3))
+    m, at_rest = initial_mask(turning_after(0.0), 0.3)  # a window shorter than that head stays as it is
+    assert not at_rest and np.array_equal(m, turning_after(0.0).t_s <= 0.3)
+
+
+def test_the_window_length_has_no_say_over_a_moving_start():
+    """The UKFs' 2 s window and a 1 s window give the same track where the recording moves from its first sample."""
+    from orientrack import estimators
+    from orientrack.benchmarks.sim import BROAD_SPEC, simulate_si
+    s = simulate_si(dataclasses.replace(BROAD_SPEC, duration_s=6.0, rest_start_s=0.0), seed=1)
+    imu = ImuSeq(t_s=s.t_s, sample_timing="end", gyr_rad_s=s.gyr_rad_s, acc_m_s2=s.acc_m_s2)
+    assert not initial_mask(imu, 2.0)[1]
+    a, b = (estimators.make("ukf", {"init_s": w}).run(imu) for w in (1.0, 2.0))
+    assert np.array_equal(a.quat_wxyz, b.quat_wxyz)
