@@ -48,8 +48,9 @@ def test_no_rest_long_enough_is_not_at_rest_and_gives_the_shortest_head():
             m, at_rest = initial_mask(imu, init_s)
             assert not at_rest and np.array_equal(m, imu.t_s <= REST_HEAD_MIN_S)
         assert np.array_equal(initial_window(imu, 2.0)[1], np.zeros(3))
-    m, at_rest = initial_mask(turning_after(0.0), 0.3)  # a window shorter than that head stays as it is
-    assert not at_rest and np.array_equal(m, turning_after(0.0).t_s <= 0.3)
+    moving = turning_after(0.0)
+    m, at_rest = initial_mask(moving, 0.3)  # a window shorter than that head stays as it is
+    assert not at_rest and np.array_equal(m, moving.t_s <= 0.3)
 
 
 def test_the_window_length_has_no_say_over_a_moving_start():
