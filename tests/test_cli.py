@@ -356,3 +356,31 @@ def test_replay_writes_each_row_when_it_is_due(sim_root, tmp_path, capsys):
         assert replay_main(argv) == 2
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_compact_tables_the_selected_rows_and_their_mean(sim_root, tmp_path, capsys):
+    from orientrack.benchmarks import compact
+    out = tmp_path / "run"
+    assert bench_main(["--all-datasets", "--data-root", str(sim_root), "--estimators", "gyro", "--no-plots",
+                       "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    total = {r["dataset"]: r["results"]["gyro"]["scores"]["total_rmse_deg"] for r in s["rows"] if r["has_gt"]}
+    assert len(total) >= 2
+    keep = sorted(total)[1:]  # not the first: the selection, not the file's order, decides
+    capsys.readouterr()
+    assert compact.main([str(out), "--metric", "total", "--datasets", ",".join(map(str, keep))]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    rows = [ln for ln in lines if ln.startswith("| ") and ln.split("|")[1].strip().isdigit()]
+    assert [int(r.split("|")[1]) for r in rows] == keep
+    mean = next(ln for ln in lines if "**mean**" in ln)
+    assert f"**{np.mean([total[k] for k in keep]):.2f}**" in mean
+    # every row without --datasets; a selection the run does not hold, a bad metric: exit 2, one line
+    assert compact.main([str(out), "--metric", "incl,total"]) == 0
+    assert sum(ln.split("|")[1].strip().isdigit() for ln in capsys.readouterr().out.splitlines()
+               if ln.startswith("| ")) == len(total)
+    for args in (["--datasets", str(max(total) + 1)], ["--metric", "tilt"], ["--datasets", "x"]):
+        assert compact.main([str(out), *args]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("compact: error:"), err
+    assert compact.main([str(tmp_path / "none")]) == 2
+    assert "not a bench run's summary" in capsys.readouterr().err
