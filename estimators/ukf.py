@@ -73,7 +73,7 @@ class UkfParams(UkfCommonParams):
     """Kraft's filter: UkfCommonParams and omega's process model. plain=True is the paper's filter (no heading cap,
     no low-pass, no spread gate, Kraft's order of propagation and measurement)."""
     omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
-    quat_process_rad_sqrt_hz: float = 0.0015  # small attitude process noise (Kraft's Q_q)
+    quat_process_rad_sqrt_hz: float = 0.012  # attitude random-walk density (Kraft's Q_q), rad/sqrt(Hz)
     init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
     plain: bool = False  # True: the paper's filter (no heading cap, low-pass, spread gate or saturation weighting)
     NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
