@@ -39,6 +39,10 @@ jit = K.jit
 jit_inline = K.jit_inline
 MEAN_ITER = 20  # gradient steps of the quaternion mean at most
 MEAN_TOL_RAD = 1e-9  # the mean stops when its step is below this, rad
+# omega's process noise (Kraft's Q_w), the angular-acceleration density driving the omega state, rad/s^2/sqrt(Hz):
+# the gyro observes omega every sample, so the filter follows the gyro whatever its value
+OMEGA_PROCESS_RAD_S2_SQRT_HZ = 192.0
+INIT_RATE_STD_RAD_S = 0.05  # initial omega error std, rad/s (the first gyro sample settles it)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,14 +74,12 @@ class UkfCommonParams(Params):
 
 @dataclasses.dataclass(frozen=True)
 class UkfParams(UkfCommonParams):
-    """Kraft's filter: UkfCommonParams and omega's process model. plain=True is the paper's filter (no heading cap,
-    no low-pass, no spread gate, Kraft's order of propagation and measurement)."""
-    omega_process_rad_s2_sqrt_hz: float = 192.0  # angular-acceleration density driving omega (Kraft's Q_w)
+    """Kraft's filter: UkfCommonParams and the attitude's process noise (omega's: OMEGA_PROCESS_RAD_S2_SQRT_HZ).
+    plain=True is the paper's filter (no heading cap, no low-pass, no spread gate, Kraft's order of propagation and
+    measurement)."""
     quat_process_rad_sqrt_hz: float = 0.012  # attitude random-walk density (Kraft's Q_q), rad/sqrt(Hz)
-    init_rate_std_rad_s: float = 0.05  # initial omega error std, rad/s
     plain: bool = False  # True: the paper's filter (no heading cap, low-pass, spread gate or saturation weighting)
-    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("omega_process_rad_s2_sqrt_hz", "quat_process_rad_sqrt_hz",
-                                                 "init_rate_std_rad_s")
+    NONNEGATIVE = UkfCommonParams.NONNEGATIVE + ("quat_process_rad_sqrt_hz",)
 
 
 KRAFT_SLOTS = ("q_proc2", "w_proc2", "r_gyr", "r_acc", "gate", "g_rest", "eigen", "mean_iter", "mean_tol", "want_cov",
@@ -301,13 +303,13 @@ class Ukf(UkfBase):
         p = self.params
         d = dens if dens is not None else p.gyr_noise_rad_s_sqrt_hz
         return pack(KRAFT_SLOTS, **self._common_slots(rate_hz, g, plain=p.plain),
-                    q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=p.omega_process_rad_s2_sqrt_hz ** 2,
+                    q_proc2=p.quat_process_rad_sqrt_hz ** 2, w_proc2=OMEGA_PROCESS_RAD_S2_SQRT_HZ ** 2,
                     r_gyr=d * d * rate_hz, w_before=False,
                     end_timed=not p.plain and getattr(self, "_end_timed", False))
 
     def _init_state(self, q0, b0):
         p = self.params
-        P = np.diag([p.init_att_std_rad ** 2] * 3 + [p.init_rate_std_rad_s ** 2] * 3)
+        P = np.diag([p.init_att_std_rad ** 2] * 3 + [INIT_RATE_STD_RAD_S ** 2] * 3)
         return {"q": q0.copy(), "w": np.zeros(3), "P": P,
                 "tprev": np.array([np.nan, 1.0, np.nan, np.nan, np.nan, np.nan, 0.0]),
                 "b0": b0.copy(), "noise": self._noise(100.0, None, G)}

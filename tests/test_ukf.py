@@ -71,15 +71,18 @@ def test_accelerometer_weight_to_zero_is_gyro_integration(exact_truth):
     assert max_err_deg(uk, g) < 1e-4
 
 
-def test_omega_state_equals_a_linear_kalman_filter():
-    """With the accelerometer off, Kraft's omega sub-state is a linear random walk observed by the gyro."""
+def test_omega_state_equals_a_linear_kalman_filter(monkeypatch):
+    """With the accelerometer off, Kraft's omega sub-state is a linear random walk observed by the gyro (a slow walk
+    and a wide start, so that the gain is far from 1 and the filter's own dynamics show)."""
+    from orientrack.estimators import ukf as ukf_module
+    monkeypatch.setattr(ukf_module, "OMEGA_PROCESS_RAD_S2_SQRT_HZ", 2.0)
+    monkeypatch.setattr(ukf_module, "INIT_RATE_STD_RAD_S", 0.3)
     rng = np.random.default_rng(0)
     n = 400
     t = np.cumsum(rng.uniform(0.008, 0.012, n))
     z = np.column_stack([np.sin(t), 0.3 * np.cos(2 * t), np.zeros(n)]) + rng.normal(scale=0.05, size=(n, 3))
     imu = ImuSeq(t_s=t, gyr_rad_s=z, acc_m_s2=np.tile([0, 0, 9.81], (n, 1)))
-    p = estimators.make_params("ukf", {"acc_noise_m_s2": 1e9, "omega_process_rad_s2_sqrt_hz": 2.0,
-                                       "init_rate_std_rad_s": 0.3})
+    p = estimators.make_params("ukf", {"acc_noise_m_s2": 1e9})
     est = estimators.estimator_class("ukf")(p)
     est.reset()
     r = 0.05 ** 2
@@ -91,7 +94,7 @@ def test_omega_state_equals_a_linear_kalman_filter():
     out = np.empty((n, 3))
     for k in range(n):
         dt = 0.0 if k == 0 else t[k] - t[k - 1]
-        P = P + p.omega_process_rad_s2_sqrt_hz ** 2 * dt
+        P = P + 2.0 ** 2 * dt
         K = P / (P + r)
         x = x + K * (z[k] - x)
         P = (1 - K) * P
