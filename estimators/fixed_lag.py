@@ -47,9 +47,6 @@ class FixedLagParams(GraphParams):
     robust_k: float = 2.0
     key_dt_s: float = 0.05
     unknown_rate_rad_sqrt_s: float = 5.0  # without the future, a frozen-gyro spell's tilt comes from the accelerometer
-    # fixes the world yaw's gauge: weaker, iSAM2's one linearised step per keyframe lets the whole window turn in
-    # yaw whenever the accelerometer pulls the tilt
-    init_yaw_std_rad: float = 1e-3
     lag_s: float = 3.0  # the fixed-lag window, s
     # "lagged" (each row delay_s to delay_s + 2 key_dt_s after its sample) or "filtered" (each sample's estimate from
     # the samples up to it: no latency)

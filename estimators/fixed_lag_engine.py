@@ -34,6 +34,7 @@ SATURATED_SIGMA_GAIN = 100.0
 RELIN_THRESHOLD_RAD = 1e-3
 RELIN_SKIP = 1
 RELIN_PARTIAL = True
+INIT_YAW_STD_RAD = 1e-3  # prior std of the initial heading (the world yaw's gauge), rad
 
 
 class InputLog:
@@ -171,7 +172,7 @@ class Engine:
     def _first(self, s) -> None:
         ga, p = self.ga, self.p
         g = ga.Graph()
-        g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, p.init_yaw_std_rad]))
+        g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, INIT_YAW_STD_RAD]))
         g.prior_bias(0, self.b0, self.bias_std)
         g.insert_rot(0, self.q0)
         g.insert_bias(0, self.b0)

@@ -12,7 +12,8 @@ measured gravity direction and its sigma, the still-window test and the per-samp
 - A gravity-direction factor at every keyframe (world z up against the measured specific-force direction) with a
   Cauchy loss and a sigma (``acc_sigma_rad``) inflated by how far |acc| is from the rest magnitude and by how much
   the specific force moves (linear acceleration, shaking); windows with saturated samples get no factor.
-- A prior that fixes the tilt from the rest window and anchors yaw only weakly (``init_yaw_std_rad``).
+- A prior that fixes the tilt from the rest window and anchors the yaw's gauge (the batch smoother's
+  ``init_yaw_std_rad``, the fixed lag's INIT_YAW_STD_RAD).
 - Zero rotation between keyframes inside a still window (``still_window_mask``: gyro and specific force steady for
   STILL_MIN_S), which is where the gyro bias about the vertical becomes observable.
 Output at every IMU stamp: forward integration from keyframe i and backward from keyframe i+1 with the segment's
@@ -73,7 +74,6 @@ class GraphParams(Params):
     acc_sigma_rad: float = 0.1  # sigma of one keyframe's gravity-direction factor when |a| = g and steady, rad
     acc_gate_m_s2: float = 0.8  # that sigma times sqrt(1 + (d / gate)^2 + (spread / gate)^2), d = |a| - g, m/s^2
     robust_k: float = 4.0  # the Cauchy loss of the gravity-direction factors: its threshold, in sigmas
-    init_yaw_std_rad: float = 1.0  # prior std of the initial heading (the world yaw's gauge), rad
     unknown_rate_rad_sqrt_s: float = 1.0  # tilt random walk over time without gyro rate, rad/sqrt(s)
     gyr_scale_std: float | None = None  # relative gyro scale uncertainty; None: the calibration's, else the class's
     rest_factors: bool = True  # zero-rotation factors inside still windows (STILL_MIN_S and the thresholds)
@@ -81,7 +81,7 @@ class GraphParams(Params):
     # what the gyro scale uncertainty widens (fixed per estimator): "each" axis by its own rate, "all" by |omega|
     GYR_SCALE_AXES: typing.ClassVar[str] = "each"
     POSITIVE = ("init_s", "key_dt_s", "gyr_noise_rad_s_sqrt_hz", "gyr_noise_scale", "bias_rw_rad_s2_sqrt_hz",
-                "acc_sigma_rad", "acc_gate_m_s2", "robust_k", "init_yaw_std_rad", "unknown_rate_rad_sqrt_s")
+                "acc_sigma_rad", "acc_gate_m_s2", "robust_k", "unknown_rate_rad_sqrt_s")
     NONNEGATIVE = ("gyr_scale_std",)
 
 

@@ -18,7 +18,7 @@ from .velocity import run_velocity
 @dataclasses.dataclass(frozen=True)
 class SmootherParams(GraphParams):
     """The batch smoother: GraphParams (their defaults, its own gyro noise scale) and the velocity model's
-    accelerometer, travel and keyframes where the gyro has no rate."""
+    accelerometer, travel, heading gauge and keyframes where the gyro has no rate."""
     gyr_noise_scale: float = 2.0  # the gyro density measured at rest times this
     acc_sigma_rad: float = 0.01  # sigma of one keyframe's gravity-direction factor when |a| = g and steady, rad
     # keyframe spacing over a run of samples without gyro rate, s (None: key_dt_s there too), where only the
@@ -27,10 +27,11 @@ class SmootherParams(GraphParams):
     unknown_rate_key_dt_s: float | None = 0.2
     acc_noise_scale: float = 10.0  # the accelerometer density measured at rest times this (lever arm, vibration)
     saturated_acc_m_s2: float = 3.0  # how far a saturated specific-force sample may be off, for as long as it is held
+    init_yaw_std_rad: float = 1.0  # prior std of the initial heading (the world yaw's gauge), rad
     pos_prior_std_m: float = 10.0  # at every keyframe: the sensor stays within this of where it started, m
     vel_prior_std_m_s: float = 3.0  # at every keyframe: the sensor moves slower than this, m/s
     GYR_SCALE_AXES: typing.ClassVar[str] = "all"  # the gyro scale uncertainty widens every axis by |omega|
-    POSITIVE = GraphParams.POSITIVE + ("unknown_rate_key_dt_s", "acc_noise_scale",
+    POSITIVE = GraphParams.POSITIVE + ("init_yaw_std_rad", "unknown_rate_key_dt_s", "acc_noise_scale",
                                        "saturated_acc_m_s2", "pos_prior_std_m", "vel_prior_std_m_s")
 
 

@@ -132,7 +132,8 @@ def test_optional_params_take_none_from_a_config():
     # each smoother has only the fields it reads: the velocity model's are the batch smoother's alone
     fl = {f.name for f in dataclasses.fields(estimators.make_params("smoother_fixed_lag"))}
     sm = {f.name for f in dataclasses.fields(estimators.make_params("smoother"))}
-    assert not fl & {"unknown_rate_key_dt_s", "pos_prior_std_m", "vel_prior_std_m_s", "acc_noise_scale"}
+    assert not fl & {"unknown_rate_key_dt_s", "pos_prior_std_m", "vel_prior_std_m_s", "acc_noise_scale",
+                     "init_yaw_std_rad"}
     assert not sm & {"tau_acc_s", "lag_s", "delay_s"}
 
 
