@@ -170,7 +170,7 @@ class Engine:
         self.n = 1
 
     def _first(self, s) -> None:
-        ga, p = self.ga, self.p
+        ga = self.ga
         g = ga.Graph()
         g.prior_rot(0, self.q0, np.array([INIT_TILT_STD_RAD, INIT_TILT_STD_RAD, INIT_YAW_STD_RAD]))
         g.prior_bias(0, self.b0, self.bias_std)
