@@ -1,9 +1,11 @@
 """Simulator: whole ESE650-format datasets on disk from a known trajectory.
 
-Truth: body angular rate is a smooth random signal sampled at the IMU stamps and held constant between
-stamps, so the true orientation at every stamp is exactly q_{k+1} = q_k * exp(omega_k * dt_k), and slerp
-between stamps is exact. Sensors: raw ADC counts with offsets, per-axis scale and misalignment (the "true"
-rig, differing from the datasheet), white noise, gyro bias random walk, quantisation and saturation.
+Truth: body angular rate is a smooth random signal of time; the true orientation integrates it over SUBSTEPS
+sub-steps of every sample step, and rate sample k is its mean over [t_k, t_k+1] (what an averaging gyro reads), so
+that integrating the samples by zero-order hold misses the coning term of a rate that turns within a step
+(estimators.base.coning_corrected); slerp between stamps (the Vicon frames) leaves out the rate's change within a
+step, under 0.01 deg at the default spec. Sensors: raw ADC counts with offsets, per-axis scale and misalignment (the
+"true" rig, differing from the datasheet), white noise, gyro bias random walk, quantisation and saturation.
 Vicon: regular frames of the same truth, stamps with jitter and a clock offset, some NaN frames.
 """
 from __future__ import annotations
@@ -20,6 +22,7 @@ from orientrack.data.mat import write_imu_raw, write_vicon
 from orientrack.data.model import ImuSeq, RawImu
 
 T0_UNIX = 1.42e9
+SUBSTEPS = 16  # sub-steps per sample step over which the true orientation integrates the continuous rate
 
 
 @dataclass(frozen=True)
@@ -129,13 +132,21 @@ def simulate(spec: SimSpec = SimSpec(), seed: int = 0):
     t_rel = np.arange(n) / spec.rate_hz + rng.uniform(-1, 1, n) * spec.stamp_jitter_s
     t_rel[0] = 0.0
     t_rel = np.maximum.accumulate(t_rel + np.arange(n) * 1e-9)
+    # the continuous rate at the middles of SUBSTEPS equal sub-steps of every step (steps from the absolute stamps,
+    # exactly as an estimator sees them: float64 unix seconds)
+    dt = np.diff(t_rel + T0_UNIX)
+    t_sub = t_rel[:-1, None] + (np.arange(SUBSTEPS) + 0.5)[None, :] / SUBSTEPS * dt[:, None]  # (n - 1, SUBSTEPS)
+    w_sub = (_smooth_signal(rng, t_sub.ravel(), 6, spec.rate_bandwidth_hz) * _envelope(t_sub.ravel(), spec)[:, None])
+    w_sub *= spec.max_rate_rad_s / max(np.abs(w_sub).max(), 1e-9)
+    w_sub = w_sub.reshape(n - 1, SUBSTEPS, 3)
+    # rate sample k: the mean over [t_k, t_k+1]; the last holds over nothing (zero: the motion has stopped)
+    w = np.concatenate([w_sub.mean(axis=1), np.zeros((1, 3))])
     env = _envelope(t_rel, spec)
-    w = _smooth_signal(rng, t_rel, 6, spec.rate_bandwidth_hz) * env[:, None]
-    w *= spec.max_rate_rad_s / max(np.abs(w).max(), 1e-9)
-    # true orientation at stamps (zero-order-hold rate)
     q0 = quat.from_euler_zyx(np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.05, 0.05), rng.uniform(-np.pi, np.pi)]))
-    # steps from the absolute stamps, exactly as an estimator sees them (float64 unix seconds)
-    dq = quat.exp(w[:-1] * np.diff(t_rel + T0_UNIX)[:, None])
+    # true orientation at stamps: each step the product of its sub-steps' rotations
+    dq = np.tile(np.array([1.0, 0.0, 0.0, 0.0]), (n - 1, 1))
+    for j in range(SUBSTEPS):
+        dq = quat.mul(dq, quat.exp(w_sub[:, j] * (dt / SUBSTEPS)[:, None]))
     q = np.empty((n, 4))
     q[0] = q0
     for k in range(n - 1):

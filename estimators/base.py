@@ -195,12 +195,41 @@ def long_steps_unknown(imu: ImuSeq) -> ImuSeq:
     return dataclasses.replace(imu, gyr_valid=valid)
 
 
+def coning_corrected(t_s: np.ndarray, gyr_rad_s: np.ndarray, valid: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """The rates (N, 3) rad/s whose constant-rate rotation over each step is the second-order rotation of two
+    consecutive rate samples: w_k + h / 12 * w_k-1 x w_k, h the shorter of the two steps before t_k (the coning term
+    of strapdown integration: the rotation vector of a rate that turns between samples, which zero-order hold of each
+    sample drops; h is the previous sample's step under either sample timing when the sampling is regular, and the
+    shorter one leaves a bridged gap's held rate out of it). The term is zero where either sample has no rate or
+    a step is longer than UNKNOWN_GAP_S. prev (6,) = [t_k-2, t_k-1, w_x, w_y, w_z, valid] of the two samples
+    before t_s[0] (times NaN: none; no_previous_rate()), updated in place for the next call."""
+    t = np.concatenate([prev[:2], t_s])
+    w = np.concatenate([prev[None, 2:5], gyr_rad_s])
+    ok = np.concatenate([prev[5:6] > 0.5, np.asarray(valid, bool)])
+    dt = np.diff(t)
+    h = np.fmin(dt[1:], dt[:-1]) if len(t) > 2 else dt[1:]
+    with np.errstate(invalid="ignore"):  # NaN steps (no previous sample) compare False
+        use = ok[1:] & ok[:-1] & (np.fmax(dt[1:], dt[:-1]) <= UNKNOWN_GAP_S) & np.isfinite(dt[:-1])
+    out = np.array(gyr_rad_s, float, copy=True)
+    if use.any():
+        out[use] += (h[use] / 12.0)[:, None] * np.cross(w[:-1][use], w[1:][use])
+    prev[:2], prev[2:5], prev[5] = t[-2:], w[-1], float(ok[-1])
+    return out
+
+
+def no_previous_rate() -> np.ndarray:
+    """coning_corrected's prev before the first sample."""
+    return np.array([np.nan, np.nan, 0.0, 0.0, 0.0, 0.0])
+
+
 class Estimator:
-    """Base class. Subclasses set ``name``, ``Params`` and implement ``_init_state`` and ``_step``."""
+    """Base class. Subclasses set ``name``, ``Params`` and implement ``_init_state`` and ``_step``. ``_step`` gets
+    coning-corrected rates (coning_corrected) when ``coning`` is set (the peers get their input as read)."""
 
     name = "base"
     Params = InitParams
     streaming = True
+    coning = True
 
     def __init__(self, params=None, **overrides):
         p = params if params is not None else self.Params()
@@ -233,7 +262,8 @@ class Estimator:
         if not self.state:
             self.reset()
         t, gyr, acc = self._checked_sample(t_s, gyr_rad_s, acc_m_s2)
-        q, _, _ = self._step(t, gyr, acc, np.array([bool(gyr_valid)]), np.array([bool(acc_valid)]))
+        valid = np.array([bool(gyr_valid)])
+        q, _, _ = self._step(t, self._rates(t, gyr, valid), acc, valid, np.array([bool(acc_valid)]))
         self.state["t_last_s"] = float(t[0])
         return q[0]
 
@@ -263,9 +293,17 @@ class Estimator:
         info = self.initialise(imu)
         t0 = time.perf_counter()
         acc_valid = np.ones(len(imu), bool) if imu.saturated is None else ~imu.saturated
-        q, bias, cov = self._step(imu.t_s, imu.gyr_rad_s, imu.acc_m_s2, imu.gyr_valid_or_all(), acc_valid)
+        valid = imu.gyr_valid_or_all()
+        q, bias, cov = self._step(imu.t_s, self._rates(imu.t_s, imu.gyr_rad_s, valid), imu.acc_m_s2, valid, acc_valid)
         info["run_s"] = time.perf_counter() - t0
         return Track(t_s=imu.t_s.copy(), quat_wxyz=q, name=self.name, bias_rad_s=bias, cov_rad2=cov, info=info)
+
+    def _rates(self, t_s, gyr, valid) -> np.ndarray:
+        """The rates _step integrates: coning-corrected (the previous raw sample kept in state["prev_rate"])."""
+        if not self.coning:
+            return gyr
+        prev = self.state.setdefault("prev_rate", no_previous_rate())
+        return coning_corrected(t_s, gyr, valid, prev)
 
     # --- to implement
     def _init_state(self, q0: np.ndarray, b0: np.ndarray) -> dict:

@@ -142,6 +142,8 @@ class FixedLagSmoother(Estimator):
     def set_state(self, state: dict) -> None:
         init, log = state["init"], state["log"]
         self.state = {"init": dict(init), "log": InputLog() if log is not None else None}
+        if "prev_rate" in state:
+            self.state["prev_rate"] = np.array(state["prev_rate"], float)
         self._engine = self._new_engine(init)
         if log is not None and len(log):
             self._feed(log.rows().tolist(), log.rows())

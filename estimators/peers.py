@@ -49,6 +49,8 @@ class VqfParams(Params):
 class Vqf(Estimator):
     """VQF (Laidig & Seel 2023), 6D output, online. Its sample period is the recording's mean step."""
 
+    coning = False  # a peer integrates its rates as read
+
     name = "vqf"
     Params = VqfParams
 
@@ -110,6 +112,8 @@ class VqfOfflineParams(Params):
 class VqfOffline(Estimator):
     """Offline (acausal) VQF: a batch method only; ``update`` is not available."""
 
+    coning = False  # a peer integrates its rates as read
+
     name = "vqf_offline"
     Params = VqfOfflineParams
     streaming = False
@@ -150,6 +154,8 @@ class FusionParams(Params):
 
 class Fusion(Estimator):
     """imufusion's AHRS (Madgwick's revised complementary filter), no magnetometer, real time steps."""
+
+    coning = False  # a peer integrates its rates as read
 
     name = "fusion"
     Params = FusionParams
@@ -244,6 +250,8 @@ class MahonyParams(AhrsPeerParams):
 class _AhrsPeer(Estimator):
     """A filter of the ahrs package (Garcia), gyro + accelerometer, at the recording's sample rate, started from the
     initial window's tilt; each sample's rate over the period before it (its updateIMU), its own time steps."""
+
+    coning = False  # a peer integrates its rates as read
 
     def _init_state(self, q0, b0):
         return {"q": q0.copy(), "b0": b0.copy(), "filter": self._filter(100.0), "t_prev": None,

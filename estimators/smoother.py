@@ -10,7 +10,7 @@ import dataclasses
 import typing
 
 from orientrack.data.model import ImuSeq, InputError, Track
-from .base import Estimator, initial_window, long_steps_unknown
+from .base import Estimator, coning_corrected, initial_window, long_steps_unknown, no_previous_rate
 from .graph import GraphBuilder, GraphParams
 from .velocity import run_velocity
 
@@ -52,5 +52,8 @@ class Smoother(Estimator):
     def run(self, imu: ImuSeq) -> Track:
         imu = long_steps_unknown(imu)
         q0, b0, at_rest = initial_window(imu, self.params.init_s)
+        if self.coning:
+            imu = dataclasses.replace(imu, gyr_rad_s=coning_corrected(imu.t_s, imu.gyr_rad_s, imu.gyr_valid_or_all(),
+                                                                      no_previous_rate()))
         gb = GraphBuilder(self.params, imu, q0, b0, self.default_gyr_scale_std)
         return run_velocity(self.params, self.name, imu, q0, b0, at_rest, gb)

@@ -55,13 +55,59 @@ def test_positive_body_z_rate_increases_yaw():
     assert np.isclose(quat.to_euler_zyx(tr.quat_wxyz[-1])[2], 0.5, atol=1e-9)
 
 
-def test_zero_order_hold_matches_simulator(clean_sim):
-    tr = GyroIntegrator(init_s=0.01).run(imu_from_truth(clean_sim))
-    q0 = clean_sim.quat_wxyz[0]
-    # the simulator's initial yaw is unknown to the estimator: compare after aligning the first sample
-    align = quat.mul(q0, quat.conj(tr.quat_wxyz[0]))
-    err = quat.angle(quat.mul(quat.mul(align, tr.quat_wxyz), quat.conj(clean_sim.quat_wxyz)))
-    assert np.degrees(err.max()) < 1e-6
+def _aligned_error_deg(q_est, q_true):
+    """Angle (deg) of each estimate against the truth after aligning the first sample (the estimator's initial yaw
+    and tilt are its own)."""
+    align = quat.mul(q_true[0], quat.conj(q_est[0]))
+    return np.degrees(quat.angle(quat.mul(quat.mul(align, q_est), quat.conj(q_true))))
+
+
+def _gyro(imu, coning=True):
+    est = GyroIntegrator(init_s=0.01)
+    est.coning = coning
+    return est.run(imu).quat_wxyz
+
+
+def test_gyro_integration_follows_the_simulators_continuous_truth(clean_sim):
+    """The simulator's rate samples are interval means of a continuous rate: the coning-corrected integration
+    follows its truth to 1e-3 deg over 20 s, the zero-order hold alone drifts further."""
+    imu = imu_from_truth(clean_sim)
+    assert _aligned_error_deg(_gyro(imu), clean_sim.quat_wxyz).max() < 1e-3
+    assert _aligned_error_deg(_gyro(imu, coning=False), clean_sim.quat_wxyz).max() > 3e-3
+
+
+def _coning_motion(rate_hz: float, beta_rad: float = 0.2, f_hz: float = 4.0, duration_s: float = 10.0):
+    """Classical coning: q(t) = (cos b/2, sin b/2 cos Wt, sin b/2 sin Wt, 0), the body z axis circling at half-angle
+    b; rate samples the mean body rate over [t_k, t_k+1] (64-point midpoint rule), start-timed; (ImuSeq, q(t))."""
+    om = 2 * np.pi * f_hz
+
+    def q(t):
+        return np.stack([np.full_like(t, np.cos(beta_rad / 2)), np.sin(beta_rad / 2) * np.cos(om * t),
+                         np.sin(beta_rad / 2) * np.sin(om * t), 0 * t], axis=-1)
+
+    def body_rate(t):  # omega = 2 q* dq/dt
+        dq = np.stack([0 * t, -np.sin(beta_rad / 2) * om * np.sin(om * t),
+                       np.sin(beta_rad / 2) * om * np.cos(om * t), 0 * t], axis=-1)
+        return 2 * quat.mul(quat.conj(q(t)), dq)[:, 1:]
+
+    t = np.arange(int(duration_s * rate_hz) + 1) / rate_hz
+    mid = t[:-1, None] + (np.arange(64) + 0.5)[None, :] / 64 / rate_hz
+    w = body_rate(mid.ravel()).reshape(len(t) - 1, 64, 3).mean(axis=1)
+    w = np.vstack([w, w[-1:]])
+    acc = quat.rotate(quat.conj(q(t)), np.array([0.0, 0.0, 9.81]))
+    return ImuSeq(t_s=t, gyr_rad_s=w, acc_m_s2=acc, sample_timing="start"), q(t)
+
+
+def test_coning_motion_integrates_to_third_order():
+    """Coning at 4 Hz: the zero-order hold of each sample drifts by degrees and its error falls as the square of the
+    step; with the coning term it falls at least as the cube (2.5x the rate: 15.6x less error)."""
+    err = {}
+    for rate in (40.0, 100.0):
+        imu, q_true = _coning_motion(rate)
+        err[rate] = (_aligned_error_deg(_gyro(imu), q_true)[-1], _aligned_error_deg(_gyro(imu, False), q_true)[-1])
+    assert err[100.0][0] < 0.1 < 2.0 < err[100.0][1]
+    assert err[40.0][0] / err[100.0][0] > 2.5 ** 3
+    assert 2.5 ** 1.5 < err[40.0][1] / err[100.0][1] < 2.5 ** 2.5
 
 
 def test_slerp_never_extrapolates():

@@ -258,3 +258,30 @@ def _motion_bias_recording(scale_err, b_rest, change, rate_hz=200.0, seed=3, cou
     acc = np.tile([0.0, 0.0, 9.81], (len(t), 1))
     imu = ImuSeq(t_s=t, gyr_rad_s=gyr, acc_m_s2=acc, name="motion_bias_sim")
     return imu, Track(t_s=t, quat_wxyz=q, name="truth"), moving
+
+
+def test_block_mean_averages_each_block_at_its_last_stamp():
+    from orientrack.benchmarks.studies.low_rate import block_mean
+    from orientrack.data.model import ImuSeq
+    t = np.arange(10) * 0.01
+    imu = ImuSeq(t_s=t, gyr_rad_s=np.column_stack([t, -t, 2 * t]), acc_m_s2=np.tile([0.0, 0.0, 9.81], (10, 1)))
+    mask = np.ones(10, bool)
+    mask[4] = False
+    low, m = block_mean(imu, mask, 3)  # 3 blocks, the 10th sample dropped
+    assert np.allclose(low.t_s, [0.02, 0.05, 0.08])
+    assert np.allclose(low.gyr_rad_s[:, 0], [0.01, 0.04, 0.07]) and np.allclose(low.gyr_rad_s[:, 2], [0.02, 0.08, 0.14])
+    assert m.tolist() == [True, False, True] and low.sample_timing == "end"
+
+
+def test_low_rate_study_smoke(broad_sim, tmp_path, capsys):
+    """Every row at each rate, our estimators also by zero-order hold alone, scored against vqf_offline."""
+    from orientrack.benchmarks.studies import low_rate
+    out = tmp_path / "low.md"
+    assert low_rate.main(["--broad", str(broad_sim), "--factors", "1,4", "--estimators", "gyro", "--jobs", "1",
+                          "--out", str(out)]) == 0
+    md = out.read_text()
+    assert "| gyro zoh |" in md and "| vqf_offline | " in md and "71.4 Hz" in md
+    row = next(r for r in md.splitlines() if r.startswith("| vqf_offline |"))
+    assert row.count("1.000 / 1.000") == 2  # the reference's cost is 1 at each rate
+    assert low_rate.main(["--broad", str(broad_sim), "--factors", "0"]) == 2
+    assert "--factors" in capsys.readouterr().err

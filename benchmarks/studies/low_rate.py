@@ -1,0 +1,136 @@
+"""The estimators at lower sample rates: each BROAD trial block-averaged to 1/F of its rate (F consecutive samples'
+mean rate and specific force, stamped at the last one: what an averaging IMU at that rate reads), scored as
+`bench` scores BROAD, with our estimators also integrating each sample by zero-order hold alone (``coning`` off,
+the "zero-order hold" rows) against their coning-corrected integration (estimators.base.coning_corrected).
+
+Cost: total RMSE over vqf_offline's on the same recording at the same rate, mean per kind of motion (the groups of
+tune_corpora.fold_group), then mean and median over the groups.
+
+    python -m orientrack.benchmarks.studies.low_rate --broad ../shared/data/broad --factors 1,3,7 --jobs 2
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from orientrack import estimators
+from orientrack.data.cli import guarded
+from orientrack.data.io import write_text
+from orientrack.data.mat import read_broad
+from orientrack.data.model import ImuSeq, InputError
+from orientrack.data.roots import open_root
+from ..executor import executor
+from ..metrics import score
+from .tune_corpora import REFERENCE, fold_group
+
+OURS = ("gyro", "ukf", "ukf_bias", "smoother", "smoother_fixed_lag")
+DEFAULT_ESTIMATORS = ",".join(OURS + ("vqf", REFERENCE))
+
+
+def block_mean(imu: ImuSeq, mask: np.ndarray, factor: int) -> tuple[ImuSeq, np.ndarray]:
+    """imu at 1/factor of its rate: each block of ``factor`` samples' mean rate and specific force at the block's
+    last stamp (end-timed: the block covers the interval that ends there); the mask where the whole block is in it.
+    A trailing partial block is dropped."""
+    n = len(imu) // factor * factor
+    if n < 2 * factor:
+        raise InputError(f"{imu.name or 'imu'}: {len(imu)} samples, too few to average by {factor}")
+    blocks = lambda x: x[:n].reshape(n // factor, factor, *x.shape[1:])  # noqa: E731
+    return (ImuSeq(t_s=blocks(imu.t_s)[:, -1], gyr_rad_s=blocks(imu.gyr_rad_s).mean(axis=1),
+                   acc_m_s2=blocks(imu.acc_m_s2).mean(axis=1), name=imu.name, sample_timing="end"),
+            blocks(mask).all(axis=1))
+
+
+def _trial(path: str, factor: int, names: list[str]) -> dict:
+    """{row: (incl, total)} of one trial averaged by factor; rows are estimator names and "NAME zoh"."""
+    from orientrack.calibration import pipeline
+    rec = read_broad(path)
+    imu, mask = block_mean(rec.imu, rec.score_mask, factor)
+    imu = pipeline.repair_si(imu)
+    out = {}
+    for name in names:
+        for coning in ((True, False) if name in OURS else (True,)):
+            est = estimators.make(name)
+            est.coning = est.coning and coning
+            sc = score(est.run(imu), rec.truth, skip_s=2.0, sample_mask=mask)[0]  # as evaluate() scores a BROAD trial
+            out[name if coning else f"{name} zoh"] = (sc.inclination_rmse_deg, sc.total_rmse_deg)
+    return out
+
+
+def group_costs(per: dict, groups: dict, row: str) -> np.ndarray:
+    """The mean over each group's recordings of row's total over REFERENCE's, per group (sorted by group)."""
+    by: dict[str, list] = {}
+    for n, res in per.items():
+        by.setdefault(groups[n], []).append(res[row][1] / res[REFERENCE][1])
+    return np.array([np.mean(by[g]) for g in sorted(by)])
+
+
+def report(per_factor: dict, rate_hz: float, names: list[str], command: str) -> str:
+    rows = [r for n in names for r in ((n, f"{n} zoh") if n in OURS else (n,))]
+    lines = ["# Lower sample rates: BROAD block-averaged", "", f"Command: `{command}`", "",
+             "Cells: mean inclination / total RMSE (deg) over the trials, then the group cost (total over "
+             f"{REFERENCE}'s per recording, mean per kind of motion) as mean / median over the groups. "
+             "\"zoh\": the same estimator integrating each sample by zero-order hold alone.", "",
+             "| estimator | " + " | ".join(f"{rate_hz / f:.1f} Hz: incl / total | cost mean / median"
+                                         for f in per_factor) + " |",
+             "|---|" + "---|---|" * len(per_factor)]
+    for row in rows:
+        cells = []
+        for f, (per, groups) in per_factor.items():
+            v = np.array([per[n][row] for n in per])
+            c = group_costs(per, groups, row)
+            cells += [f"{v[:, 0].mean():.2f} / {v[:, 1].mean():.2f}", f"{c.mean():.3f} / {np.median(c):.3f}"]
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
+    lines += ["", "Per trial, total RMSE (deg):", ""]
+    for f, (per, _) in per_factor.items():
+        ns = sorted(per)
+        lines += [f"{rate_hz / f:.1f} Hz:", "", "| estimator | " + " | ".join(map(str, ns)) + " |",
+                  "|---|" + "---|" * len(ns)]
+        lines += [f"| {row} | " + " | ".join(f"{per[n][row][1]:.2f}" for n in ns) + " |" for row in rows]
+        lines.append("")
+    return "\n".join(lines)
+
+
+@guarded(prog="low_rate")
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.low_rate", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--broad", required=True, help="folder of BROAD trials")
+    ap.add_argument("--factors", default="1,3,7", help="averaging factors, comma-separated (1: the trials as read)")
+    ap.add_argument("--estimators", default=DEFAULT_ESTIMATORS)
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--out", help="markdown report path")
+    a = ap.parse_args(argv)
+    try:
+        factors = [int(x) for x in a.factors.split(",")]
+    except ValueError:
+        factors = []
+    if not factors or min(factors) < 1:
+        raise InputError(f"--factors: positive integers separated by commas, got {a.factors!r}")
+    names = [s.strip() for s in a.estimators.split(",") if s.strip()]
+    for name in names:
+        estimators.estimator_class(name)
+    if REFERENCE not in names:
+        names.append(REFERENCE)
+    root = open_root(a.broad)
+    if root.kind != "broad":
+        raise InputError(f"{a.broad}: not a folder of BROAD trials")
+    ns = root.datasets()
+    groups = {n: fold_group("broad", n, root.name(n)) for n in ns}
+    rate_hz = float(read_broad(root.trial_path(ns[0])).imu.rate_hz)
+    per_factor = {}
+    with executor("", a.jobs) as ex:
+        for f in factors:
+            futs = {n: ex.submit(_trial, str(root.trial_path(n)), f, names) for n in ns}
+            per_factor[f] = ({n: futs[n].result() for n in ns}, groups)
+    md = report(per_factor, rate_hz, names, "python -m orientrack.benchmarks.studies.low_rate " +
+                " ".join(argv if argv is not None else sys.argv[1:]))
+    print(md)
+    if a.out:
+        write_text(a.out, md + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
