@@ -19,6 +19,7 @@ import numpy as np
 from orientrack.data import quat
 from orientrack.data.config import check_type
 from orientrack.data.model import UNKNOWN_GAP_S, G, ImuSeq, InputError, Track
+from . import kernels as K
 
 GYR_DENSITY_FLOOR = 1e-5  # rad/s/sqrt(Hz)
 
@@ -203,17 +204,9 @@ def coning_corrected(t_s: np.ndarray, gyr_rad_s: np.ndarray, valid: np.ndarray, 
     shorter one leaves a bridged gap's held rate out of it). The term is zero where either sample has no rate or
     a step is longer than UNKNOWN_GAP_S. prev (6,) = [t_k-2, t_k-1, w_x, w_y, w_z, valid] of the two samples
     before t_s[0] (times NaN: none; no_previous_rate()), updated in place for the next call."""
-    t = np.concatenate([prev[:2], t_s])
-    w = np.concatenate([prev[None, 2:5], gyr_rad_s])
-    ok = np.concatenate([prev[5:6] > 0.5, np.asarray(valid, bool)])
-    dt = np.diff(t)
-    h = np.fmin(dt[1:], dt[:-1]) if len(t) > 2 else dt[1:]
-    with np.errstate(invalid="ignore"):  # NaN steps (no previous sample) compare False
-        use = ok[1:] & ok[:-1] & (np.fmax(dt[1:], dt[:-1]) <= UNKNOWN_GAP_S) & np.isfinite(dt[:-1])
-    out = np.array(gyr_rad_s, float, copy=True)
-    if use.any():
-        out[use] += (h[use] / 12.0)[:, None] * np.cross(w[:-1][use], w[1:][use])
-    prev[:2], prev[2:5], prev[5] = t[-2:], w[-1], float(ok[-1])
+    out = np.empty((len(t_s), 3))
+    K.coning_rates(np.ascontiguousarray(t_s, dtype=float), np.ascontiguousarray(gyr_rad_s, dtype=float),
+                   np.ascontiguousarray(valid, dtype=np.bool_), prev, out)
     return out
 
 

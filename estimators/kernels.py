@@ -151,6 +151,30 @@ def relevel(q, acc):
 
 
 @jit
+def coning_rates(t, gyr, valid, prev, out):
+    """out = gyr plus the coning term of each pair of consecutive samples (estimators.base.coning_corrected, which
+    documents it); prev (6,) = [t_k-2, t_k-1, w_x, w_y, w_z, valid], updated in place."""
+    t2, t1 = prev[0], prev[1]
+    w0, w1, w2 = prev[2], prev[3], prev[4]
+    ok1 = prev[5] > 0.5
+    for k in range(t.shape[0]):
+        a0, a1, a2 = gyr[k, 0], gyr[k, 1], gyr[k, 2]
+        out[k, 0], out[k, 1], out[k, 2] = a0, a1, a2
+        d_now, d_before = t[k] - t1, t1 - t2  # NaN before two samples: every comparison False
+        if ok1 and valid[k] and d_now <= UNKNOWN_GAP_S and d_before <= UNKNOWN_GAP_S:
+            c = min(d_now, d_before) / 12.0
+            out[k, 0] += c * (w1 * a2 - w2 * a1)
+            out[k, 1] += c * (w2 * a0 - w0 * a2)
+            out[k, 2] += c * (w0 * a1 - w1 * a0)
+        t2, t1 = t1, t[k]
+        w0, w1, w2 = a0, a1, a2
+        ok1 = bool(valid[k])
+    prev[0], prev[1] = t2, t1
+    prev[2], prev[3], prev[4] = w0, w1, w2
+    prev[5] = 1.0 if ok1 else 0.0
+
+
+@jit
 def hold_rate(tw, gyr, valid, k):
     """tw[1:5] = sample k's rate (3) and its validity (1.0 / 0.0): the rate a step integrates."""
     tw[1] = gyr[k, 0]

@@ -1,12 +1,14 @@
 """The estimators at lower sample rates: each BROAD trial block-averaged to 1/F of its rate (F consecutive samples'
 mean rate and specific force, stamped at the last one: what an averaging IMU at that rate reads), scored as
 `bench` scores BROAD, with our estimators also integrating each sample by zero-order hold alone (``coning`` off,
-the "zero-order hold" rows) against their coning-corrected integration (estimators.base.coning_corrected).
+the "zoh" rows) against their coning-corrected integration (estimators.base.coning_corrected). With --ese650, also
+ESE650 1-9 at their own rate, calibrated and scored as `bench --calibration loo`.
 
-Cost: total RMSE over vqf_offline's on the same recording at the same rate, mean per kind of motion (the groups of
-tune_corpora.fold_group), then mean and median over the groups.
+Cost: total RMSE over vqf_offline's on the same recording at the same rate, mean per group (tune_corpora.fold_group:
+a kind of motion in BROAD, each ESE650 dataset), then mean and median over the groups.
 
-    python -m orientrack.benchmarks.studies.low_rate --broad ../shared/data/broad --factors 1,3,7 --jobs 2
+    python -m orientrack.benchmarks.studies.low_rate --broad ../shared/data/broad --ese650 ../shared/data/ese650 \
+        --factors 1,3,7 --jobs 2
 """
 from __future__ import annotations
 
@@ -42,20 +44,34 @@ def block_mean(imu: ImuSeq, mask: np.ndarray, factor: int) -> tuple[ImuSeq, np.n
             blocks(mask).all(axis=1))
 
 
-def _trial(path: str, factor: int, names: list[str]) -> dict:
-    """{row: (incl, total)} of one trial averaged by factor; rows are estimator names and "NAME zoh"."""
-    from orientrack.calibration import pipeline
-    rec = read_broad(path)
-    imu, mask = block_mean(rec.imu, rec.score_mask, factor)
-    imu = pipeline.repair_si(imu)
+def _rows(imu: ImuSeq, truth, names: list[str], **match_kw) -> dict:
+    """{row: (incl, total)} of every estimator on imu; rows are estimator names and "NAME zoh"."""
     out = {}
     for name in names:
         for coning in ((True, False) if name in OURS else (True,)):
             est = estimators.make(name)
             est.coning = est.coning and coning
-            sc = score(est.run(imu), rec.truth, skip_s=2.0, sample_mask=mask)[0]  # as evaluate() scores a BROAD trial
+            sc = score(est.run(imu), truth, **match_kw)[0]
             out[name if coning else f"{name} zoh"] = (sc.inclination_rmse_deg, sc.total_rmse_deg)
     return out
+
+
+def _trial(path: str, factor: int, names: list[str]) -> dict:
+    """_rows of one BROAD trial averaged by factor, scored as evaluate() scores a BROAD trial."""
+    from orientrack.calibration import pipeline
+    rec = read_broad(path)
+    imu, mask = block_mean(rec.imu, rec.score_mask, factor)
+    return _rows(pipeline.repair_si(imu), rec.truth, names, skip_s=2.0, sample_mask=mask)
+
+
+def _ese650(root_path: str, n: int, names: list[str], calib_args: dict) -> dict:
+    """_rows of ESE650 dataset n with its leave-one-out calibration and clock offset, as `bench` scores it."""
+    from orientrack.calibration import select
+    from ..evaluate import load_dataset
+    root = open_root(root_path)
+    calib_for, clock_for = select.provider_from_args("loo", root, **calib_args)
+    ds = load_dataset(root, n, calib_for)
+    return _rows(ds.imu, ds.gt, names, skip_s=2.0, clock_offset_s=clock_for(n, ds))
 
 
 def group_costs(per: dict, groups: dict, row: str) -> np.ndarray:
@@ -66,14 +82,14 @@ def group_costs(per: dict, groups: dict, row: str) -> np.ndarray:
     return np.array([np.mean(by[g]) for g in sorted(by)])
 
 
-def report(per_factor: dict, rate_hz: float, names: list[str], command: str) -> str:
+def report(per_factor: dict, names: list[str], command: str) -> str:
+    """The report of per_factor = {column label: ({recording: _rows}, {recording: group})}."""
     rows = [r for n in names for r in ((n, f"{n} zoh") if n in OURS else (n,))]
-    lines = ["# Lower sample rates: BROAD block-averaged", "", f"Command: `{command}`", "",
+    lines = ["# Sample rate and the coning term: BROAD block-averaged, ESE650", "", f"Command: `{command}`", "",
              "Cells: mean inclination / total RMSE (deg) over the trials, then the group cost (total over "
              f"{REFERENCE}'s per recording, mean per kind of motion) as mean / median over the groups. "
              "\"zoh\": the same estimator integrating each sample by zero-order hold alone.", "",
-             "| estimator | " + " | ".join(f"{rate_hz / f:.1f} Hz: incl / total | cost mean / median"
-                                         for f in per_factor) + " |",
+             "| estimator | " + " | ".join(f"{label}: incl / total | cost mean / median" for label in per_factor) + " |",
              "|---|" + "---|---|" * len(per_factor)]
     for row in rows:
         cells = []
@@ -83,9 +99,9 @@ def report(per_factor: dict, rate_hz: float, names: list[str], command: str) -> 
             cells += [f"{v[:, 0].mean():.2f} / {v[:, 1].mean():.2f}", f"{c.mean():.3f} / {np.median(c):.3f}"]
         lines.append(f"| {row} | " + " | ".join(cells) + " |")
     lines += ["", "Per trial, total RMSE (deg):", ""]
-    for f, (per, _) in per_factor.items():
+    for label, (per, _) in per_factor.items():
         ns = sorted(per)
-        lines += [f"{rate_hz / f:.1f} Hz:", "", "| estimator | " + " | ".join(map(str, ns)) + " |",
+        lines += [f"{label}:", "", "| estimator | " + " | ".join(map(str, ns)) + " |",
                   "|---|" + "---|" * len(ns)]
         lines += [f"| {row} | " + " | ".join(f"{per[n][row][1]:.2f}" for n in ns) + " |" for row in rows]
         lines.append("")
@@ -97,6 +113,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m orientrack.benchmarks.studies.low_rate", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--broad", required=True, help="folder of BROAD trials")
+    ap.add_argument("--ese650", help="ESE650 data root: also its datasets with Vicon at their own rate (loo)")
     ap.add_argument("--factors", default="1,3,7", help="averaging factors, comma-separated (1: the trials as read)")
     ap.add_argument("--estimators", default=DEFAULT_ESTIMATORS)
     ap.add_argument("--jobs", type=int, default=2)
@@ -121,10 +138,20 @@ def main(argv=None) -> int:
     rate_hz = float(read_broad(root.trial_path(ns[0])).imu.rate_hz)
     per_factor = {}
     with executor("", a.jobs) as ex:
+        if a.ese650:
+            from orientrack.calibration import select
+            er = open_root(a.ese650)
+            if er.kind != "ese650":
+                raise InputError(f"{a.ese650}: not an ESE650 data root")
+            en = [n for n in er.datasets() if er.has_vicon(n)]
+            args = select.provider_args("loo", er, en)
+            futs = {n: ex.submit(_ese650, a.ese650, n, names, args) for n in en}
+            res = {n: futs[n].result() for n in en}
+            per_factor["ESE650"] = (res, {n: fold_group("ese650", n) for n in en})
         for f in factors:
             futs = {n: ex.submit(_trial, str(root.trial_path(n)), f, names) for n in ns}
-            per_factor[f] = ({n: futs[n].result() for n in ns}, groups)
-    md = report(per_factor, rate_hz, names, "python -m orientrack.benchmarks.studies.low_rate " +
+            per_factor[f"BROAD {rate_hz / f:.1f} Hz"] = ({n: futs[n].result() for n in ns}, groups)
+    md = report(per_factor, names, "python -m orientrack.benchmarks.studies.low_rate " +
                 " ".join(argv if argv is not None else sys.argv[1:]))
     print(md)
     if a.out:

@@ -273,15 +273,16 @@ def test_block_mean_averages_each_block_at_its_last_stamp():
     assert m.tolist() == [True, False, True] and low.sample_timing == "end"
 
 
-def test_low_rate_study_smoke(broad_sim, tmp_path, capsys):
-    """Every row at each rate, our estimators also by zero-order hold alone, scored against vqf_offline."""
+def test_low_rate_study_smoke(broad_sim, sim_root, tmp_path, capsys):
+    """Every row at each rate and on the ESE650-format root, our estimators also by zero-order hold alone, scored
+    against vqf_offline."""
     from orientrack.benchmarks.studies import low_rate
     out = tmp_path / "low.md"
-    assert low_rate.main(["--broad", str(broad_sim), "--factors", "1,4", "--estimators", "gyro", "--jobs", "1",
-                          "--out", str(out)]) == 0
+    assert low_rate.main(["--broad", str(broad_sim), "--ese650", str(sim_root), "--factors", "1,4", "--estimators",
+                          "gyro", "--jobs", "1", "--out", str(out)]) == 0
     md = out.read_text()
-    assert "| gyro zoh |" in md and "| vqf_offline | " in md and "71.4 Hz" in md
+    assert "| gyro zoh |" in md and "| vqf_offline | " in md and "BROAD 71.4 Hz" in md and "ESE650:" in md
     row = next(r for r in md.splitlines() if r.startswith("| vqf_offline |"))
-    assert row.count("1.000 / 1.000") == 2  # the reference's cost is 1 at each rate
+    assert row.count("1.000 / 1.000") == 3  # the reference's cost is 1 on each set
     assert low_rate.main(["--broad", str(broad_sim), "--factors", "0"]) == 2
     assert "--factors" in capsys.readouterr().err
