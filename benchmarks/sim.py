@@ -286,7 +286,7 @@ def simulate_si(spec: SimSpec = BROAD_SPEC, seed: int = 0, truth_nan_fraction: f
     k_gyr = 0.0 if noiseless else BROAD_GYR_NOISE_RAD_S
     k_acc = 0.0 if noiseless else BROAD_ACC_NOISE_M_S2
     bias = 0.0 if noiseless else truth.gyr_bias_rad_s + np.array([0.01, -0.02, 0.015])
-    # the simulator's rate k holds over [t_k, t_k+1]; an SI sample covers the interval that ends at its stamp
+    # the simulator's rate k is the mean over [t_k, t_k+1]; an SI sample covers the interval that ends at its stamp
     w_end = np.concatenate([truth.gyr_rad_s[:1], truth.gyr_rad_s[:-1]], axis=0)
     if gyr_matrix is not None:
         w_end = w_end @ np.asarray(gyr_matrix, dtype=float).T

@@ -87,12 +87,12 @@ def test_long_gap_has_no_rate_and_the_filters_survive_it(timing):
 
 @pytest.mark.parametrize("timing", ["start", "end"])
 def test_dropped_bursts_in_fast_rotation_cost_the_gyro_almost_nothing(timing):
-    """Exact samples of 30 s of BROAD-like rotation (up to 4 rad/s), 0.1 s dropped every 2.4 s: with the gaps
+    """Noiseless samples of 30 s of BROAD-like rotation (up to 4 rad/s), 0.1 s dropped every 2.4 s: with the gaps
     bridged on the sample the recording's timing says holds over them, plain integration stays within 0.05 deg of
     the truth (0.01 without gaps; the end-timed recording's gaps bridged on the sample before them give 2 deg)."""
     spec = dataclasses.replace(sim.BROAD_SPEC, duration_s=30.0)
     s = sim.simulate_si(spec, seed=5, noiseless=True)
-    gyr = s.gyr_rad_s if timing == "end" else s.truth.gyr_rad_s  # the simulator's rate k holds over [t_k, t_k+1]
+    gyr = s.gyr_rad_s if timing == "end" else s.truth.gyr_rad_s  # the simulator's rate k: the mean over [t_k, t_k+1]
     keep = np.ones(len(s.t_s), bool)
     for i in range(1200, len(s.t_s) - 300, 700):
         keep[i:i + 30] = False

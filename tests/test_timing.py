@@ -17,7 +17,8 @@ FAST = dataclasses.replace(sim.SimSpec().clean(), duration_s=12.0, rate_hz=285.7
 
 @pytest.fixture(scope="module")
 def fast_rotation():
-    """Fast rotation (up to 12 rad/s at 286 Hz), exact samples: the simulator's rate k holds over [t_k, t_k+1]."""
+    """Fast rotation (up to 12 rad/s at 286 Hz), noiseless samples: the simulator's rate k is the mean over
+    [t_k, t_k+1]."""
     truth = sim.simulate(FAST, seed=11)[4]
     return truth
 
@@ -143,7 +144,7 @@ def test_gyro_holds_the_orientation_where_the_rate_is_unknown():
 @pytest.mark.parametrize("name", ["smoother", "smoother_fixed_lag"])
 @pytest.mark.parametrize("key_dt", [0.1, 0.2, 0.4])
 def test_keyframe_spacing_keeps_the_integration_exact(fast_rotation, name, key_dt):
-    """Exact samples of fast rotation (a turn per 0.5 s): the smoothers follow the truth whatever the keyframe
+    """Noiseless samples of fast rotation (a turn per 0.5 s): the smoothers follow the truth whatever the keyframe
     spacing, so the preintegration over a keyframe interval is as exact as stepping the samples one by one."""
     truth = Track(t_s=fast_rotation.t_s, quat_wxyz=fast_rotation.quat_wxyz)
     tr = estimators.make(name, {"key_dt_s": key_dt}).run(_as(fast_rotation, "start"))
