@@ -27,8 +27,12 @@ from ..executor import executor
 from ..metrics import score
 from .tune_corpora import REFERENCE, fold_group
 
-OURS = ("gyro", "ukf", "ukf_bias", "smoother", "smoother_fixed_lag")
-DEFAULT_ESTIMATORS = ",".join(OURS + ("vqf", REFERENCE))
+DEFAULT_ESTIMATORS = f"gyro,ukf,ukf_bias,smoother,smoother_fixed_lag,vqf,{REFERENCE}"
+
+
+def _variants(name: str) -> tuple:
+    """The coning settings to run name with: both for ours (``coning`` set on the class), as read for a peer."""
+    return (True, False) if estimators.estimator_class(name).coning else (True,)
 
 
 def block_mean(imu: ImuSeq, mask: np.ndarray, factor: int) -> tuple[ImuSeq, np.ndarray]:
@@ -38,7 +42,9 @@ def block_mean(imu: ImuSeq, mask: np.ndarray, factor: int) -> tuple[ImuSeq, np.n
     n = len(imu) // factor * factor
     if n < 2 * factor:
         raise InputError(f"{imu.name or 'imu'}: {len(imu)} samples, too few to average by {factor}")
-    blocks = lambda x: x[:n].reshape(n // factor, factor, *x.shape[1:])  # noqa: E731
+
+    def blocks(x):
+        return x[:n].reshape(n // factor, factor, *x.shape[1:])
     return (ImuSeq(t_s=blocks(imu.t_s)[:, -1], gyr_rad_s=blocks(imu.gyr_rad_s).mean(axis=1),
                    acc_m_s2=blocks(imu.acc_m_s2).mean(axis=1), name=imu.name, sample_timing="end"),
             blocks(mask).all(axis=1))
@@ -48,9 +54,10 @@ def _rows(imu: ImuSeq, truth, names: list[str], **match_kw) -> dict:
     """{row: (incl, total)} of every estimator on imu; rows are estimator names and "NAME zoh"."""
     out = {}
     for name in names:
-        for coning in ((True, False) if name in OURS else (True,)):
+        for coning in _variants(name):
             est = estimators.make(name)
-            est.coning = est.coning and coning
+            if not coning:
+                est.coning = False
             sc = score(est.run(imu), truth, **match_kw)[0]
             out[name if coning else f"{name} zoh"] = (sc.inclination_rmse_deg, sc.total_rmse_deg)
     return out
@@ -84,7 +91,7 @@ def group_costs(per: dict, groups: dict, row: str) -> np.ndarray:
 
 def report(per_factor: dict, names: list[str], command: str) -> str:
     """The report of per_factor = {column label: ({recording: _rows}, {recording: group})}."""
-    rows = [r for n in names for r in ((n, f"{n} zoh") if n in OURS else (n,))]
+    rows = [r for n in names for r in ((n, f"{n} zoh") if len(_variants(n)) == 2 else (n,))]
     lines = ["# Sample rate and the coning term: BROAD block-averaged, ESE650", "", f"Command: `{command}`", "",
              "Cells: mean inclination / total RMSE (deg) over the trials, then the group cost (total over "
              f"{REFERENCE}'s per recording, mean per kind of motion) as mean / median over the groups. "

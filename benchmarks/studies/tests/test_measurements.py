@@ -282,6 +282,7 @@ def test_low_rate_study_smoke(broad_sim, sim_root, tmp_path, capsys):
                           "gyro", "--jobs", "1", "--out", str(out)]) == 0
     md = out.read_text()
     assert "| gyro zoh |" in md and "| vqf_offline | " in md and "BROAD 71.4 Hz" in md and "ESE650:" in md
+    assert "vqf_offline zoh" not in md  # a peer runs as read only
     row = next(r for r in md.splitlines() if r.startswith("| vqf_offline |"))
     assert row.count("1.000 / 1.000") == 3  # the reference's cost is 1 on each set
     assert low_rate.main(["--broad", str(broad_sim), "--factors", "0"]) == 2
